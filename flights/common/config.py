@@ -1,0 +1,271 @@
+"""YAML configuration loaded into typed, immutable dataclasses, with errors that point at the line.
+
+Every configuration file in uavdepth (flight specs, model cards, route files)
+goes through :func:`load_yaml` and :func:`build`.  ``build`` walks a frozen
+dataclass's fields and their type hints, so a section's schema is just its
+dataclass:
+
+* ``int``, ``float``, ``str``, ``bool``, ``Literal[...]``, ``Optional[T]``,
+  ``tuple[T, ...]`` / ``tuple[A, B]``, ``list[T]`` and nested dataclasses;
+* a union of dataclasses that each declare ``TYPE: ClassVar[str]`` is chosen
+  by the mapping's ``type:`` key (route items, planners);
+* ``field(metadata={"range": (lo, hi)})`` bounds a number,
+  ``{"min_len": n}`` a sequence;
+* a ``__post_init__`` that raises ``ValueError`` is reported at that
+  mapping's key path.
+
+Errors are :class:`ConfigError` naming the file, the key path
+(``mission.route[3].alt``) and the line, e.g.::
+
+    demo.yaml:41: mission.route[3].altt: unknown key (did you mean 'alt'?)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import re
+import types
+from pathlib import Path
+from typing import Any, Literal, Union, get_args, get_origin, get_type_hints
+
+import yaml
+
+from flights.common.errors import UserError
+
+
+class ConfigError(UserError):
+    """A configuration value the user wrote is wrong; the message says where and why."""
+
+    def __init__(self, source: str, path: str, line: int | None, message: str):
+        self.source, self.path, self.line, self.detail = source, path, line, message
+        where = f"{source}:{line}" if line else source
+        super().__init__(f"{where}: {path or '<top level>'}: {message}")
+
+
+class Located:
+    """A parsed YAML document plus the line of every key path in it."""
+
+    def __init__(self, data: Any, lines: dict[str, int], source: str):
+        self.data, self.lines, self.source = data, lines, source
+
+    def line(self, path: str) -> int | None:
+        # A missing key has no line of its own: use the nearest enclosing one.
+        while path and path not in self.lines:
+            path = re.sub(r"(\[\d+\]|\.?[^.\[]+)$", "", path)
+        return self.lines.get(path)
+
+    def error(self, path: str, message: str) -> ConfigError:
+        return ConfigError(self.source, path, self.line(path), message)
+
+
+def _join(path: str, key: str | int) -> str:
+    if isinstance(key, int):
+        return f"{path}[{key}]"
+    return f"{path}.{key}" if path else str(key)
+
+
+def _construct(node: yaml.Node, path: str, lines: dict[str, int], source: str) -> Any:
+    lines[path] = node.start_mark.line + 1
+    if isinstance(node, yaml.MappingNode):
+        out: dict[str, Any] = {}
+        for key_node, value_node in node.value:
+            key = (
+                yaml.safe_load(yaml.serialize(key_node))
+                if not isinstance(key_node, yaml.ScalarNode)
+                else key_node.value
+            )
+            key = str(key)
+            if key in out:
+                raise ConfigError(source, _join(path, key), key_node.start_mark.line + 1, "duplicate key")
+            out[key] = _construct(value_node, _join(path, key), lines, source)
+            lines[_join(path, key)] = key_node.start_mark.line + 1
+        return out
+    if isinstance(node, yaml.SequenceNode):
+        return [_construct(child, _join(path, i), lines, source) for i, child in enumerate(node.value)]
+    # Scalars: let the safe loader resolve the tag (int, float, bool, null, str).
+    return yaml.safe_load(yaml.serialize(node))
+
+
+def parse_yaml(text: str, source: str = "<string>") -> Located:
+    """Parse YAML text, keeping the line of every key path."""
+    try:
+        root = yaml.compose(text, Loader=yaml.SafeLoader)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        line = mark.line + 1 if mark else None
+        raise ConfigError(source, "", line, f"not valid YAML: {getattr(exc, 'problem', exc)}") from None
+    lines: dict[str, int] = {}
+    data = {} if root is None else _construct(root, "", lines, source)
+    return Located(data, lines, source)
+
+
+def load_yaml(path: str | Path) -> Located:
+    """Read and parse a YAML file; a missing or unreadable file is a :class:`UserError`."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise UserError(f"{p}: no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UserError(f"{p}: cannot read it ({exc})") from None
+    return parse_yaml(text, str(p))
+
+
+def _type_name(tp: Any) -> str:
+    if tp is type(None):
+        return "null"
+    if dataclasses.is_dataclass(tp):
+        return "a mapping"
+    return {int: "an integer", float: "a number", str: "a string", bool: "true/false"}.get(tp, str(tp))
+
+
+def _is_union(tp: Any) -> bool:
+    return get_origin(tp) is Union or isinstance(tp, types.UnionType)
+
+
+def build(cls: type, value: Any, doc: Located, path: str = "") -> Any:
+    """Validate ``value`` (plain YAML data) against type ``cls`` and build it."""
+    return _build(cls, value, doc, path)
+
+
+def _build(tp: Any, value: Any, doc: Located, path: str) -> Any:
+    origin = get_origin(tp)
+    if tp is Any:
+        return value
+    if _is_union(tp):
+        options = get_args(tp)
+        if value is None and type(None) in options:
+            return None
+        non_none = [o for o in options if o is not type(None)]
+        tagged = [o for o in non_none if dataclasses.is_dataclass(o) and hasattr(o, "TYPE")]
+        if tagged and len(tagged) == len(non_none):
+            return _build_tagged(tagged, value, doc, path)
+        errors = []
+        for option in non_none:
+            try:
+                return _build(option, value, doc, path)
+            except ConfigError as exc:
+                errors.append(exc)
+        raise (
+            errors[-1]
+            if len(errors) == 1
+            else doc.error(path, f"expected {' or '.join(_type_name(o) for o in non_none)}, got {value!r}")
+        )
+    if origin is Literal:
+        allowed = get_args(tp)
+        if value not in allowed:
+            raise doc.error(path, f"must be one of {', '.join(map(repr, allowed))}, got {value!r}")
+        return value
+    if origin in (list, tuple) or tp in (list, tuple):
+        if not isinstance(value, list):
+            raise doc.error(path, f"expected a list, got {value!r}")
+        args = get_args(tp)
+        if origin is tuple and args and not (len(args) == 2 and args[1] is Ellipsis):
+            if len(value) != len(args):
+                raise doc.error(path, f"expected {len(args)} values, got {len(value)}")
+            return tuple(_build(a, v, doc, _join(path, i)) for i, (a, v) in enumerate(zip(args, value)))
+        item_tp = args[0] if args else Any
+        items = [_build(item_tp, v, doc, _join(path, i)) for i, v in enumerate(value)]
+        return tuple(items) if origin is tuple else items
+    if origin is dict or tp is dict:
+        if not isinstance(value, dict):
+            raise doc.error(path, f"expected a mapping, got {value!r}")
+        args = get_args(tp)
+        vt = args[1] if args else Any
+        return {k: _build(vt, v, doc, _join(path, k)) for k, v in value.items()}
+    if dataclasses.is_dataclass(tp):
+        return _build_dataclass(tp, value, doc, path)
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise doc.error(path, f"expected true or false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise doc.error(path, f"expected an integer, got {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise doc.error(path, f"expected a number, got {value!r}")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise doc.error(path, f"expected a string, got {value!r}")
+        return value
+    if isinstance(tp, type) and isinstance(value, tp):
+        return value
+    raise doc.error(path, f"expected {_type_name(tp)}, got {value!r}")
+
+
+def _build_tagged(options: list[type], value: Any, doc: Located, path: str) -> Any:
+    names = {o.TYPE: o for o in options}
+    if not isinstance(value, dict) or "type" not in value:
+        raise doc.error(path, f"expected a mapping with 'type:' one of {', '.join(names)}")
+    kind = value["type"]
+    if kind not in names:
+        hint = difflib.get_close_matches(str(kind), names, n=1)
+        extra = f" (did you mean '{hint[0]}'?)" if hint else ""
+        raise doc.error(_join(path, "type"), f"unknown type {kind!r}{extra}; expected one of {', '.join(names)}")
+    rest = {k: v for k, v in value.items() if k != "type"}
+    return _build_dataclass(names[kind], rest, doc, path)
+
+
+def _build_dataclass(cls: type, value: Any, doc: Located, path: str) -> Any:
+    if value is None:
+        value = {}
+    if not isinstance(value, dict):
+        raise doc.error(path, f"expected a mapping, got {value!r}")
+    hints = get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    for key in value:
+        if key not in fields:
+            hint = difflib.get_close_matches(key, fields, n=1)
+            extra = f" (did you mean '{hint[0]}'?)" if hint else f"; known keys: {', '.join(fields)}"
+            raise doc.error(_join(path, key), f"unknown key{extra}")
+    kwargs = {}
+    for name, f in fields.items():
+        sub = _join(path, name)
+        if name not in value:
+            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                raise doc.error(sub, "required key is missing")
+            continue
+        built = _build(hints[name], value[name], doc, sub)
+        _check_metadata(f, built, doc, sub)
+        kwargs[name] = built
+    try:
+        return cls(**kwargs)
+    except ValueError as exc:
+        raise doc.error(path, str(exc)) from None
+
+
+def _check_metadata(f: dataclasses.Field, value: Any, doc: Located, path: str) -> None:
+    lo_hi = f.metadata.get("range")
+    if lo_hi is not None and value is not None:
+        lo, hi = lo_hi
+        values = value if isinstance(value, (list, tuple)) else [value]
+        for v in values:
+            if (lo is not None and v < lo) or (hi is not None and v > hi):
+                raise doc.error(path, f"{v} is out of range [{lo}, {hi}]")
+    min_len = f.metadata.get("min_len")
+    if min_len is not None and value is not None and len(value) < min_len:
+        raise doc.error(path, f"needs at least {min_len} entries, got {len(value)}")
+
+
+def to_plain(obj: Any) -> Any:
+    """A dataclass tree back to plain YAML-able data (tagged unions get their ``type:`` back)."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        out = {}
+        if hasattr(obj, "TYPE"):
+            out["type"] = obj.TYPE
+        for f in dataclasses.fields(obj):
+            if f.init:
+                out[f.name] = to_plain(getattr(obj, f.name))
+        return out
+    if isinstance(obj, (list, tuple)):
+        return [to_plain(v) for v in obj]
+    if isinstance(obj, dict):
+        return {k: to_plain(v) for k, v in obj.items()}
+    return obj
+
+
+__all__ = ["ConfigError", "Located", "build", "load_yaml", "parse_yaml", "to_plain"]

@@ -1,0 +1,158 @@
+"""The flight spec: one YAML document describing a whole flight, validated into typed objects.
+
+Sections: ``mission`` (owned by :mod:`mission.spec`), ``vehicle``, ``camera``,
+``perception`` and ``record``.  Every key has a default except the mission's
+home, so a spec says only what differs.  The embedded default lives in
+``flights/specs/demo.yaml`` (commented) and is what ``make demo`` flies.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Literal
+
+from flights.common.config import Located, build, load_yaml, parse_yaml
+from flights.common.errors import UserError
+from flights.common.frames import CameraMount
+from flights.common.types import Intrinsics
+from mission.spec import MissionSpec
+
+
+@dataclass(frozen=True)
+class SimOptions:
+    """Options of the simulated vehicle, as for ``uavdepth sim``."""
+
+    speed: float = field(default=1.0, metadata={"range": (0.1, 1000)})  # × real time
+    lockstep: bool = False
+    wind: str | None = None  # "SPEED@DIR_DEG", e.g. "4@270" (from the west)
+    gusts: bool = True
+    seed: int = 0
+    world_seed: int = 7
+    faults: tuple[str, ...] = ()  # "NAME@T", e.g. "gps-loss@40"
+
+
+@dataclass(frozen=True)
+class VehicleSpec:
+    """How to reach the vehicle: a MAVLink URL for a real one, or ``sim`` options."""
+
+    connect: str = "udpin://0.0.0.0:14540"
+    sim: SimOptions | None = SimOptions()
+    connect_timeout: float = field(default=20.0, metadata={"range": (0.5, 600)})
+
+
+@dataclass(frozen=True)
+class MountSpec:
+    """Camera position in body FRD metres and orientation in degrees (pitch negative looks down)."""
+
+    x: float = 0.15
+    y: float = 0.0
+    z: float = 0.05
+    pitch_deg: float = field(default=-15.0, metadata={"range": (-90, 90)})
+    yaw_deg: float = field(default=0.0, metadata={"range": (-180, 180)})
+    roll_deg: float = field(default=0.0, metadata={"range": (-180, 180)})
+
+    def mount(self) -> CameraMount:
+        return CameraMount(
+            (self.x, self.y, self.z),
+            math.radians(self.pitch_deg),
+            math.radians(self.yaw_deg),
+            math.radians(self.roll_deg),
+        )
+
+
+@dataclass(frozen=True)
+class IntrinsicsSpec:
+    fx: float = field(metadata={"range": (1, 1e5)})
+    fy: float = field(metadata={"range": (1, 1e5)})
+    cx: float
+    cy: float
+    distortion: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class CameraSpec:
+    """``source``: ``sim`` (the simulator's stream), a device index, a video file, or an RTSP/GStreamer URL."""
+
+    source: str | int = "sim"
+    width: int = field(default=480, metadata={"range": (16, 8192)})
+    height: int = field(default=270, metadata={"range": (16, 8192)})
+    hfov_deg: float = field(default=90.0, metadata={"range": (10, 170)})  # used when no intrinsics are given
+    intrinsics: IntrinsicsSpec | None = None
+    rate_hz: float = field(default=15.0, metadata={"range": (0.1, 240)})
+    mount: MountSpec = MountSpec()
+
+    def camera_intrinsics(self) -> Intrinsics:
+        if self.intrinsics is None:
+            return Intrinsics.from_hfov(self.width, self.height, math.radians(self.hfov_deg))
+        i = self.intrinsics
+        return Intrinsics(self.width, self.height, i.fx, i.fy, i.cx, i.cy, tuple(i.distortion))
+
+
+@dataclass(frozen=True)
+class PerceptionSpec:
+    """Which depth models run on every frame; ``[]`` (or ``--models none``) records frames only."""
+
+    models: tuple[str, ...] = ("rtsmono-xs",)
+    input_size: tuple[int, int] = (640, 192)  # width, height
+    backend: Literal["auto", "onnxruntime", "openvino"] = "auto"
+    providers: tuple[str, ...] = ()  # ONNX Runtime providers; empty = CPU
+    threads: int = field(default=2, metadata={"range": (1, 256)})
+    max_rate_hz: float | None = field(default=None, metadata={"range": (0.1, 1000)})
+
+    def __post_init__(self) -> None:
+        w, h = self.input_size
+        if w % 16 or h % 16 or w <= 0 or h <= 0:
+            raise ValueError(f"input_size {w}x{h} must be positive multiples of 16")
+
+
+@dataclass(frozen=True)
+class RecordSpec:
+    out: str = "out/flight"
+    channels: tuple[str, ...] = ("all",)
+    image_encoding: Literal["jpeg", "png"] = "jpeg"
+    jpeg_quality: int = field(default=90, metadata={"range": (1, 100)})
+    every_n: int = field(default=1, metadata={"range": (1, 100000)})  # record every Nth frame
+
+
+@dataclass(frozen=True)
+class FlightSpec:
+    mission: MissionSpec
+    vehicle: VehicleSpec = VehicleSpec()
+    camera: CameraSpec = CameraSpec()
+    perception: PerceptionSpec = PerceptionSpec()
+    record: RecordSpec = RecordSpec()
+    name: str = "flight"
+    source: str = field(default="<string>", compare=False)  # where it was loaded from
+    text: str = field(default="", compare=False, repr=False)  # the YAML as written, for the record
+
+
+def _from_located(doc: Located, text: str) -> FlightSpec:
+    if not isinstance(doc.data, dict):
+        raise UserError(f"{doc.source}: a flight spec must be a YAML mapping with a 'mission:' section")
+    data = {k: v for k, v in doc.data.items() if k not in ("source", "text")}
+    spec = build(FlightSpec, data, doc)
+    return FlightSpec(
+        spec.mission, spec.vehicle, spec.camera, spec.perception, spec.record, spec.name, doc.source, text
+    )
+
+
+def load_spec(path: str | Path) -> FlightSpec:
+    """Load and validate a flight spec file; errors name the file, key path and line."""
+    doc = load_yaml(path)
+    return _from_located(doc, Path(path).read_text(encoding="utf-8"))
+
+
+def parse_spec(text: str, source: str = "<string>") -> FlightSpec:
+    return _from_located(parse_yaml(text, source), text)
+
+
+def demo_spec_path() -> Path:
+    """The embedded default spec (package data)."""
+    return Path(str(resources.files("flights") / "specs" / "demo.yaml"))
+
+
+def load_demo_spec() -> FlightSpec:
+    return load_spec(demo_spec_path())

@@ -1,0 +1,52 @@
+# The embedded demo flight: what `make demo` and `uavdepth demo` fly.
+#
+# A ~1 km loop over the simulated city at 30-40 m, with RTS-Mono-XS running
+# on every frame of a forward camera pitched down 15 degrees (the paper's
+# 480x270 flight camera).  Copy this file to start your own spec; every key
+# not written here takes its default (see flights/spec.py).
+name: demo-urban-loop
+
+mission:
+  # Take-off point (WGS84 degrees, AMSL metres) - PX4 SITL's default home.
+  home: {lat: 47.397742, lon: 8.545594, alt: 488.0}
+  cruise_speed: 8.0          # m/s between waypoints unless an item says otherwise
+  max_speed: 12.0
+  route:
+    - {type: takeoff, alt: 30}
+    # Positions as metres north/east of home (or lat/lon); alt is relative to home.
+    - {type: waypoint, north: 250, east: 0, alt: 30}
+    - {type: waypoint, north: 250, east: 200, alt: 35, speed: 8}
+    - {type: loiter, north: 250, east: 200, alt: 35, time: 3}
+    - {type: waypoint, north: -50, east: 200, alt: 40}
+    - {type: waypoint, north: -50, east: 0, alt: 35}
+    - {type: rtl}
+  geofence:
+    max_alt: 120             # metres above home
+    max_distance: 600        # metres from home
+
+vehicle:
+  connect: udpin://0.0.0.0:14540   # a real autopilot's MAVLink URL (ignored with `sim:`)
+  sim:
+    speed: 4                 # x real time; the camera still renders every frame on the sim clock
+    wind: "2@270"            # 2 m/s from the west, with gusts
+    seed: 1
+    world_seed: 7            # which procedural city
+
+camera:
+  source: sim                # or a device index (0), a video file, an rtsp:// URL
+  width: 480
+  height: 270
+  hfov_deg: 90
+  rate_hz: 10
+  mount: {x: 0.15, y: 0.0, z: 0.05, pitch_deg: -15}
+
+perception:
+  models: [rtsmono-xs]
+  input_size: [640, 192]
+  backend: auto              # onnxruntime, or openvino on Intel CPUs
+  threads: 2
+
+record:
+  out: out/demo
+  image_encoding: jpeg
+  every_n: 1

@@ -1,0 +1,1 @@
+"""perception: depth networks — definitions, ONNX export, the torch-free runtime, training, metrics."""

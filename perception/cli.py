@@ -1,0 +1,5 @@
+"""The ``uavdepth`` subcommands of the perception package (none yet)."""
+
+
+def register(subparsers) -> None:
+    """Add this package's subcommands to the ``uavdepth`` parser."""
