@@ -1,0 +1,149 @@
+"""Benchmark of the flight record: sustained write rate, flight-loop blocking, and replay vs bare inference.
+
+* ``write_fps`` — 640×192 frames (JPEG image + 32FC1 depth) per second the
+  background writer sustains, from the first ``log_*`` to the closed file.
+* ``loop_30hz_*`` — a 30 Hz loop on the main thread that logs one frame per
+  tick while the writer is saturated: the slowest ``log_*`` call and the
+  worst lateness of a tick (the writer must never stall the flight loop).
+* ``replay_vs_infer`` — ``uavdepth replay``'s frames/s divided by the bare
+  ``infer_batch`` frames/s of the same model on the same frames (target ≥ 0.9),
+  when the perception package is importable.
+
+Run: ``.venv/bin/python bench/record.py``; the last stdout line is one JSON object.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from flights.record import RecordReader, RecordWriter  # noqa: E402
+
+W, H = 640, 192
+
+
+def _frames(n_distinct: int = 8):
+    """Camera-like content: smooth gradients plus texture (JPEG compresses it like a real scene)."""
+    rng = np.random.default_rng(0)
+    yy, xx = np.mgrid[0:H, 0:W]
+    out = []
+    for i in range(n_distinct):
+        base = (np.sin(xx / (17 + i)) * 60 + yy / H * 120 + 40).astype(np.float32)
+        img = np.clip(base[..., None] + rng.normal(0, 12, (H, W, 3)), 0, 255).astype(np.uint8)
+        depth = (5 + 60 * (1 - yy / H) + rng.normal(0, 0.5, (H, W))).astype(np.float32)
+        out.append((img, depth))
+    return out
+
+
+def bench_write(tmp: Path, n: int = 600) -> dict:
+    frames = _frames()
+    w = RecordWriter(tmp / "write.mcap", queue_size=64, block_when_full=True)
+    t0 = time.perf_counter()
+    for i in range(n):
+        img, depth = frames[i % len(frames)]
+        t = i * 33_333_333
+        w.log_image(t, img)
+        w.log_depth("bench", t, depth)
+    w.close()
+    elapsed = time.perf_counter() - t0
+    size = (tmp / "write.mcap").stat().st_size
+    assert RecordReader(tmp / "write.mcap").frame_count == n
+    return {"write_fps": round(n / elapsed, 1), "write_mb_s": round(size / elapsed / 1e6, 1)}
+
+
+def bench_loop(tmp: Path, seconds: float = 4.0) -> dict:
+    """A 30 Hz loop logs a frame per tick while a second producer keeps the writer saturated."""
+    import threading
+
+    frames = _frames()
+    w = RecordWriter(tmp / "loop.mcap", queue_size=256)
+    stop = threading.Event()
+
+    def flood():
+        i = 0
+        while not stop.is_set():
+            img, depth = frames[i % len(frames)]
+            w.log_image(10**12 + i, img)
+            w.log_depth("flood", 10**12 + i, depth)
+            i += 1
+            if w.pending() > 128:
+                time.sleep(0.001)
+
+    th = threading.Thread(target=flood, daemon=True)
+    th.start()
+    period = 1 / 30
+    worst_call = worst_late = 0.0
+    ticks = int(seconds * 30)
+    start = time.perf_counter()
+    for k in range(ticks):
+        target = start + k * period
+        now = time.perf_counter()
+        if now < target:
+            time.sleep(target - now)
+        worst_late = max(worst_late, time.perf_counter() - target)
+        img, depth = frames[k % len(frames)]
+        c0 = time.perf_counter()
+        w.log_image(k * 33_333_333, img)
+        w.log_depth("loop", k * 33_333_333, depth)
+        worst_call = max(worst_call, time.perf_counter() - c0)
+    stop.set()
+    th.join()
+    w.close()
+    return {
+        "loop_30hz_log_call_max_ms": round(worst_call * 1e3, 2),
+        "loop_30hz_late_max_ms": round(worst_late * 1e3, 2),
+        "loop_30hz_ticks": ticks,
+        "loop_writer_dropped": w.dropped,
+    }
+
+
+def bench_replay(tmp: Path, n: int = 48, model: str = "rtsmono-xs") -> dict:
+    try:
+        from perception import load_estimator
+    except ImportError as exc:
+        return {"replay_vs_infer": None, "replay_note": f"perception not available: {exc}"}
+    from flights.replay import replay
+
+    frames = _frames()
+    src = tmp / "src.mcap"
+    with RecordWriter(src, block_when_full=True) as w:
+        for i in range(n):
+            w.log_image(i * 100_000_000, frames[i % len(frames)][0])
+    est = load_estimator(model, input_size=(W, H), backend="auto", threads=2)
+    images = [frames[i % len(frames)][0] for i in range(n)]
+    est.infer_batch(images[:4])  # warm-up
+    t0 = time.perf_counter()
+    for k in range(0, n, 8):
+        est.infer_batch(images[k : k + 8])
+    infer_fps = n / (time.perf_counter() - t0)
+    t0 = time.perf_counter()
+    replay(src, [model], tmp / "replayed.mcap", batch=8, progress=False, estimators={model: est})
+    replay_fps = n / (time.perf_counter() - t0)
+    return {
+        "replay_vs_infer": round(replay_fps / infer_fps, 3),
+        "replay_fps": round(replay_fps, 2),
+        "infer_fps": round(infer_fps, 2),
+        "replay_model": model,
+    }
+
+
+def main() -> None:
+    tmp = Path(tempfile.mkdtemp(prefix="bench-record-"))
+    try:
+        out = {**bench_write(tmp), **bench_loop(tmp), **bench_replay(tmp)}
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    out["frame"] = f"{W}x{H} jpeg + 32FC1"
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()

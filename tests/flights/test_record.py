@@ -1,0 +1,168 @@
+"""The flight record: every channel round-trips, a SIGKILLed recorder leaves a readable file, bad files fail clearly."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from flights.common.errors import UserError
+from flights.common.types import Intrinsics
+from flights.record import RecordReader, RecordWriter, recover
+
+INTR = Intrinsics.from_hfov(64, 48, 1.4)
+
+
+def _write_sample(path, n=12, model="m"):
+    rng = np.random.default_rng(0)
+    truth = []
+    with RecordWriter(path) as w:
+        w.write_metadata("uavdepth", {"kind": "test", "n": n})
+        w.write_metadata("camera", {"intrinsics": {"width": 64, "height": 48, "fx": INTR.fx, "fy": INTR.fy, "cx": 32, "cy": 24}})  # fmt: skip
+        for i in range(n):
+            t = 2_000_000_000 + i * 100_000_000
+            img = rng.integers(0, 255, (48, 64, 3), dtype=np.uint8)
+            depth = rng.uniform(1, 50, (48, 64)).astype(np.float32)
+            truth.append((t, depth))
+            w.log_image(t, img)
+            w.log_calibration(t, INTR)
+            w.log_truth_depth(t, depth)
+            w.log_pose(t, [i, 2 * i, -30.0], [1, 0, 0, 0])
+            w.log_pose(t, [i, 2 * i, -30.5], [1, 0, 0, 0], topic="/truth/pose")
+            w.log_telemetry(t + 3, {"armed": True, "flight_mode": "MISSION"})
+            w.log_gps(t, 47.4, 8.5, 518.0, 0.8)
+            w.log_tf(t, "world", "base_link", [i, 0, -30], [1, 0, 0, 0])
+            w.log_event(t, "item_reached", f"item {i}", seq=i)
+            if i % 3 != 2:  # some frames get no depth (as when the worker drops them)
+                w.log_depth(model, t, depth * 2)
+                w.log_depth_stats(model, t, {"latency_ms": {"total": 5.0}, "frames_dropped": i // 3})
+            w.flush()  # one chunk per frame, so a cut file keeps whole frames
+    return truth
+
+
+def test_every_channel_round_trips(tmp_path):
+    path = tmp_path / "r.mcap"
+    truth = _write_sample(path)
+    r = RecordReader(path)
+    assert r.complete and r.damage is None
+    assert r.frame_count == 12 and r.models == ["m"] and r.has_truth
+    for topic in ("/camera/image", "/camera/calibration", "/tf", "/pose", "/gps", "/telemetry",
+                  "/depth/m", "/depth/m/stats", "/truth/depth", "/truth/pose", "/mission/events"):  # fmt: skip
+        assert r.topics[topic] > 0, topic
+    assert r.schemas_by_topic["/depth/m"] == "foxglove.RawImage"
+    assert r.schemas_by_topic["/camera/image"] == "foxglove.CompressedImage"
+    assert r.meta_json("uavdepth", "n") == 12
+    frames = list(r.frames())
+    assert [f.t_ns for f in frames] == [t for t, _ in truth]
+    for f, (_, depth) in zip(frames, truth):
+        np.testing.assert_array_equal(f.truth_depth, depth)  # float32 stored losslessly
+        assert f.image.shape == (48, 64, 3)
+        assert f.pose is not None and f.truth_pose is not None
+        assert f.truth_pose[0][2] == pytest.approx(-30.5)
+        if f.index % 3 != 2:
+            np.testing.assert_array_equal(f.depths["m"], depth * 2)
+            assert f.stats["m"]["latency_ms"]["total"] == 5.0
+        else:
+            assert "m" not in f.depths
+    assert [f.index for f in r.frames(every=5)] == [0, 5, 10]
+    intr, _ = r.camera()
+    assert intr.width == 64 and intr.fx == pytest.approx(INTR.fx)
+
+
+def test_existing_file_is_not_overwritten(tmp_path):
+    path = tmp_path / "r.mcap"
+    path.write_bytes(b"keep me")
+    with pytest.raises(UserError, match="already exists"):
+        RecordWriter(path)
+    assert path.read_bytes() == b"keep me"
+
+
+def test_full_queue_drops_and_counts_instead_of_blocking(tmp_path):
+    w = RecordWriter(tmp_path / "r.mcap", queue_size=4)
+    big = np.zeros((480, 640), np.float32)
+    t0 = time.perf_counter()
+    for i in range(400):
+        w.log_depth("m", i, big)
+    elapsed = time.perf_counter() - t0
+    w.close()
+    assert w.dropped > 0
+    assert w.written + w.dropped == 400
+    assert RecordReader(w.path).topics["/depth/m"] == w.written
+    assert elapsed < 2.0  # 400 enqueues never waited on the disk
+
+
+def test_truncated_file_reads_its_complete_chunks(tmp_path):
+    path = tmp_path / "r.mcap"
+    _write_sample(path, n=40)
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    r = RecordReader(cut)
+    assert not r.complete
+    n = len(list(r.frames()))
+    assert 0 < n < 40
+    fixed = tmp_path / "fixed.mcap"
+    recover(cut, fixed)
+    r2 = RecordReader(fixed)
+    assert r2.complete and r2.frame_count == r.frame_count
+    assert r2.metadata["uavdepth"]["kind"] == "test"
+
+
+@pytest.mark.parametrize("content", [b"", b"hello, not a record", b"\x89MCAP0\r\n" + os.urandom(300)])
+def test_bad_files_end_in_one_clear_message(tmp_path, content):
+    path = tmp_path / "bad.mcap"
+    path.write_bytes(content)
+    with pytest.raises(UserError, match="bad.mcap"):
+        RecordReader(path)
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(UserError, match="no such record"):
+        RecordReader(tmp_path / "nope.mcap")
+
+
+_KILLED_RECORDER = r"""
+import sys, time, numpy as np
+from flights.record import RecordWriter
+w = RecordWriter(sys.argv[1])
+w.write_metadata("uavdepth", {"kind": "crash-test"})
+img = np.random.default_rng(1).integers(0, 255, (192, 640, 3), dtype=np.uint8)
+depth = np.random.default_rng(2).uniform(1, 80, (192, 640)).astype(np.float32)
+i = 0
+while True:  # a 30 Hz camera, stamped with the wall clock so the parent can compare
+    t = time.time_ns()
+    w.log_image(t, img)
+    w.log_depth("m", t, depth)
+    w.log_pose(t, [i, 0, -10], [1, 0, 0, 0])
+    i += 1
+    if i == 5:
+        print("recording", flush=True)
+    time.sleep(1 / 30)
+"""
+
+
+def test_sigkilled_recorder_leaves_a_record_readable_to_two_seconds_before_the_kill(tmp_path):
+    path = tmp_path / "killed.mcap"
+    proc = subprocess.Popen([sys.executable, "-c", _KILLED_RECORDER, str(path)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "recording"
+        time.sleep(3.0)
+        t_kill = time.time_ns()
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(10)
+    finally:
+        proc.kill()
+        proc.stdout.close()
+    r = RecordReader(path)
+    assert not r.complete
+    assert r.metadata["uavdepth"]["kind"] == "crash-test"
+    frames = list(r.frames())
+    assert len(frames) > 30
+    last = frames[-1].t_ns
+    assert t_kill - last <= 2_000_000_000, f"lost {(t_kill - last) / 1e9:.2f} s"
+    assert all("m" in f.depths and f.pose is not None for f in frames)
