@@ -1,0 +1,202 @@
+"""The companion computer's camera: one interface over OpenCV sources and the simulator's stream.
+
+:func:`open_camera` takes what a user writes in ``camera.source`` / ``--camera``:
+
+* ``sim`` or ``tcp://HOST:PORT`` — the simulator's camera stream
+  (:class:`sim.camera_stream.CameraStreamClient`); frames carry truth depth
+  and pose and are stamped on the sim clock;
+* an integer (``0``) — a V4L2/USB device index;
+* a video file path — read at its own frame rate (``realtime=True``, as a
+  live camera would deliver it) or as fast as it decodes (``realtime=False``,
+  for import);
+* ``rtsp://`` / ``http(s)://`` URLs and GStreamer pipelines (anything with
+  ``!``) — handed to OpenCV as they are.
+
+OpenCV cameras are read on their own thread into a one-frame slot, so a slow
+consumer always gets the newest frame (a USB driver's buffer would otherwise
+hand out ever older frames); frames the consumer never took are counted in
+``overwritten``.  Frames are RGB, stamped on the host flight clock at
+``read()`` return (``CAP_PROP_POS_MSEC`` for files read off-line).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from flights.common.clock import monotonic_ns
+from flights.common.errors import UserError
+from flights.common.types import Frame, Intrinsics
+
+
+class Camera(Protocol):
+    """What the flight loop needs from a camera."""
+
+    intrinsics: Intrinsics
+    source: str
+
+    def read(self, timeout_s: float = 1.0) -> Frame | None:
+        """The next frame; None on timeout. Raises :class:`EndOfStream` when a file or stream has ended."""
+
+    def close(self) -> None: ...
+
+
+class EndOfStream(Exception):
+    """The camera will deliver no more frames (end of file, stream closed)."""
+
+
+def _is_url(source: str) -> bool:
+    return "://" in source or "!" in source
+
+
+class OpenCVCamera:
+    """A device index, video file, RTSP/HTTP URL or GStreamer pipeline read with ``cv2.VideoCapture``."""
+
+    def __init__(
+        self,
+        source: int | str,
+        intrinsics: Intrinsics | None = None,
+        *,
+        realtime: bool = True,
+        hfov_deg: float = 90.0,
+        clock=monotonic_ns,
+    ):
+        import cv2
+
+        self.source = str(source)
+        self._clock = clock
+        is_file = isinstance(source, str) and not _is_url(source) and not source.isdigit()
+        if is_file and not Path(source).is_file():
+            raise UserError(f"camera {source}: no such video file (give a device index, a file or an rtsp:// URL)")
+        self.is_file = is_file
+        if isinstance(source, str) and source.isdigit():
+            source = int(source)
+        backend = cv2.CAP_GSTREAMER if isinstance(source, str) and "!" in source else cv2.CAP_ANY
+        self._cap = cv2.VideoCapture(source, backend)
+        if not self._cap.isOpened():
+            hint = "check the device is plugged in and not used by another program" if isinstance(source, int) else (
+                "check the URL and that the stream is up" if not is_file else "OpenCV cannot decode this file")  # fmt: skip
+            raise UserError(f"camera {self.source}: cannot open it ({hint})")
+        w = int(self._cap.get(cv2.CAP_PROP_FRAME_WIDTH))
+        h = int(self._cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
+        if intrinsics is not None and (intrinsics.width, intrinsics.height) != (w, h) and w and h:
+            intrinsics = intrinsics.scaled(w, h)  # same lens, the source's actual resolution
+        if intrinsics is None:
+            intrinsics = Intrinsics.from_hfov(w, h, np.radians(hfov_deg))
+        self.intrinsics = intrinsics
+        fps = self._cap.get(cv2.CAP_PROP_FPS)
+        self.fps = fps if fps and fps > 0 else 30.0
+        self.frame_count = int(self._cap.get(cv2.CAP_PROP_FRAME_COUNT)) if is_file else None
+        self.realtime = realtime or not is_file
+        self.overwritten = 0
+        self._seq = 0
+        self._slot: Frame | None = None
+        self._ended = False
+        self._error: str | None = None
+        self._cond = threading.Condition()
+        self._stop = threading.Event()
+        self._thread = None
+        if self.realtime:
+            self._thread = threading.Thread(target=self._pump, name=f"camera-{self.source}", daemon=True)
+            self._thread.start()
+
+    def _grab(self) -> Frame | None:
+        import cv2
+
+        ok, bgr = self._cap.read()
+        if not ok or bgr is None:
+            return None
+        if self.is_file and not self.realtime:
+            t = int(round(self._cap.get(cv2.CAP_PROP_POS_MSEC) * 1e6))
+        else:
+            t = self._clock()
+        rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+        frame = Frame(t, rgb, self.intrinsics, seq=self._seq, meta={"source": self.source})
+        self._seq += 1
+        return frame
+
+    def _pump(self) -> None:
+        period = 1.0 / self.fps
+        next_t = time.monotonic()
+        while not self._stop.is_set():
+            if self.is_file:  # a file delivers at its own rate, like the camera that made it
+                delay = next_t - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+                next_t += period
+            frame = self._grab()
+            with self._cond:
+                if frame is None:
+                    self._ended = True
+                    self._cond.notify_all()
+                    return
+                if self._slot is not None:
+                    self.overwritten += 1
+                self._slot = frame
+                self._cond.notify_all()
+
+    def read(self, timeout_s: float = 1.0) -> Frame | None:
+        if not self.realtime:
+            frame = self._grab()
+            if frame is None:
+                raise EndOfStream(self.source)
+            return frame
+        with self._cond:
+            self._cond.wait_for(lambda: self._slot is not None or self._ended, timeout=timeout_s)
+            frame, self._slot = self._slot, None
+            if frame is None and self._ended:
+                raise EndOfStream(self.source)
+            return frame
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(2.0)
+        self._cap.release()
+
+
+class SimStreamCamera:
+    """The simulator's camera stream (frames with truth depth and pose, on the sim clock)."""
+
+    def __init__(self, url: str, timeout_s: float = 10.0):
+        from sim.camera_stream import CameraStreamClient
+
+        self.source = url
+        try:
+            self._client = CameraStreamClient(url=url)
+        except (OSError, ConnectionError) as exc:
+            raise UserError(f"camera {url}: cannot connect to the sim camera stream ({exc}); is `uavdepth sim --camera` running?") from None  # fmt: skip
+        self.intrinsics: Intrinsics | None = None
+        self._first_timeout = timeout_s
+
+    def read(self, timeout_s: float = 1.0) -> Frame | None:
+        try:
+            frame = self._client.read(timeout_s)
+        except (EOFError, ConnectionError) as exc:
+            raise EndOfStream(f"{self.source}: {exc}") from None
+        if frame is not None and self.intrinsics is None:
+            self.intrinsics = frame.intrinsics
+        return frame
+
+    def close(self) -> None:
+        close = getattr(self._client, "close", None)
+        if close is not None:
+            close()
+
+
+def open_camera(
+    source: int | str, intrinsics: Intrinsics | None = None, *, sim_url: str | None = None, realtime: bool = True
+) -> Camera:
+    """The camera for a ``camera.source`` value (see the module docstring)."""
+    s = str(source)
+    if s == "sim":
+        if sim_url is None:
+            raise UserError("camera: source 'sim' needs the simulator (fly with --sim, or give tcp://HOST:PORT)")
+        return SimStreamCamera(sim_url)
+    if s.startswith("tcp://"):
+        return SimStreamCamera(s)
+    return OpenCVCamera(source, intrinsics, realtime=realtime)
