@@ -1,0 +1,279 @@
+"""The route model: home plus an ordered list of mission items, and what can be measured on it.
+
+A :class:`Route` holds only the one-MAVLink-command items of
+:mod:`mission.spec` (planners are expanded by :mod:`mission.plan`) with every
+position resolved to lat/lon, plus the geofence, rally points and the limits
+validation checks against.  Altitudes stay as written: metres above home
+(``alt_mode: relative``) or AMSL.
+
+Two normalisations make every route have exactly one MAVLink form (so file
+round trips are lossless): ``north``/``east`` positions become lat/lon, and a
+``speed`` item right after a waypoint without a speed becomes that waypoint's
+speed (the same DO_CHANGE_SPEED on the wire).
+
+The flown path (:meth:`Route.path`) is what the vehicle is expected to
+follow: from home up to the take-off altitude, straight legs between
+positions, landings straight down.  Ground is taken to be flat at home's
+altitude (there is no terrain model), so "AGL" means "above home".
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+
+from flights.common.frames import GeoPoint, enu_to_geodetic, geodetic_to_ned
+from mission.spec import (
+    ITEM_TYPES,
+    CameraItem,
+    Geofence,
+    LandItem,
+    LoiterItem,
+    MavlinkItem,
+    RallyPoint,
+    RtlItem,
+    SpeedItem,
+    TakeoffItem,
+    WaypointItem,
+)
+
+RouteItem = TakeoffItem | WaypointItem | LoiterItem | SpeedItem | CameraItem | LandItem | RtlItem | MavlinkItem
+
+# A loiter with "default" radius (0) is costed at this radius for length and duration.
+DEFAULT_LOITER_RADIUS_M = 10.0
+
+
+class BBox(NamedTuple):
+    """Geographic bounding box in degrees."""
+
+    min_lat: float
+    min_lon: float
+    max_lat: float
+    max_lon: float
+
+
+class Vertex(NamedTuple):
+    """One corner of the flown path: local NED metres at home, and the item that put it there (-1 = home)."""
+
+    ned: tuple[float, float, float]
+    index: int
+    stop: bool  # the vehicle comes to rest here (hold, loiter, take-off, landing)
+
+
+@dataclass(frozen=True)
+class Route:
+    """What to fly: home, items (all with lat/lon), fence, rally points and the limits to check."""
+
+    home: GeoPoint
+    items: tuple[RouteItem, ...] = ()
+    geofence: Geofence = Geofence()
+    rally: tuple[RallyPoint, ...] = ()
+    cruise_speed: float = 8.0
+    max_speed: float = 15.0
+    min_alt: float = 2.0
+    endurance: float | None = None
+    reserve: float = 0.2
+    accel: float = 2.0
+    climb_rate: float = 3.0
+    descent_rate: float = 1.5
+    name: str = field(default="", compare=False)
+
+    def __post_init__(self) -> None:
+        for item in self.items:
+            if not isinstance(item, ITEM_TYPES):
+                raise TypeError(f"{type(item).__name__} is not a route item; expand planners with mission.plan")
+        object.__setattr__(self, "items", tuple(_normalise(self.home, self.items)))
+        object.__setattr__(self, "rally", tuple(_resolve(self.home, r) for r in self.rally))
+
+    # -- positions ---------------------------------------------------------
+
+    def alt_relative(self, item) -> float:
+        """The item's altitude in metres above home."""
+        return item.alt - self.home.alt if getattr(item, "alt_mode", "relative") == "amsl" else item.alt
+
+    def point(self, item) -> GeoPoint | None:
+        """Where a positioned item is, with AMSL altitude; ``None`` for items without a position."""
+        if isinstance(item, (WaypointItem, LoiterItem)):
+            return GeoPoint(item.lat, item.lon, self.home.alt + self.alt_relative(item))
+        if isinstance(item, LandItem) and item.lat is not None:
+            return GeoPoint(item.lat, item.lon, self.home.alt)
+        return None
+
+    def ned(self, item) -> np.ndarray | None:
+        """Local NED metres at home of a positioned item (``None`` otherwise)."""
+        p = self.point(item)
+        return None if p is None else geodetic_to_ned(p.lat, p.lon, p.alt, self.home)
+
+    def enu(self) -> np.ndarray:
+        """ENU metres at home of every positioned item, in order (N x 3)."""
+        pts = [self.ned(i) for i in self.items]
+        arr = np.array([p for p in pts if p is not None]).reshape(-1, 3)
+        return arr[:, [1, 0, 2]] * np.array([1.0, 1.0, -1.0])
+
+    def bbox(self) -> BBox:
+        """Bounding box of home, every positioned item, fence and rally point."""
+        lats, lons = [self.home.lat], [self.home.lon]
+        for item in self.items:
+            p = self.point(item)
+            if p is not None:
+                lats.append(p.lat)
+                lons.append(p.lon)
+        for poly in self.geofence.polygons:
+            lats += [p[0] for p in poly.points]
+            lons += [p[1] for p in poly.points]
+        for r in self.rally:
+            lats.append(r.lat)
+            lons.append(r.lon)
+        return BBox(min(lats), min(lons), max(lats), max(lons))
+
+    def max_alt(self) -> float:
+        """Highest planned altitude above home."""
+        alts = [0.0]
+        for item in self.items:
+            if isinstance(item, TakeoffItem):
+                alts.append(item.alt)
+            elif isinstance(item, (WaypointItem, LoiterItem)):
+                alts.append(self.alt_relative(item))
+        return max(alts)
+
+    # -- the flown path ----------------------------------------------------
+
+    def path(self) -> list[Vertex]:
+        """The path the vehicle is expected to fly, from home on the ground to the end."""
+        here = np.zeros(3)
+        out = [Vertex((0.0, 0.0, 0.0), -1, True)]
+
+        def go(p, index, stop):
+            nonlocal here
+            here = np.asarray(p, dtype=float)
+            out.append(Vertex(tuple(float(v) for v in here), index, stop))
+
+        for i, item in enumerate(self.items):
+            if isinstance(item, TakeoffItem):
+                go((here[0], here[1], -item.alt), i, True)
+            elif isinstance(item, (WaypointItem, LoiterItem)):
+                stop = isinstance(item, LoiterItem) or item.hold > 0
+                go(self.ned(item), i, stop)
+            elif isinstance(item, LandItem):
+                if item.lat is not None:
+                    p = self.ned(item)
+                    go((p[0], p[1], here[2]), i, False)
+                go((here[0], here[1], 0.0), i, True)
+            elif isinstance(item, RtlItem):
+                go((0.0, 0.0, here[2]), i, False)
+                go((0.0, 0.0, 0.0), i, True)
+        return out
+
+    def path_ned(self) -> np.ndarray:
+        """The flown path's corners as an (N, 3) array of NED metres at home."""
+        return np.array([v.ned for v in self.path()], dtype=float).reshape(-1, 3)
+
+    def length_m(self) -> float:
+        """3-D length of the flown path plus the circles flown by loiter-turns items."""
+        p = self.path_ned()
+        total = float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum()) if len(p) > 1 else 0.0
+        for item in self.items:
+            if isinstance(item, LoiterItem) and item.turns:
+                total += 2 * math.pi * (item.radius or DEFAULT_LOITER_RADIUS_M) * item.turns
+        return total
+
+    def duration_s(self) -> float:
+        """Estimated flight time: trapezoidal speed profiles on each leg (``accel``), slowing for
+        corners (to ``v * cos(turn angle)``, stopping at 90 degrees or more), climbs and
+        descents at ``climb_rate``/``descent_rate``, plus hold and loiter times."""
+        verts = self.path()
+        speeds = self._leg_speeds(verts)
+        total = 0.0
+        pts = [np.asarray(v.ned) for v in verts]
+        # Speed at each corner: 0 where the vehicle stops, else limited by the turn.
+        corner = [0.0] * len(verts)
+        for k in range(1, len(verts) - 1):
+            if verts[k].stop:
+                continue
+            a, b = pts[k] - pts[k - 1], pts[k + 1] - pts[k]
+            na, nb = np.linalg.norm(a), np.linalg.norm(b)
+            if na < 1e-6 or nb < 1e-6:
+                continue
+            cos_turn = float(np.dot(a, b) / (na * nb))
+            corner[k] = max(0.0, cos_turn) * min(speeds[k - 1], speeds[k])
+        for k in range(1, len(verts)):
+            d = pts[k] - pts[k - 1]
+            horiz, vert = float(np.hypot(d[0], d[1])), float(d[2])
+            if horiz < 1e-6:
+                rate = self.climb_rate if vert < 0 else self.descent_rate
+                total += abs(vert) / rate
+                continue
+            total += _trapezoid_time(float(np.linalg.norm(d)), corner[k - 1], corner[k], speeds[k - 1], self.accel)
+        for item in self.items:
+            if isinstance(item, WaypointItem):
+                total += item.hold
+            elif isinstance(item, LoiterItem):
+                if item.time is not None:
+                    total += item.time
+                else:
+                    r = item.radius or DEFAULT_LOITER_RADIUS_M
+                    total += 2 * math.pi * r * item.turns / self.cruise_speed
+        return total
+
+    def _leg_speeds(self, verts: list[Vertex]) -> list[float]:
+        """The commanded speed on each leg (leg k runs from vertex k to k+1)."""
+        speed_after: dict[int, float] = {}
+        speed = self.cruise_speed
+        for i, item in enumerate(self.items):
+            if isinstance(item, SpeedItem):
+                speed = item.speed
+            elif isinstance(item, WaypointItem) and item.speed is not None:
+                speed = item.speed
+            speed_after[i] = speed
+        out = []
+        for v in verts[:-1]:
+            out.append(min(speed_after.get(v.index, self.cruise_speed), self.max_speed))
+        return out or [self.cruise_speed]
+
+    def with_items(self, items) -> Route:
+        return dataclasses.replace(self, items=tuple(items))
+
+
+def _trapezoid_time(length: float, v_in: float, v_out: float, v_max: float, a: float) -> float:
+    """Time to cover ``length`` starting at ``v_in`` and ending at ``v_out`` with cruise ``v_max``."""
+    v_in, v_out = min(v_in, v_max), min(v_out, v_max)
+    d_acc = (v_max**2 - v_in**2) / (2 * a)
+    d_dec = (v_max**2 - v_out**2) / (2 * a)
+    if d_acc + d_dec <= length:
+        return (v_max - v_in) / a + (v_max - v_out) / a + (length - d_acc - d_dec) / v_max
+    v_peak = math.sqrt(max((2 * a * length + v_in**2 + v_out**2) / 2, 0.0))
+    v_peak = max(v_peak, v_in, v_out, 1e-6)
+    return max((v_peak - v_in) / a + (v_peak - v_out) / a, length / v_peak)
+
+
+def _latlon(home: GeoPoint, north: float, east: float) -> tuple[float, float]:
+    lat, lon, _ = enu_to_geodetic(east, north, 0.0, home)
+    return float(lat), float(lon)
+
+
+def _resolve(home: GeoPoint, item):
+    """Replace north/east metres of home (item and point of interest) by lat/lon."""
+    changes = {}
+    if getattr(item, "north", None) is not None:
+        changes["lat"], changes["lon"] = _latlon(home, item.north, item.east)
+        changes["north"] = changes["east"] = None
+    if getattr(item, "poi_north", None) is not None:
+        changes["poi_lat"], changes["poi_lon"] = _latlon(home, item.poi_north, item.poi_east)
+        changes["poi_north"] = changes["poi_east"] = None
+    return dataclasses.replace(item, **changes) if changes else item
+
+
+def _normalise(home: GeoPoint, items) -> list:
+    out: list = []
+    for item in items:
+        item = _resolve(home, item)
+        prev = out[-1] if out else None
+        if isinstance(item, SpeedItem) and isinstance(prev, WaypointItem) and prev.speed is None:
+            out[-1] = dataclasses.replace(prev, speed=item.speed)
+            continue
+        out.append(item)
+    return out

@@ -1,0 +1,211 @@
+"""Planners: survey spacing, containment and coverage; orbit and corridor geometry; the route model."""
+
+import math
+
+import numpy as np
+import pytest
+import shapely
+from shapely.geometry import Polygon
+
+from flights.common.config import parse_yaml
+from flights.common.frames import GeoPoint
+from flights.spec import load_demo_spec
+from mission import Route, route_from_spec
+from mission.plan import PlanError, footprint, line_spacing, to_local, trigger_distance
+from mission.spec import (
+    CameraItem,
+    CorridorItem,
+    Home,
+    MissionSpec,
+    OrbitItem,
+    SpeedItem,
+    SurveyItem,
+    TakeoffItem,
+    WaypointItem,
+)
+
+HOME = Home(47.397742, 8.545594, 488.0)
+# An irregular, non-convex area (north, east metres of home).
+AREA_NE = ((20.0, 20.0), (30.0, 220.0), (110.0, 160.0), (190.0, 230.0), (170.0, 10.0), (90.0, 60.0))
+
+
+def _survey(**kw):
+    item = SurveyItem(polygon_ne=AREA_NE, **{"alt": 40.0, "angle_deg": 30.0, **kw})
+    return item, route_from_spec(MissionSpec(home=HOME, route=(TakeoffItem(alt=40.0), item)))
+
+
+def _lines_en(route: Route) -> list[np.ndarray]:
+    """The survey's flown lines, (east, north) metres, in order: consecutive waypoint pairs."""
+    wps = [i for i in route.items if isinstance(i, WaypointItem)]
+    en = to_local(route.home, [(w.lat, w.lon) for w in wps])
+    return [en[k : k + 2] for k in range(0, len(en), 2)]
+
+
+def _area() -> Polygon:
+    return Polygon([(e, n) for n, e in AREA_NE])
+
+
+def test_survey_spacing_follows_the_footprint_formula():
+    item, route = _survey(hfov_deg=60.0, side_overlap=0.6)
+    expected = 2 * 40.0 * math.tan(math.radians(30.0)) * (1 - 0.6)
+    assert line_spacing(40.0, 60.0, 0.6) == pytest.approx(expected)
+    lines = _lines_en(route)
+    theta = math.radians(30.0)
+    across = np.array([math.cos(theta), -math.sin(theta)])  # perpendicular to the line direction
+    offsets = sorted({round(float(seg[0] @ across), 3) for seg in lines})
+    gaps = np.diff(offsets)
+    assert len(gaps) >= 5
+    assert np.allclose(gaps, expected, atol=0.01)
+    # The camera fires every along-track footprint less the front overlap.
+    cam = [i for i in route.items if isinstance(i, CameraItem)]
+    assert cam[0].value == pytest.approx(trigger_distance(40.0, item.vfov_deg, item.front_overlap), abs=1e-3)
+    assert cam[-1].value == 0.0
+
+
+def test_every_survey_line_lies_inside_the_polygon():
+    item, route = _survey(turnaround=15.0)
+    area = _area()
+    for seg in _lines_en(route):
+        u = (seg[1] - seg[0]) / np.linalg.norm(seg[1] - seg[0])
+        inner = shapely.LineString([seg[0] + u * 15.0, seg[1] - u * 15.0])  # the line without its turnarounds
+        assert area.buffer(1e-6).contains(inner), inner
+        assert not area.buffer(-0.5).contains(shapely.Point(seg[0]))  # turnarounds are outside
+
+
+@pytest.mark.parametrize("crosshatch", [False, True])
+def test_footprints_cover_at_least_99_percent_of_the_polygon(crosshatch):
+    item, route = _survey(crosshatch=crosshatch, side_overlap=0.3, front_overlap=0.6)
+    w, h = footprint(item.alt, item.hfov_deg), footprint(item.alt, item.vfov_deg)
+    step = trigger_distance(item.alt, item.vfov_deg, item.front_overlap)
+    shots = []
+    for seg in _lines_en(route):
+        length = np.linalg.norm(seg[1] - seg[0])
+        u = (seg[1] - seg[0]) / length
+        v = np.array([-u[1], u[0]])
+        for s in np.arange(0.0, length + 1e-9, step):
+            c = seg[0] + u * s
+            corners = [c + a * u * h / 2 + b * v * w / 2 for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+            shots.append(Polygon(corners))
+    covered = shapely.union_all(shots)
+    area = _area()
+    x0, y0, x1, y1 = area.bounds
+    xs, ys = np.meshgrid(np.arange(x0, x1, 0.5), np.arange(y0, y1, 0.5))
+    inside = shapely.contains_xy(area, xs, ys)
+    hit = shapely.contains_xy(covered, xs[inside], ys[inside])
+    assert inside.sum() > 50_000
+    assert hit.mean() >= 0.99, hit.mean()
+
+
+def test_crosshatch_flies_a_second_pattern_at_right_angles():
+    _, single = _survey()
+    _, double = _survey(crosshatch=True)
+    assert double.length_m() > 1.7 * single.length_m()
+    headings = set()
+    for seg in _lines_en(double):
+        d = seg[1] - seg[0]
+        headings.add(round(math.degrees(math.atan2(d[0], d[1])) % 180.0))
+    assert headings == {30, 120}
+
+
+def test_survey_starts_at_the_corner_nearest_the_vehicle():
+    _, route = _survey()
+    lines = _lines_en(route)
+    first = lines[0][0]
+    # The pattern can begin at either end of its first or its last line.
+    candidates = np.vstack([lines[0], lines[-1]])
+    assert np.linalg.norm(first) == pytest.approx(np.linalg.norm(candidates, axis=1).min())
+    # On a rectangle, that is the corner nearest home (here the south-west one, less the turnaround).
+    rect = SurveyItem(polygon_ne=((50.0, 40.0), (50.0, 240.0), (150.0, 240.0), (150.0, 40.0)), alt=40.0, turnaround=0.0)
+    wp = next(i for i in route_from_spec(MissionSpec(home=HOME, route=(rect,))).items if isinstance(i, WaypointItem))
+    n, e, _ = route_from_spec(MissionSpec(home=HOME, route=(wp,))).ned(wp)
+    spacing = line_spacing(40.0, rect.hfov_deg, rect.side_overlap)
+    assert n == pytest.approx(50.0, abs=1e-3) and 40.0 < e <= 40.0 + spacing / 2 + 1e-3
+
+
+def test_self_intersecting_survey_polygon_is_refused():
+    bowtie = ((0.0, 0.0), (100.0, 100.0), (0.0, 100.0), (100.0, 0.0))
+    with pytest.raises(PlanError, match="self-intersecting"):
+        route_from_spec(MissionSpec(home=HOME, route=(SurveyItem(polygon_ne=bowtie),)))
+
+
+def test_orbit_points_lie_on_the_circle_facing_the_centre():
+    orbit = OrbitItem(north=100.0, east=-50.0, alt=35.0, radius=40.0, laps=2.0, direction="ccw", speed=6.0)
+    route = route_from_spec(MissionSpec(home=HOME, route=(TakeoffItem(alt=35.0), orbit)))
+    wps = [i for i in route.items if isinstance(i, WaypointItem)]
+    ned = np.array([route.ned(w) for w in wps])
+    r = np.hypot(ned[:, 0] - 100.0, ned[:, 1] + 50.0)
+    assert np.allclose(r, 40.0, atol=0.01)
+    assert np.allclose(ned[:, 2], -35.0, atol=0.01)
+    # Chord sagitta within max_chord_error; two full laps end where they began.
+    step = np.linalg.norm(np.diff(ned[:, :2], axis=0), axis=1)
+    sagitta = 40.0 - np.sqrt(40.0**2 - (step / 2) ** 2)
+    assert sagitta.max() <= orbit.max_chord_error + 1e-6
+    assert np.linalg.norm(ned[0] - ned[-1]) < 0.01
+    # Counter-clockwise seen from above: the bearing from the centre decreases.
+    bearing = np.unwrap(np.arctan2(ned[:, 1] + 50.0, ned[:, 0] - 100.0))
+    assert bearing[-1] - bearing[0] == pytest.approx(-4 * math.pi, abs=1e-6)
+    centre = route.home
+    assert all(w.yaw_mode == "poi" for w in wps)
+    c = to_local(centre, [(wps[0].poi_lat, wps[0].poi_lon)])[0]
+    assert c == pytest.approx([-50.0, 100.0], abs=1e-3)
+    assert wps[0].speed == 6.0
+
+
+def test_corridor_passes_are_offsets_of_the_centre_line():
+    corridor = CorridorItem(path_ne=((0.0, 0.0), (0.0, 300.0)), width=60.0, passes=3, alt=30.0, turnaround=5.0)
+    route = route_from_spec(MissionSpec(home=HOME, route=(TakeoffItem(alt=30.0), corridor)))
+    wps = [i for i in route.items if isinstance(i, WaypointItem)]
+    ned = np.array([route.ned(w) for w in wps])
+    assert sorted({round(float(n), 2) for n in ned[:, 0]}) == [-20.0, 0.0, 20.0]
+    # Alternating direction, each extended by the turnaround.
+    assert ned[0, 1] == pytest.approx(-5.0, abs=0.01) and ned[1, 1] == pytest.approx(305.0, abs=0.01)
+    assert ned[2, 1] == pytest.approx(305.0, abs=0.01) and ned[3, 1] == pytest.approx(-5.0, abs=0.01)
+    auto = CorridorItem(path_ne=((0.0, 0.0), (0.0, 300.0)), width=60.0, alt=30.0)
+    n_auto = (
+        len([i for i in route_from_spec(MissionSpec(home=HOME, route=(auto,))).items if isinstance(i, WaypointItem)])
+        // 2
+    )
+    assert n_auto == math.ceil(60.0 / line_spacing(30.0, auto.hfov_deg, auto.side_overlap))
+
+
+def test_finish_modes_bring_the_vehicle_home():
+    base = (TakeoffItem(alt=20.0), WaypointItem(north=50.0, east=0.0, alt=20.0))
+    for finish, last in (("rtl", "rtl"), ("land_here", "land"), ("land_home", "land")):
+        route = route_from_spec(MissionSpec(home=HOME, route=base, finish=finish))
+        assert route.items[-1].TYPE == last
+        end = route.path_ned()[-1]
+        if finish != "land_here":
+            assert np.allclose(end, 0.0, atol=1e-6)
+        else:
+            assert end == pytest.approx([50.0, 0.0, 0.0], abs=1e-3)
+
+
+def test_demo_route_length_duration_bbox():
+    route = route_from_spec(load_demo_spec().mission)
+    # take-off 30 m, 250 + 200 + 300 + 200 m of legs with climbs, 50 m back north, RTL and descent.
+    assert 1060 < route.length_m() < 1070
+    legs = 1065.0 / 8.0
+    assert legs + 3.0 < route.duration_s() < legs + 3.0 + 80  # loiter 3 s; take-off, landing, corners cost time
+    box = route.bbox()
+    assert box.min_lat < route.home.lat < box.max_lat
+    assert route.max_alt() == 40.0
+    enu = route.enu()
+    assert enu[0] == pytest.approx([0.0, 250.0, 30.0], abs=1e-2)  # mm: the earth curves away from the tangent plane
+
+
+def test_route_normalises_north_east_and_speed_items():
+    home = GeoPoint(47.0, 8.0, 400.0)
+    route = Route(home, (WaypointItem(north=100.0, east=0.0), SpeedItem(speed=4.0), SpeedItem(speed=5.0)))
+    wp = route.items[0]
+    assert wp.north is None and wp.lat > 47.0 and wp.speed == 4.0
+    assert route.items[1] == SpeedItem(speed=5.0)
+    with pytest.raises(TypeError, match="expand planners"):
+        Route(home, (SurveyItem(polygon_ne=AREA_NE),))
+
+
+def test_planner_items_load_from_yaml_with_errors_located():
+    from flights.common.config import ConfigError, build
+
+    text = "home: {lat: 47, lon: 8}\nroute:\n  - {type: orbit, north: 1, east: 2, radius: 0}\n"
+    with pytest.raises(ConfigError, match=r"x.yaml:3: route\[0\].radius: 0.0 is out of range \[1, 10000\]"):
+        build(MissionSpec, parse_yaml(text, "x.yaml").data, parse_yaml(text, "x.yaml"))
