@@ -1,0 +1,284 @@
+"""ONNX export of the PyTorch definitions (needs torch), with parity check, fp16 and int8 variants.
+
+``export_model`` builds a network from its card (seeded random initialisation,
+or ``checkpoint``), wraps it for deployment and writes ONNX:
+
+* input ``image`` float32 (N, 3, H, W) already normalised by the runtime with
+  the card's mean/std (so the graph does not repeat it); output ``disparity``
+  (N, 1, H, W) — scale 0 only.  PoseNet: input (N, 6, H, W), output ``pose``
+  (N, 6).  The batch axis is dynamic, H and W are fixed;
+* opset 17 (LayerNormalization) by default, via the TorchScript exporter
+  (fast, no custom ops); the Fourier positional encoding is computed for the
+  fixed size before tracing, so it is one constant (no CumSum/Sin/Cos left);
+* metadata: the whole card as JSON plus name, version, input size,
+  normalisation, output kind, min/max depth, weights status, training data,
+  licence (:func:`perception.card.onnx_metadata`), and ``precision``;
+* fp32 parity: ONNX Runtime against PyTorch on a fixed random input; more
+  than ``1e-4`` max abs difference is an error;
+* ``fp16``: weights and activations in float16, float32 input/output kept
+  (ONNX Runtime's own converter); ``int8``: static QDQ quantisation (per-channel
+  weights, activations calibrated on images from ``calibrate``: a folder of
+  images, a video file or an MCAP flight record).  Their max abs difference to
+  PyTorch is reported, not bounded.
+
+Run as ``python -m perception.export NAME --size WxH --out FILE`` — the
+torch-free runtime does exactly that, in a subprocess, to make the ONNX of an
+untrained built-in (so the flying process never imports torch).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from flights.common.errors import UserError
+from perception.card import ModelCard, onnx_metadata
+
+PARITY_TOL = 1e-4
+
+
+def load_checkpoint(net, path: str | Path) -> None:
+    """Load weights strictly into ``net`` (an encoder/decoder model or PoseNet).
+
+    Accepted: a folder holding the official Lite-Mono ``encoder.pth`` and
+    ``depth.pth`` (their extra ``height``/``width`` entries are ignored); a file
+    with ``{"encoder": sd, "decoder": sd}``; or a file holding the whole
+    model's state dict (optionally under ``"state_dict"`` or ``"model"``).
+    """
+    import torch
+
+    p = Path(path)
+
+    def read(f: Path) -> dict:
+        try:
+            sd = torch.load(f, map_location="cpu", weights_only=True)
+        except FileNotFoundError:
+            raise UserError(f"{f}: no such checkpoint file") from None
+        except Exception as exc:  # pickle/zip errors: not a checkpoint
+            raise UserError(f"{f}: not a readable PyTorch checkpoint ({type(exc).__name__}: {exc})") from None
+        if not isinstance(sd, dict):
+            raise UserError(f"{f}: expected a state dict, got {type(sd).__name__}")
+        for key in ("state_dict", "model"):
+            if key in sd and isinstance(sd[key], dict):
+                sd = sd[key]
+        return {k: v for k, v in sd.items() if k not in ("height", "width", "use_stereo")}
+
+    def strict(module, sd: dict, where: Path) -> None:
+        result = module.load_state_dict(sd, strict=False)
+        if result.missing_keys or result.unexpected_keys:
+            missing = ", ".join(result.missing_keys[:5])
+            extra = ", ".join(result.unexpected_keys[:5])
+            raise UserError(
+                f"{where}: does not match this architecture ({len(result.missing_keys)} missing keys"
+                f"{': ' + missing if missing else ''}; {len(result.unexpected_keys)} unexpected"
+                f"{': ' + extra if extra else ''}); check the model name"
+            )
+
+    if p.is_dir():
+        enc, dec = p / "encoder.pth", p / "depth.pth"
+        if not enc.exists() or not dec.exists():
+            raise UserError(f"{p}: a checkpoint folder needs encoder.pth and depth.pth (the official Lite-Mono layout)")
+        strict(net.encoder, read(enc), enc)
+        strict(net.decoder, read(dec), dec)
+        return
+    sd = read(p)
+    if "encoder" in sd and "decoder" in sd and isinstance(sd["encoder"], dict):
+        strict(net.encoder, sd["encoder"], p)
+        strict(net.decoder, sd["decoder"], p)
+    else:
+        strict(net, sd, p)
+
+
+def deploy_module(card: ModelCard, checkpoint: str | Path | None = None):
+    """The network of ``card`` wrapped for export: normalised input -> scale-0 disparity (or pose)."""
+    import torch
+
+    from perception.nets import build
+
+    if not card.architecture:
+        raise UserError(f"model {card.name} is a user ONNX model; it has no PyTorch definition to export")
+    w, h = card.input.size
+    net = build(card.architecture, h, w, seed=card.weights.seed)
+    if checkpoint:
+        load_checkpoint(net, checkpoint)
+    encoder = getattr(net, "encoder", None)
+    if encoder is not None and hasattr(encoder, "normalise"):
+        encoder.normalise = False  # the runtime normalises with the card's mean/std
+    if hasattr(net, "fix_input_size"):
+        net.fix_input_size(h, w)
+
+    class Deploy(torch.nn.Module):
+        def __init__(self, inner):
+            super().__init__()
+            self.net = inner
+
+        def forward(self, x):
+            y = self.net(x)
+            return y[("disp", 0)] if isinstance(y, dict) else y
+
+    return Deploy(net).eval()
+
+
+def input_channels(card: ModelCard) -> int:
+    return 6 if card.task == "pose" else 3
+
+
+def sample_input(card: ModelCard, batch: int = 1, seed: int = 1) -> np.ndarray:
+    """A fixed normalised-looking input for parity checks."""
+    w, h = card.input.size
+    rng = np.random.default_rng(seed)
+    return ((rng.random((batch, input_channels(card), h, w), dtype=np.float32) - 0.45) / 0.225).astype(np.float32)
+
+
+def _write_metadata(path: Path, card: ModelCard, precision: str) -> None:
+    import onnx
+
+    model = onnx.load(str(path))
+    del model.metadata_props[:]
+    for key, value in {**onnx_metadata(card), "precision": precision}.items():
+        entry = model.metadata_props.add()
+        entry.key, entry.value = key, value
+    model.producer_name = "uavdepth"
+    onnx.save(model, str(path))
+
+
+def _ort_run(path: Path, x: np.ndarray) -> np.ndarray:
+    import onnxruntime as ort
+
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = min(2, os.cpu_count() or 1)
+    sess = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+    return sess.run(None, {sess.get_inputs()[0].name: x})[0]
+
+
+def export_model(
+    card: ModelCard,
+    out: str | Path,
+    checkpoint: str | Path | None = None,
+    opset: int = 17,
+    fp16: bool = False,
+    int8: bool = False,
+    calibrate: str | Path | None = None,
+    verify: bool = True,
+) -> dict:
+    """Write ``card``'s network as ONNX to ``out``; returns {path, precision, max_abs_diff, opset}."""
+    import torch
+
+    if opset < 17:
+        raise UserError(f"--opset {opset}: LayerNormalization needs opset 17 or newer")
+    if fp16 and int8:
+        raise UserError("choose one of --fp16 and --int8")
+    if int8 and not calibrate:
+        raise UserError("--int8 needs --calibrate RECORD (a folder of images, a video or an .mcap flight record)")
+    if checkpoint:
+        card = card.with_weights("trained", str(checkpoint))
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    module = deploy_module(card, checkpoint)
+    x = sample_input(card)
+    with torch.no_grad():
+        reference = module(torch.from_numpy(x)).numpy()
+    in_name, out_name = "image", ("pose" if card.task == "pose" else "disparity")
+    with tempfile.TemporaryDirectory(dir=out.parent) as tmp:
+        fp32_path = Path(tmp) / "fp32.onnx"
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            torch.onnx.export(
+                module,
+                (torch.from_numpy(x),),
+                str(fp32_path),
+                opset_version=opset,
+                input_names=[in_name],
+                output_names=[out_name],
+                dynamic_axes={in_name: {0: "batch"}, out_name: {0: "batch"}},
+                do_constant_folding=True,
+                dynamo=False,
+            )
+        precision = "fp32"
+        final = fp32_path
+        if fp16:
+            final, precision = _to_fp16(fp32_path, Path(tmp) / "fp16.onnx"), "fp16"
+        elif int8:
+            final, precision = _to_int8(fp32_path, Path(tmp) / "int8.onnx", card, calibrate), "int8"
+        _write_metadata(final, card, precision)
+        diff = float("nan")
+        if verify:
+            diff = float(np.max(np.abs(_ort_run(final, x) - reference)))
+            if precision == "fp32" and not diff <= PARITY_TOL:
+                raise UserError(
+                    f"export of {card.name}: ONNX Runtime differs from PyTorch by {diff:.3g} (> {PARITY_TOL}); "
+                    "this is a bug in the exporter, please report it"
+                )
+        os.replace(final, out)
+    return {"path": str(out), "precision": precision, "max_abs_diff": diff, "opset": opset}
+
+
+def _to_fp16(src: Path, dst: Path) -> Path:
+    import onnx
+    from onnxruntime.transformers.float16 import convert_float_to_float16
+
+    model = convert_float_to_float16(onnx.load(str(src)), keep_io_types=True)
+    onnx.save(model, str(dst))
+    return dst
+
+
+def _to_int8(src: Path, dst: Path, card: ModelCard, calibrate) -> Path:
+    from onnxruntime.quantization import CalibrationDataReader, QuantFormat, QuantType, quantize_static
+
+    from perception.calibration import calibration_images
+    from perception.runtime import Preprocessor
+
+    pre = Preprocessor(card)
+    images = calibration_images(calibrate, limit=32)
+    name = "image"
+
+    class Reader(CalibrationDataReader):
+        def __init__(self):
+            self._it = iter(images)
+
+        def get_next(self):
+            img = next(self._it, None)
+            return None if img is None else {name: pre(img)[0][None]}
+
+    quantize_static(
+        str(src),
+        str(dst),
+        Reader(),
+        quant_format=QuantFormat.QDQ,
+        per_channel=True,
+        activation_type=QuantType.QUInt8,
+        weight_type=QuantType.QInt8,
+    )
+    return dst
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m perception.export NAME --size WxH --out FILE`` (used by the runtime's cache)."""
+    from perception.registry import get_card, parse_size
+
+    ap = argparse.ArgumentParser(prog="python -m perception.export")
+    ap.add_argument("name")
+    ap.add_argument("--size", default=None)
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--checkpoint", default=None)
+    args = ap.parse_args(argv)
+    try:
+        card = get_card(args.name)
+        if args.size:
+            card = card.at_size(*parse_size(args.size))
+        report = export_model(card, args.out, checkpoint=args.checkpoint)
+    except UserError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    print(report["path"])
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

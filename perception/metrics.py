@@ -1,0 +1,164 @@
+"""Depth accuracy metrics (the Eigen protocol) and the scale policy for relative depth models.
+
+Pure numpy, no torch: ``flights.compare`` and the runtime both use it.
+
+Eigen protocol (Eigen et al. 2014, as used by Monodepth2 / Lite-Mono / RTS-Mono):
+valid pixels are those whose truth is finite and inside ``[min_depth, cap]``;
+monocular (relative) predictions are first multiplied by the per-image median
+ratio ``median(gt) / median(pred)`` over the valid pixels; the prediction is then
+clipped to ``[min_depth, cap]`` and these are reported:
+
+* ``abs_rel``  = mean(|d - d*| / d*)
+* ``sq_rel``   = mean((d - d*)^2 / d*)
+* ``rmse``     = sqrt(mean((d - d*)^2))
+* ``rmse_log`` = sqrt(mean((log d - log d*)^2))
+* ``a1, a2, a3`` = fraction of pixels with max(d/d*, d*/d) < 1.25, 1.25^2, 1.25^3
+
+Scale policy for relative models (self-supervised monocular networks predict
+depth only up to an unknown scale):
+
+* in simulation, where truth depth exists, the scale is the per-frame median
+  ratio against truth (:func:`median_scale`) — the Eigen protocol's own choice,
+  so numbers compare with the papers';
+* in real flights there is no truth: :func:`ground_plane_scale` fits the scale
+  that makes the predicted depth of the pixels that look at the ground agree
+  with a flat ground plane ``height_m`` below the camera (height above ground
+  from telemetry: the rangefinder if present, else altitude above home), given
+  the camera's attitude.  :func:`apply_scale` multiplies a depth map by a scale.
+
+Metric models (card ``relative: false``) are used as they are (scale 1).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+METRIC_NAMES = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
+
+
+def valid_mask(
+    gt: np.ndarray, pred: np.ndarray | None = None, cap: float = 80.0, min_depth: float = 1e-3
+) -> np.ndarray:
+    """Pixels with finite truth inside ``[min_depth, cap]`` (and a finite, positive prediction if given)."""
+    gt = np.asarray(gt)
+    with np.errstate(invalid="ignore"):
+        mask = np.isfinite(gt) & (gt >= min_depth) & (gt <= cap)
+        if pred is not None:
+            pred = np.asarray(pred)
+            mask &= np.isfinite(pred) & (pred > 0)
+    return mask
+
+
+def median_scale(pred: np.ndarray, gt: np.ndarray, cap: float = 80.0, min_depth: float = 1e-3) -> float:
+    """The per-image scale ``median(gt) / median(pred)`` over valid pixels; ``nan`` when none are valid."""
+    pred, gt = np.asarray(pred, dtype=np.float64), np.asarray(gt, dtype=np.float64)
+    if pred.shape != gt.shape:
+        raise ValueError(f"prediction {pred.shape} and truth {gt.shape} differ in shape")
+    mask = valid_mask(gt, pred, cap, min_depth)
+    if not mask.any():
+        return float("nan")
+    return float(np.median(gt[mask]) / np.median(pred[mask]))
+
+
+def eigen_metrics(
+    pred: np.ndarray,
+    gt: np.ndarray,
+    cap: float = 80.0,
+    min_depth: float = 1e-3,
+    median_scaling: bool = True,
+) -> dict[str, float]:
+    """Eigen metrics of one depth map against truth (both metres, same shape; truth may hold nan/inf).
+
+    Returns ``abs_rel, sq_rel, rmse, rmse_log, a1, a2, a3`` plus ``scale`` (the
+    median scale applied, 1.0 without median scaling) and ``n_valid``.  With no
+    valid pixel every metric is ``nan``.
+    """
+    pred, gt = np.asarray(pred, dtype=np.float64), np.asarray(gt, dtype=np.float64)
+    if pred.shape != gt.shape:
+        raise ValueError(f"prediction {pred.shape} and truth {gt.shape} differ in shape")
+    mask = valid_mask(gt, pred, cap, min_depth)
+    n = int(mask.sum())
+    if n == 0:
+        return {**{k: float("nan") for k in METRIC_NAMES}, "scale": float("nan"), "n_valid": 0}
+    d_true = gt[mask]
+    d = pred[mask]
+    scale = float(np.median(d_true) / np.median(d)) if median_scaling else 1.0
+    d = np.clip(d * scale, min_depth, cap)
+    ratio = np.maximum(d / d_true, d_true / d)
+    diff = d - d_true
+    out = {
+        "abs_rel": float(np.mean(np.abs(diff) / d_true)),
+        "sq_rel": float(np.mean(diff**2 / d_true)),
+        "rmse": float(np.sqrt(np.mean(diff**2))),
+        "rmse_log": float(np.sqrt(np.mean((np.log(d) - np.log(d_true)) ** 2))),
+        "a1": float(np.mean(ratio < 1.25)),
+        "a2": float(np.mean(ratio < 1.25**2)),
+        "a3": float(np.mean(ratio < 1.25**3)),
+        "scale": scale,
+        "n_valid": n,
+    }
+    return out
+
+
+def mean_metrics(per_frame: list[dict[str, float]]) -> dict[str, float]:
+    """The mean of per-frame metric dicts (frames with no valid pixel are skipped), as the papers average."""
+    rows = [m for m in per_frame if m.get("n_valid", 1) > 0]
+    if not rows:
+        return {k: float("nan") for k in (*METRIC_NAMES, "scale")}
+    return {k: float(np.mean([m[k] for m in rows])) for k in (*METRIC_NAMES, "scale")}
+
+
+def ground_plane_scale(
+    depth: np.ndarray,
+    K: np.ndarray,
+    R_level_from_cam: np.ndarray,
+    height_m: float,
+    max_range_m: float = 80.0,
+    min_ray_down: float = 0.05,
+) -> float:
+    """Scale for a relative depth map from a flat ground ``height_m`` below the camera.
+
+    ``K`` is the 3x3 intrinsic matrix of ``depth``'s resolution;
+    ``R_level_from_cam`` rotates camera-optical vectors (x right, y down, z forward)
+    into a gravity-aligned frame whose z axis points down (e.g. NED: R_ned_from_body @ R_body_from_cam).
+    For each pixel whose ray points down by more than ``min_ray_down`` (sine of
+    the depression angle) the ground plane predicts depth ``height_m / ray_down``
+    (z-depth, since rays are built with z = 1); pixels predicted beyond
+    ``max_range_m`` are dropped.  The scale is the median of predicted/estimated
+    depth over those pixels, so obstacles above the ground (a minority) do not
+    move it much.  ``nan`` when no pixel sees the ground (camera level and high).
+    """
+    depth = np.asarray(depth, dtype=np.float64)
+    h, w = depth.shape
+    if not (height_m > 0 and np.isfinite(height_m)):
+        return float("nan")
+    u, v = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
+    rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], axis=-1)
+    down = rays @ np.asarray(R_level_from_cam, dtype=np.float64)[2]  # z (down) component of each ray, z_cam = 1
+    norm = np.linalg.norm(rays, axis=-1)
+    ground = (down / norm) > min_ray_down
+    expected = np.full_like(depth, np.inf)
+    expected[ground] = height_m / down[ground]
+    with np.errstate(invalid="ignore"):
+        use = ground & (expected <= max_range_m) & np.isfinite(depth) & (depth > 0)
+    if use.sum() < 16:
+        return float("nan")
+    return float(np.median(expected[use] / depth[use]))
+
+
+def apply_scale(depth: np.ndarray, scale: float) -> np.ndarray:
+    """``depth * scale`` as float32 (nan stays nan); a non-finite scale gives an all-nan map."""
+    if not np.isfinite(scale):
+        return np.full(np.shape(depth), np.nan, dtype=np.float32)
+    return (np.asarray(depth, dtype=np.float32) * np.float32(scale)).astype(np.float32)
+
+
+__all__ = [
+    "METRIC_NAMES",
+    "apply_scale",
+    "eigen_metrics",
+    "ground_plane_scale",
+    "mean_metrics",
+    "median_scale",
+    "valid_mask",
+]

@@ -1,0 +1,220 @@
+"""The model registry: built-in cards, imported user models, and where each model's .onnx comes from.
+
+No torch here.  Built-in cards live in ``perception/cards/*.yaml``.  Where the
+ONNX of a model comes from:
+
+* **built-in, untrained** (every built-in until trained weights exist): exported
+  once from the seeded PyTorch definition by ``python -m perception.export`` run
+  in a *subprocess* (so the calling process never imports torch), into the
+  cache ``$UAVDEPTH_MODEL_CACHE`` (default ``~/.cache/uavdepth/models``) as
+  ``NAME-VERSION-WxH-seedS.onnx``.  Export takes a few seconds; it is done
+  once per model and input size, under a file lock (parallel processes wait
+  for one export).  Without torch installed this is a :class:`UserError` that
+  says to install the ``train`` extra or import an exported file.  Nothing is
+  downloaded and the repository ships no weight files.
+* **user models**: ``uavdepth models import FILE.onnx --card CARD.yaml`` checks
+  the file against its card and copies both into ``$UAVDEPTH_MODELS`` (default
+  ``~/.local/share/uavdepth/models``) as ``NAME/model.onnx`` + ``NAME/card.yaml``;
+  they are listed next to the built-ins with weights status ``user``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import difflib
+import fcntl
+import importlib.util
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import yaml
+
+from flights.common.errors import UserError
+from perception.card import ModelCard, load_card
+
+CARDS_DIR = Path(__file__).parent / "cards"
+BUILTIN_NAMES = (
+    "rtsmono-xs",
+    "rtsmono-s",
+    "litemono-tiny",
+    "litemono-small",
+    "litemono",
+    "litemono-8m",
+    "resnet18",
+    "posenet",
+)
+EXPORT_TIMEOUT_S = 600
+
+
+def model_cache() -> Path:
+    return Path(os.environ.get("UAVDEPTH_MODEL_CACHE") or Path.home() / ".cache" / "uavdepth" / "models")
+
+
+def user_models_dir() -> Path:
+    return Path(os.environ.get("UAVDEPTH_MODELS") or Path.home() / ".local" / "share" / "uavdepth" / "models")
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """'640x192' -> (640, 192)."""
+    m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", str(text))
+    if not m:
+        raise UserError(f"size {text!r}: expected WIDTHxHEIGHT, e.g. 640x192")
+    return int(m.group(1)), int(m.group(2))
+
+
+def builtin_cards() -> list[ModelCard]:
+    return [load_card(CARDS_DIR / f"{name}.yaml") for name in BUILTIN_NAMES]
+
+
+def user_cards() -> list[ModelCard]:
+    root = user_models_dir()
+    if not root.is_dir():
+        return []
+    cards = []
+    for card_path in sorted(root.glob("*/card.yaml")):
+        try:
+            cards.append(load_card(card_path))
+        except UserError:
+            continue  # a broken imported card must not hide the others; `models import` re-checks
+    return cards
+
+
+def list_models() -> list[ModelCard]:
+    """Every model this installation knows: the built-ins, then imported user models."""
+    return builtin_cards() + user_cards()
+
+
+def known_names() -> list[str]:
+    return [c.name for c in list_models()]
+
+
+def get_card(name: str) -> ModelCard:
+    """The card of a registered model; an unknown name is a :class:`UserError` listing the known ones."""
+    if name in BUILTIN_NAMES:
+        return load_card(CARDS_DIR / f"{name}.yaml")
+    user = user_models_dir() / name / "card.yaml"
+    if user.exists():
+        return load_card(user)
+    names = known_names()
+    hint = difflib.get_close_matches(name, names, n=1)
+    extra = f" (did you mean '{hint[0]}'?)" if hint else ""
+    raise UserError(f"unknown model {name!r}{extra}; known models: {', '.join(names)}")
+
+
+def is_user_model(card: ModelCard) -> bool:
+    return card.architecture is None or card.weights.status == "user"
+
+
+def cached_onnx_path(card: ModelCard) -> Path:
+    w, h = card.input.size
+    return model_cache() / f"{card.name}-{card.version}-{w}x{h}-seed{card.weights.seed}.onnx"
+
+
+def onnx_present(card: ModelCard) -> bool:
+    if is_user_model(card):
+        return (user_models_dir() / card.name / "model.onnx").exists()
+    return cached_onnx_path(card).exists()
+
+
+def torch_available() -> bool:
+    try:
+        return importlib.util.find_spec("torch") is not None
+    except (ImportError, ValueError):
+        return False
+
+
+@contextlib.contextmanager
+def _locked(path: Path):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path.with_suffix(".lock"), "w") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def resolve_onnx(card: ModelCard) -> Path:
+    """The .onnx file of ``card`` (at its input size), exporting an untrained built-in into the cache if needed."""
+    if is_user_model(card):
+        path = user_models_dir() / card.name / "model.onnx"
+        if not path.exists():
+            raise UserError(f"model {card.name}: {path} is missing; import it again with `uavdepth models import`")
+        return path
+    path = cached_onnx_path(card)
+    if path.exists():
+        return path
+    if not torch_available():
+        raise UserError(
+            f"model {card.name} ({card.weights.status}) has no ONNX file in {model_cache()} yet, and making one "
+            "needs PyTorch: install the train extra (pip install 'uavdepth[train]'), or export it elsewhere with "
+            f"`uavdepth models export {card.name}` and load that file"
+        )
+    with _locked(path):
+        if path.exists():  # another process exported it while we waited
+            return path
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        w, h = card.input.size
+        cmd = [sys.executable, "-m", "perception.export", card.name, "--size", f"{w}x{h}", "--out", str(tmp)]
+        if card.weights.checkpoint:
+            cmd += ["--checkpoint", card.weights.checkpoint]
+        try:
+            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=EXPORT_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            tmp.unlink(missing_ok=True)
+            raise UserError(f"exporting {card.name} to ONNX took over {EXPORT_TIMEOUT_S} s; try again") from None
+        if proc.returncode != 0 or not tmp.exists():
+            tmp.unlink(missing_ok=True)
+            tail = (proc.stderr.strip().splitlines() or ["no output"])[-1]
+            raise UserError(f"exporting {card.name} to ONNX failed: {tail}")
+        os.replace(tmp, path)
+    return path
+
+
+def import_model(onnx_path: str | Path, card_path: str | Path | None = None, name: str | None = None) -> ModelCard:
+    """Check a user ONNX model against its card (or the card embedded in it) and add it to the registry."""
+    from perception.runtime import card_from_onnx, check_contract
+
+    src = Path(onnx_path)
+    if not src.exists():
+        raise UserError(f"{src}: no such file")
+    if card_path is not None:
+        card = load_card(card_path)
+    else:
+        card = card_from_onnx(src)
+        if card is None:
+            raise UserError(f"{src}: has no embedded uavdepth card; pass --card CARD.yaml")
+    if name:
+        import dataclasses
+
+        card = dataclasses.replace(card, name=name)
+    if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*", card.name):
+        raise UserError(f"model name {card.name!r}: use letters, digits, '.', '_' and '-' only")
+    if card.name in BUILTIN_NAMES:
+        raise UserError(f"model name {card.name!r} is a built-in; give the import another name with --name")
+    card = card.with_weights("user", None)
+    import dataclasses
+
+    card = dataclasses.replace(card, architecture=None)
+    check_contract(src, card)
+    dest = user_models_dir() / card.name
+    dest.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(src, dest / "model.onnx")
+    (dest / "card.yaml").write_text(yaml.safe_dump(card.to_dict(), sort_keys=False))
+    return card
+
+
+__all__ = [
+    "BUILTIN_NAMES",
+    "get_card",
+    "import_model",
+    "list_models",
+    "model_cache",
+    "parse_size",
+    "resolve_onnx",
+    "user_models_dir",
+]

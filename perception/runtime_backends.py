@@ -1,0 +1,217 @@
+"""Inference backends that run one ONNX file: ONNX Runtime and OpenVINO (no torch).
+
+Both take a float32 (N, C, H, W) array and return the first output as float32.
+
+* ``onnxruntime`` — everywhere; execution providers in order of preference
+  TensorRT, CUDA, CPU (those present in the installed build), or the ones named.
+  ``threads`` sets intra-op threads (inter-op 1: one frame at a time).
+* ``openvino`` — Intel CPUs (and GPUs/NPUs).  ``precision`` ``fp32`` pins f32;
+  ``bf16`` runs matmuls/convs in bfloat16 on AMX / AVX512-BF16 units (about 2x
+  faster here, small accuracy change — the benchmark records it); an int8 QDQ
+  file runs in int8 either way.  The model is reshaped to a static batch per
+  batch size seen (compiled once each), with one stream and the latency hint.
+
+``auto`` picks, in order: ONNX Runtime when it has a GPU provider (CUDA /
+TensorRT), OpenVINO on an x86 CPU when the package is installed, else ONNX
+Runtime on the CPU.  ``precision="auto"`` is bf16 on OpenVINO when the CPU
+has bf16 matrix units (amx_bf16 or avx512_bf16), else fp32.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import platform
+import time
+
+import numpy as np
+
+from flights.common.errors import UserError
+
+BACKENDS = ("auto", "onnxruntime", "openvino")
+PRECISIONS = ("auto", "fp32", "bf16")
+PROVIDER_ALIASES = {
+    "cpu": "CPUExecutionProvider",
+    "cuda": "CUDAExecutionProvider",
+    "tensorrt": "TensorrtExecutionProvider",
+    "trt": "TensorrtExecutionProvider",
+}
+
+
+def cpu_flags() -> set[str]:
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("flags"):
+                    return set(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    return set()
+
+
+def cpu_has_bf16() -> bool:
+    return bool({"amx_bf16", "avx512_bf16"} & cpu_flags())
+
+
+def openvino_installed() -> bool:
+    try:
+        return importlib.util.find_spec("openvino") is not None
+    except (ImportError, ValueError):
+        return False
+
+
+def ort_gpu_providers() -> list[str]:
+    import onnxruntime as ort
+
+    have = ort.get_available_providers()
+    return [p for p in ("TensorrtExecutionProvider", "CUDAExecutionProvider") if p in have]
+
+
+def resolve_providers(providers) -> list[str]:
+    import onnxruntime as ort
+
+    have = ort.get_available_providers()
+    if not providers:
+        return ort_gpu_providers() + ["CPUExecutionProvider"]
+    if isinstance(providers, str):
+        providers = [p.strip() for p in providers.split(",") if p.strip()]
+    out = []
+    for p in providers:
+        full = PROVIDER_ALIASES.get(p.lower(), p)
+        if full not in have:
+            raise UserError(f"execution provider {p!r} is not in this ONNX Runtime build; available: {', '.join(have)}")
+        out.append(full)
+    if "CPUExecutionProvider" not in out:
+        out.append("CPUExecutionProvider")
+    return out
+
+
+def default_threads() -> int:
+    return max(1, min(4, os.cpu_count() or 1))
+
+
+class OrtBackend:
+    """ONNX Runtime session over one file."""
+
+    name = "onnxruntime"
+
+    def __init__(self, path, threads: int | None = None, providers=None):
+        import onnxruntime as ort
+
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = threads or default_threads()
+        opts.inter_op_num_threads = 1
+        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        opts.log_severity_level = 3
+        self.providers = resolve_providers(providers)
+        try:
+            self.session = ort.InferenceSession(str(path), opts, providers=self.providers)
+        except Exception as exc:  # ORT raises its own Fail/InvalidProtobuf/... types
+            raise UserError(
+                f"{path}: ONNX Runtime cannot load it ({_first_line(exc)}); re-export or re-import the model"
+            ) from None
+        self.input_name = self.session.get_inputs()[0].name
+        self.precision = "fp32"
+        self.device = self.session.get_providers()[0].replace("ExecutionProvider", "")
+
+    @property
+    def label(self) -> str:
+        return f"onnxruntime:{self.device}"
+
+    def run(self, x: np.ndarray) -> np.ndarray:
+        return np.asarray(self.session.run(None, {self.input_name: x})[0], dtype=np.float32)
+
+
+class OpenVinoBackend:
+    """OpenVINO compiled model(s) over one file, one per batch size."""
+
+    name = "openvino"
+
+    def __init__(self, path, threads: int | None = None, precision: str = "fp32", device: str = "CPU"):
+        import openvino as ov
+
+        self.core = ov.Core()
+        try:
+            self.model = self.core.read_model(str(path))
+        except Exception as exc:
+            raise UserError(
+                f"{path}: OpenVINO cannot read it ({_first_line(exc)}); re-export or re-import the model"
+            ) from None
+        self.input_name = self.model.inputs[0].get_any_name()
+        self.device, self.precision, self.threads = device, precision, threads or default_threads()
+        self._compiled: dict[int, object] = {}
+        self._shape = list(self.model.inputs[0].get_partial_shape())
+        self._compile(1)
+
+    @property
+    def label(self) -> str:
+        return f"openvino:{self.device}:{self.precision}"
+
+    def _compile(self, batch: int):
+        import openvino as ov
+
+        model = self.model.clone()
+        dims = [d.get_length() if d.is_static else -1 for d in self._shape]
+        dims[0] = batch
+        if any(d < 0 for d in dims):
+            raise UserError("OpenVINO backend needs fixed input height and width in the ONNX file")
+        model.reshape({self.input_name: ov.PartialShape(dims)})
+        config = {
+            "INFERENCE_PRECISION_HINT": "bf16" if self.precision == "bf16" else "f32",
+            "PERFORMANCE_HINT": "LATENCY",
+            "NUM_STREAMS": "1",
+            "INFERENCE_NUM_THREADS": str(self.threads),
+        }
+        compiled = self.core.compile_model(model, self.device, config)
+        self._compiled[batch] = compiled.create_infer_request()
+        return self._compiled[batch]
+
+    def run(self, x: np.ndarray) -> np.ndarray:
+        req = self._compiled.get(x.shape[0]) or self._compile(x.shape[0])
+        req.infer({0: np.ascontiguousarray(x)})
+        return np.array(req.get_output_tensor(0).data, dtype=np.float32)
+
+
+def _first_line(exc: Exception) -> str:
+    text = str(exc).strip().splitlines()
+    return (text[0] if text else type(exc).__name__)[:300]
+
+
+def open_backend(path, backend: str = "auto", threads: int | None = None, precision: str = "auto", providers=None):
+    """Open ``path`` on the chosen backend (see the module docstring for what ``auto`` picks)."""
+    if backend not in BACKENDS:
+        raise UserError(f"backend {backend!r}: choose one of {', '.join(BACKENDS)}")
+    if precision not in PRECISIONS:
+        raise UserError(f"precision {precision!r}: choose one of {', '.join(PRECISIONS)}")
+    if backend == "auto":
+        if providers or ort_gpu_providers():
+            backend = "onnxruntime"
+        elif openvino_installed() and platform.machine().lower() in ("x86_64", "amd64"):
+            backend = "openvino"
+        else:
+            backend = "onnxruntime"
+    if backend == "openvino":
+        if not openvino_installed():
+            raise UserError("backend openvino: the openvino package is not installed (pip install openvino)")
+        if precision == "auto":
+            precision = "bf16" if cpu_has_bf16() else "fp32"
+        return OpenVinoBackend(path, threads, precision)
+    if precision == "bf16":
+        raise UserError(
+            "precision bf16 needs --backend openvino (ONNX Runtime's CPU provider runs the file's precision)"
+        )
+    return OrtBackend(path, threads, providers)
+
+
+def time_backend(backend, x: np.ndarray, seconds: float = 3.0, warmup: int = 3, min_runs: int = 10) -> list[float]:
+    """Per-call latencies in ms of ``backend.run(x)`` for about ``seconds`` after ``warmup`` calls."""
+    for _ in range(warmup):
+        backend.run(x)
+    times: list[float] = []
+    start = time.perf_counter()
+    while len(times) < min_runs or time.perf_counter() - start < seconds:
+        t0 = time.perf_counter()
+        backend.run(x)
+        times.append((time.perf_counter() - t0) * 1e3)
+    return times

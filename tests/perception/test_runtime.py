@@ -1,0 +1,75 @@
+"""The torch-free runtime on real ONNX Runtime / OpenVINO sessions of exported models."""
+
+import numpy as np
+import pytest
+
+from flights.common.errors import UserError
+from perception import DepthResult, ModelCard, list_models, load_estimator
+from perception.registry import cached_onnx_path, get_card
+
+from .conftest import SMALL
+
+
+@pytest.fixture(scope="module")
+def est():
+    return load_estimator("rtsmono-xs", input_size=SMALL, backend="onnxruntime", threads=2)
+
+
+def camera_image(w=240, h=135, seed=0):
+    rng = np.random.default_rng(seed)
+    return (rng.random((h, w, 3)) * 255).astype(np.uint8)
+
+
+def test_untrained_builtin_is_exported_into_the_cache_and_labelled(est):
+    assert isinstance(est.card, ModelCard)
+    assert est.card.weights_status == "untrained" and est.card.input_size == SMALL
+    assert cached_onnx_path(est.card).exists()
+    assert est.card.output_kind == "disparity" and est.card.min_depth == 0.1 and est.card.max_depth == 100.0
+
+
+def test_infer_gives_depth_at_camera_resolution(est):
+    res = est.infer(camera_image())
+    assert isinstance(res, DepthResult)
+    assert res.depth_m.shape == (135, 240) and res.depth_m.dtype == np.float32
+    assert res.relative is True
+    finite = res.depth_m[np.isfinite(res.depth_m)]
+    assert finite.size == res.depth_m.size and (finite >= 0.1).all() and (finite <= 100.0).all()
+    assert set(res.latency_ms) == {"pre", "infer", "post", "total"}
+    assert res.latency_ms["total"] >= res.latency_ms["infer"] > 0
+
+
+def test_batch_matches_single(est):
+    imgs = [camera_image(seed=i) for i in range(3)]
+    batch = est.infer_batch(imgs, batch_size=2)
+    assert len(batch) == 3
+    for img, r in zip(imgs, batch):
+        np.testing.assert_allclose(r.depth_m, est.infer(img).depth_m, rtol=1e-4)
+
+
+def test_unknown_model_lists_known_names():
+    with pytest.raises(UserError) as err:
+        load_estimator("rtsmono-xxl")
+    msg = str(err.value)
+    assert "unknown model 'rtsmono-xxl'" in msg and "rtsmono-xs" in msg and "litemono-8m" in msg
+
+
+def test_every_builtin_is_listed_untrained():
+    names = [c.name for c in list_models()]
+    for n in (
+        "rtsmono-xs",
+        "rtsmono-s",
+        "litemono-tiny",
+        "litemono-small",
+        "litemono",
+        "litemono-8m",
+        "resnet18",
+        "posenet",
+    ):
+        assert n in names
+        assert get_card(n).weights_status == "untrained"
+
+
+@pytest.mark.parametrize("bad", [np.zeros((64, 64, 3), np.float32), np.zeros((64, 64), np.uint8), [[1, 2, 3]]])
+def test_bad_image_is_one_clear_message(est, bad):
+    with pytest.raises(UserError, match="expected"):
+        est.infer(bad)
