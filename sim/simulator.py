@@ -1,0 +1,428 @@
+"""The simulator: one vehicle, its sensors, estimator, flight controller, autopilot and MAVLink endpoint, in one loop.
+
+:class:`Simulator` is the in-process API (``with Simulator(cfg) as sim``)
+and what ``uavdepth sim`` runs.  One tick is 1/250 s of sim time:
+
+    sensors(IMU) -> estimator predict -> [every 5th tick, 50 Hz: GPS/baro/compass fusion,
+    battery, wind, faults, autopilot, position controller] -> attitude/rate controller
+    -> mixer -> JSBSim step -> step listeners -> [50 Hz: MAVLink in/out]
+
+The sim clock (``time_ns``) is ticks * 4 ms; every MAVLink timestamp and
+every :class:`TruthState` carries it.  Pacing: sim time follows wall time *
+``speed``.  Without ``lockstep`` a loop that falls behind (slow listener,
+busy machine) catches up by running ticks back to back, for at most 0.25 s
+of debt (like PX4 SITL tied to real time); with ``lockstep`` sim time is the
+only clock: it never catches up, it just runs slower, so a slow camera
+listener gets every frame and the flight is the same whatever the host load.
+Step listeners are always called on the sim thread and the sim waits for them.
+
+Thread safety: the sim thread owns everything; other threads only read
+:meth:`truth` (built from an immutable snapshot) and queue faults.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import queue
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from flights.common.errors import UserError
+from flights.common.frames import GeoPoint, geodetic_to_ned, quat_from_euler
+from sim.autopilot import Autopilot
+from sim.battery import Battery
+from sim.control import FlightController
+from sim.estimator import Estimator
+from sim.params import Params
+from sim.sensors import SensorNoise, Sensors
+from sim.vehicle import OCTO_X, Vehicle
+from sim.wind import Wind, parse_wind
+
+TICK_HZ = 250
+DIVIDER = 5  # the 50 Hz loops run every 5th tick
+TICK_NS = 1_000_000_000 // TICK_HZ
+FAULTS = ("gps-loss", "motor-failure", "battery-drop", "link-loss")
+
+
+@dataclass(frozen=True)
+class TruthState:
+    """The vehicle as it really is (not the estimate) at sim time ``t_ns``."""
+
+    t_ns: int
+    position_ned: np.ndarray  # m, local NED at the sim's home (origin)
+    velocity_ned: np.ndarray  # m/s
+    q_ned_body: np.ndarray  # (w, x, y, z)
+    angular_velocity_body: np.ndarray  # rad/s, FRD
+    armed: bool
+    in_air: bool
+    mode: str
+    geodetic: tuple[float, float, float] = (0.0, 0.0, 0.0)  # lat deg, lon deg, alt m
+
+
+@dataclass(frozen=True)
+class Fault:
+    name: str
+    arg: float | None = None
+    at_s: float | None = None
+
+
+def parse_fault(spec: str) -> Fault:
+    """'NAME[:ARG][@T]' -> Fault, e.g. gps-loss@40, motor-failure:3@20, battery-drop:0.1@60, link-loss:30@10."""
+    text = spec.strip()
+    at = None
+    if "@" in text:
+        text, at_s = text.rsplit("@", 1)
+        try:
+            at = float(at_s)
+        except ValueError:
+            raise UserError(
+                f"--fault {spec!r}: the time after '@' must be seconds of sim time, e.g. gps-loss@40"
+            ) from None
+        if not math.isfinite(at) or at < 0:
+            raise UserError(f"--fault {spec!r}: the time must be >= 0 s")
+    name, _, arg_s = text.partition(":")
+    if " " in name:  # "motor-failure 3"
+        name, arg_s = name.split(None, 1)
+    if name not in FAULTS:
+        raise UserError(f"--fault {spec!r}: unknown fault {name!r}; choose from {', '.join(FAULTS)}")
+    arg = None
+    if arg_s:
+        try:
+            arg = float(arg_s)
+        except ValueError:
+            raise UserError(f"--fault {spec!r}: {arg_s!r} is not a number") from None
+    if name == "motor-failure" and arg is not None and (arg != int(arg) or not 1 <= arg <= 8):
+        raise UserError(f"--fault {spec!r}: the motor number must be 1..8")
+    if name == "battery-drop" and arg is not None and not 0 <= arg <= 1:
+        raise UserError(f"--fault {spec!r}: battery-drop takes the fraction left, 0..1 (e.g. battery-drop:0.1)")
+    return Fault(name, arg, at)
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    home: GeoPoint = GeoPoint(47.397742, 8.545594, 488.0)
+    speed: float = 1.0
+    lockstep: bool = False
+    wind: str | None = None  # "SPEED@DIR", m/s @ degrees the wind comes from
+    gusts: bool = True
+    seed: int = 0
+    faults: tuple[str, ...] = ()
+    bind: str = "127.0.0.1"
+    api_port: int | None = 14540  # None: no API link
+    gcs_port: int | None = 14550  # None: no GCS link
+    sensor_noise: float = 1.0  # multiplies every sensor noise (0 = perfect sensors)
+    params: dict = field(default_factory=dict)  # initial parameter values, PX4 names
+    yaw_deg: float = 0.0  # initial heading
+
+    def validate(self) -> None:
+        if not (self.speed > 0 and math.isfinite(self.speed)):
+            raise UserError(f"--speed {self.speed}: must be a positive number (1 = real time)")
+        if self.wind:
+            parse_wind(self.wind)
+        for f in self.faults:
+            parse_fault(f)
+        for p in (self.api_port, self.gcs_port):
+            if p is not None and not 0 <= p <= 65535:
+                raise UserError(f"port {p}: must be 0..65535")
+
+
+class Simulator:
+    def __init__(self, config: SimConfig = SimConfig()):
+        config.validate()
+        self.cfg = config
+        self.dt = 1.0 / TICK_HZ
+        try:
+            params = Params(config.params)
+        except ValueError as e:
+            raise UserError(str(e)) from None
+        self.params = params
+        with _quiet_stdout():
+            self.vehicle = Vehicle(config.home, self.dt, OCTO_X, yaw=math.radians(config.yaw_deg))
+        self.sensors = Sensors(SensorNoise(scale=config.sensor_noise), seed=config.seed)
+        self.estimator = Estimator()
+        self.battery = Battery(params["BAT1_CAPACITY"], int(params["BAT1_N_CELLS"]))
+        w = parse_wind(config.wind) if config.wind else (0.0, 0.0)
+        self.wind = Wind(w[0], w[1], config.gusts, config.seed)
+        self.controller = FlightController(OCTO_X)
+        self.autopilot = Autopilot(params, config.home, self.estimator, self.battery)
+        self._ticks = 0
+        self._commands = [0.0] * 8
+        self._faults = sorted((parse_fault(f) for f in config.faults), key=lambda f: f.at_s or 0.0)
+        self._fault_queue: queue.Queue = queue.Queue()
+        self.active_faults: dict[str, float | None] = {}
+        self._link_loss_until = math.inf
+        self._listeners: list[list] = []  # [fn, period_ticks, next_tick]
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._error: BaseException | None = None
+        self._wall0 = time.monotonic()
+        self._gps_dt = 0.0
+        self.endpoint = None
+        if config.api_port is not None or config.gcs_port is not None:
+            from sim.mavlink_endpoint import MavlinkEndpoint
+
+            self.endpoint = MavlinkEndpoint(self, config.bind, config.api_port, config.gcs_port)
+        self._snapshot = self._make_truth()
+
+    # --- public API ----------------------------------------------------------------
+
+    @property
+    def time_ns(self) -> int:
+        return self._ticks * TICK_NS
+
+    @property
+    def time_s(self) -> float:
+        return self._ticks / TICK_HZ
+
+    def wall_s(self) -> float:
+        return time.monotonic() - self._wall0
+
+    def truth(self) -> TruthState:
+        return self._snapshot
+
+    def add_step_listener(self, fn, rate_hz: float) -> None:
+        """Call ``fn(TruthState)`` on the sim thread every 1/rate_hz of sim time (rounded to whole 4 ms ticks)."""
+        if not rate_hz > 0:
+            raise ValueError("rate_hz must be positive")
+        period = max(1, round(TICK_HZ / rate_hz))
+        self._listeners.append([fn, period, self._ticks + period])
+
+    def remove_step_listener(self, fn) -> None:
+        self._listeners = [entry for entry in self._listeners if entry[0] is not fn]
+
+    def inject_fault(self, spec: str) -> None:
+        """Apply a fault now (or at its '@T'), same names as ``--fault``; safe from any thread."""
+        self._fault_queue.put(parse_fault(spec))
+
+    def start(self) -> Simulator:
+        if self._thread is None:
+            self._stop.clear()
+            self._wall0 = time.monotonic()
+            self._thread = threading.Thread(target=self._run, name="uavdepth-sim", daemon=True)
+            self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=10)
+            self._thread = None
+        if self.endpoint is not None:
+            self.endpoint.close()
+            self.endpoint = None
+        if self._error is not None:
+            err, self._error = self._error, None
+            raise err
+
+    close = stop
+
+    def __enter__(self) -> Simulator:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def run_for(self, seconds: float) -> None:
+        """Step ``seconds`` of sim time right here, unpaced (tests, benchmarks; not while started)."""
+        if self._thread is not None:
+            raise RuntimeError("run_for() is for a simulator that is not started")
+        for _ in range(int(round(seconds * TICK_HZ))):
+            self.tick()
+
+    def run_until(self, predicate, timeout_s: float) -> bool:
+        """Step unpaced until ``predicate(sim)`` is true (checked at 50 Hz) or ``timeout_s`` sim seconds pass."""
+        end = self._ticks + int(timeout_s * TICK_HZ)
+        while self._ticks < end:
+            self.tick()
+            if self._ticks % DIVIDER == 0 and predicate(self):
+                return True
+        return False
+
+    # --- the loop --------------------------------------------------------------------
+
+    def _run(self) -> None:
+        try:
+            speed = self.cfg.speed
+            base_wall = time.monotonic()
+            base_tick = self._ticks
+            ep = self.endpoint
+            while not self._stop.is_set():
+                now = time.monotonic()
+                due = base_tick + int((now - base_wall) * speed * TICK_HZ)
+                behind = due - self._ticks
+                if behind > 0:
+                    limit = 1 if self.cfg.lockstep else int(0.25 * speed * TICK_HZ) + DIVIDER
+                    if behind > limit:  # give up the debt: re-base the schedule on now
+                        base_wall, base_tick = now, self._ticks
+                    for _ in range(min(behind, DIVIDER)):
+                        self.tick()
+                    if ep is not None:
+                        ep.service_wall()
+                else:
+                    wait = (self._ticks + 1 - base_tick) / (speed * TICK_HZ) - (now - base_wall)
+                    if ep is not None:
+                        ep.wait(min(max(wait, 0.0), 0.02))
+                        ep.service_wall()
+                    else:
+                        time.sleep(min(max(wait, 0.0), 0.02))
+        except BaseException as e:  # surface crashes in stop() instead of a silent dead thread
+            self._error = e
+
+    def tick(self) -> None:
+        """One 4 ms step of everything."""
+        k = self._ticks
+        v = self.vehicle
+        est = self.estimator
+        ap = self.autopilot
+        dt = self.dt
+        gyro, acc = self.sensors.imu(v.rates(), v.specific_force())
+        if est.initialised:
+            est.predict_imu(gyro, acc, dt)
+        slow = k % DIVIDER == 0
+        if slow:
+            self._slow_tick(gyro, acc)
+        if ap.motors == "fly":
+            cmds = self.controller.update_rates(est, dt, integrate=ap.in_air)
+        elif ap.motors == "idle":
+            cmds = [0.15] * 8
+        else:
+            cmds = [0.0] * 8
+        self._commands = cmds
+        v.step(cmds)
+        self._ticks = k + 1
+        for entry in self._listeners:
+            if self._ticks >= entry[2]:
+                entry[2] += entry[1]
+                entry[0](self._make_truth())
+        if slow:
+            self._snapshot = self._make_truth()
+            if self.endpoint is not None:
+                self.endpoint.service_sim()
+
+    def _slow_tick(self, gyro, acc) -> None:
+        v = self.vehicle
+        est = self.estimator
+        ap = self.autopilot
+        sdt = self.dt * DIVIDER
+        t = self._ticks * self.dt
+        self._apply_faults(t)
+        # sensors + fusion at 50 Hz (GPS at 10 Hz)
+        baro = self.sensors.baro(v.height_above_ground(), sdt)
+        heading = self.sensors.heading(v.euler()[2])
+        self._gps_dt += sdt
+        gps = None
+        if self._ticks % (DIVIDER * 5) == 0:
+            gps = self.sensors.gps(v.position_ned(), v.velocity_ned(), self._gps_dt)
+            self._gps_dt = 0.0
+        if not est.initialised:
+            if gps is not None and t >= 0.2:
+                est.initialise(acc, heading, gps[0], gps[1])
+        else:
+            est.propagate_covariance()
+            if gps is not None:
+                est.fuse_gps(*gps)
+            est.fuse_baro(baro)
+            est.fuse_heading(heading)
+        # battery, wind
+        af = v.af
+        power = sum(af.k_torque * w * w * w for w in v.omega)
+        self.battery.update(power, sdt)
+        v.thrust_scale = min(1.0, self.battery.voltage / self.battery.nominal_voltage + 0.1)
+        vel = v.velocity_ned()
+        wind = self.wind.update(max(v.height_above_ground(), 0.0), math.sqrt(sum(c * c for c in vel)), sdt)
+        v.set_wind_ned(wind)
+        # motor failures become known to the autopilot (ESC telemetry) and the mixer
+        if v.failed != self.controller.mixer.failed:
+            self.controller.mixer.set_failed(v.failed)
+            for i in v.failed:
+                ap.motor_failed(i)
+        # link loss (the fault) is handled by the endpoint dropping traffic; the autopilot sees its verdict
+        if self.endpoint is not None:
+            ap.gcs_lost = self.endpoint.gcs_link_lost()
+        hover = af.mass * 9.80665
+        ap._thrust_ratio = self.controller.thrust / hover if ap.motors == "fly" else 0.0
+        was_flying = ap.motors == "fly"
+        ap.update(t, self.wall_s(), sdt)
+        if ap.motors == "fly":
+            if not was_flying:
+                self.controller.reset()
+            self.controller.update_position(ap.setpoint, est, sdt)
+        else:
+            self.controller.reset()
+
+    def _apply_faults(self, t: float) -> None:
+        while self._faults and (self._faults[0].at_s or 0.0) <= t:
+            self._fire(self._faults.pop(0))
+        while True:
+            try:
+                f = self._fault_queue.get_nowait()
+            except queue.Empty:
+                break
+            if f.at_s is not None and f.at_s > t:
+                self._faults.append(f)
+                self._faults.sort(key=lambda x: x.at_s or 0.0)
+            else:
+                self._fire(f)
+        if self.active_faults.get("link-loss") and self.wall_s() > self._link_loss_until:
+            self.active_faults.pop("link-loss", None)
+            if self.endpoint is not None:
+                self.endpoint.drop_incoming = False
+
+    def _fire(self, f: Fault) -> None:
+        self.active_faults[f.name] = f.arg
+        if f.name == "gps-loss":
+            self.sensors.gps_ok = False
+        elif f.name == "motor-failure":
+            self.vehicle.failed = set(self.vehicle.failed) | {int(f.arg or 1) - 1}
+        elif f.name == "battery-drop":
+            p = self.params
+            target = f.arg if f.arg is not None else (p["BAT_LOW_THR"] + p["BAT_CRIT_THR"]) / 2
+            self.battery.drop_to(target)
+        elif f.name == "link-loss":
+            if self.endpoint is not None:
+                self.endpoint.drop_incoming = True
+            self._link_loss_until = self.wall_s() + f.arg if f.arg else math.inf
+
+    # --- truth -----------------------------------------------------------------------
+
+    def _make_truth(self) -> TruthState:
+        v = self.vehicle
+        s = v.state
+        ap = self.autopilot
+        return TruthState(
+            t_ns=self.time_ns,
+            position_ned=geodetic_to_ned(s[0], s[1], s[2], self.cfg.home),
+            velocity_ned=np.array(v.velocity_ned()),
+            q_ned_body=quat_from_euler(s[6], s[7], s[8]),
+            angular_velocity_body=np.array(v.rates()),
+            armed=ap.armed,
+            in_air=ap.in_air,
+            mode=ap.mode,
+            geodetic=(s[0], s[1], s[2]),
+        )
+
+
+class _quiet_stdout:
+    """JSBSim's C++ side prints a banner on stdout; keep our stdout (the CLI's ready line) clean."""
+
+    def __enter__(self):
+        try:
+            import sys
+
+            sys.stdout.flush()
+            self._saved = os.dup(1)
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, 1)
+            os.close(devnull)
+        except OSError:
+            self._saved = None
+        return self
+
+    def __exit__(self, *exc):
+        if self._saved is not None:
+            os.dup2(self._saved, 1)
+            os.close(self._saved)
