@@ -101,7 +101,7 @@ def bench_loop(tmp: Path, seconds: float = 4.0) -> dict:
         "loop_30hz_log_call_max_ms": round(worst_call * 1e3, 2),
         "loop_30hz_late_max_ms": round(worst_late * 1e3, 2),
         "loop_30hz_ticks": ticks,
-        "loop_writer_dropped": w.dropped,
+        "flood_dropped": w.dropped,  # the flooding producer overran the queue (by design)
     }
 
 
@@ -119,14 +119,20 @@ def bench_replay(tmp: Path, n: int = 48, model: str = "rtsmono-xs") -> dict:
             w.log_image(i * 100_000_000, frames[i % len(frames)][0])
     est = load_estimator(model, input_size=(W, H), backend="auto", threads=2)
     images = [frames[i % len(frames)][0] for i in range(n)]
-    est.infer_batch(images[:4])  # warm-up
-    t0 = time.perf_counter()
-    for k in range(0, n, 8):
-        est.infer_batch(images[k : k + 8])
-    infer_fps = n / (time.perf_counter() - t0)
+    est.infer_batch(images[:8])  # warm-up
+
+    def bare() -> float:
+        t0 = time.perf_counter()
+        for k in range(0, n, 8):
+            est.infer_batch(images[k : k + 8])
+        return n / (time.perf_counter() - t0)
+
+    # Bare inference before and after the replay: the machine is shared, so average the two.
+    infer_before = bare()
     t0 = time.perf_counter()
     replay(src, [model], tmp / "replayed.mcap", batch=8, progress=False, estimators={model: est})
     replay_fps = n / (time.perf_counter() - t0)
+    infer_fps = (infer_before + bare()) / 2
     return {
         "replay_vs_infer": round(replay_fps / infer_fps, 3),
         "replay_fps": round(replay_fps, 2),

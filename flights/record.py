@@ -353,7 +353,7 @@ class RecordWriter:
     def _channel(self, topic: str, factory):
         ch = self._channels.get(topic)
         if ch is None:
-            ch = self._channels[topic] = factory()
+            ch = self._channels[topic] = _Typed(factory())
         self.counts[topic] = self.counts.get(topic, 0) + 1
         return ch
 
@@ -449,6 +449,26 @@ class RecordWriter:
             self._mcap.write_metadata(name, values)
         else:  # pragma: no cover - programming error
             raise ValueError(f"unknown record item {kind!r}")
+
+
+class _Typed:
+    """A channel that takes typed Foxglove messages even when it was opened raw (a carried-over topic).
+
+    Replay and resume copy a topic's first messages as bytes, then log typed
+    messages on the same topic; foxglove's raw ``Channel`` wants bytes, so
+    typed messages are encoded for it (same protobuf schema).
+    """
+
+    def __init__(self, channel):
+        import foxglove
+
+        self.channel = channel
+        self._raw = type(channel) is foxglove.Channel
+
+    def log(self, msg, log_time: int) -> None:
+        if self._raw and hasattr(msg, "encode"):
+            msg = msg.encode()
+        self.channel.log(msg, log_time=log_time)
 
 
 def _jsonable(v: Any) -> Any:

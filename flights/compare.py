@@ -1,0 +1,287 @@
+"""Compare the depth models of a record: Eigen metrics, temporal consistency, latency and FPS.
+
+Reference: ``truth`` (the sim's /truth/depth) or one of the record's models
+(real flights have no truth).  ``auto`` takes truth when the record has it,
+else the first model, and says so.  Metrics are :mod:`perception.metrics`'
+(Eigen protocol: cap 80 m, per-frame median scaling for relative models);
+a prediction at another resolution than the reference is resized to it
+(bilinear) before scoring.
+
+Temporal consistency: points of frame *k*'s (scaled) depth are moved into
+frame *k+1* with the recorded poses (/pose and the camera mount from the
+record's metadata) and compared with frame *k+1*'s depth where they land:
+``tc_abs_rel`` = mean |z_moved - d_{k+1}| / d_{k+1}.  The world is static, so a
+perfect depth with perfect poses scores 0 up to occlusions; the reference's
+own score (reported too) is that floor for the recorded poses.
+
+Latency and FPS come from /depth/<model>/stats: ``fps_model`` is 1000 / mean
+total latency (what the model sustains), ``fps_achieved`` the frames that got
+depth per second of flight, and drops the worker's counters.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from flights.common import frames as fr
+from flights.common.errors import UserError
+from flights.record import RecordedFrame, RecordReader
+
+TC_STRIDE = 4  # temporal consistency on every 4th pixel: plenty of points, 16x cheaper
+
+
+@dataclass
+class ModelResult:
+    name: str
+    per_frame: list[dict] = field(default_factory=list)  # t_s, index, metrics, pose
+    tc: list[float] = field(default_factory=list)
+    latency_total_ms: list[float] = field(default_factory=list)
+    last_stats: dict = field(default_factory=dict)
+    frames_with_depth: int = 0
+
+
+def _resize_to(depth: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    if depth.shape == shape:
+        return depth
+    import cv2
+
+    return cv2.resize(depth, (shape[1], shape[0]), interpolation=cv2.INTER_LINEAR)
+
+
+def _finite_mean(values) -> float:
+    v = np.asarray([x for x in values if x is not None and np.isfinite(x)], dtype=float)
+    return float(v.mean()) if v.size else float("nan")
+
+
+def temporal_consistency(depth_a, depth_b, pose_a, pose_b, K, mount, cap: float = 80.0) -> float:
+    """Mean relative disagreement of frame a's depth, moved into frame b, with frame b's depth."""
+    if pose_a is None or pose_b is None or mount is None:
+        return float("nan")
+    h, w = depth_a.shape
+    v, u = np.mgrid[0:h:TC_STRIDE, 0:w:TC_STRIDE]
+    d = depth_a[v, u].astype(np.float64)
+    ok = np.isfinite(d) & (d > 0) & (d < cap)
+    if ok.sum() < 16:
+        return float("nan")
+    u, v, d = u[ok] + 0.5, v[ok] + 0.5, d[ok]
+    Kinv = np.linalg.inv(K)
+    pts_a = (np.stack([u, v, np.ones_like(u)], -1) @ Kinv.T) * d[:, None]  # optical frame of a
+    pa, qa = fr.camera_pose_ned(pose_a[0], pose_a[1], mount)
+    pb, qb = fr.camera_pose_ned(pose_b[0], pose_b[1], mount)
+    world = pts_a @ fr.quat_to_rotmat(qa).T + pa
+    pts_b = (world - pb) @ fr.quat_to_rotmat(qb)
+    z = pts_b[:, 2]
+    front = z > 1e-3
+    uv = fr.project(K, pts_b[front])
+    z = z[front]
+    ub, vb = np.floor(uv[:, 0]).astype(int), np.floor(uv[:, 1]).astype(int)
+    inside = (ub >= 0) & (ub < w) & (vb >= 0) & (vb < h)
+    if inside.sum() < 16:
+        return float("nan")
+    db = depth_b[vb[inside], ub[inside]].astype(np.float64)
+    z = z[inside]
+    good = np.isfinite(db) & (db > 0) & (db < cap)
+    if good.sum() < 16:
+        return float("nan")
+    return float(np.mean(np.abs(z[good] - db[good]) / db[good]))
+
+
+def compare(
+    record: str | Path,
+    reference: str = "auto",
+    every: int = 1,
+    cap: float = 80.0,
+    progress: bool = True,
+) -> dict:
+    """Score every model of ``record`` against ``reference``; returns the metrics.json content."""
+    from perception.metrics import METRIC_NAMES, eigen_metrics, mean_metrics
+
+    reader = RecordReader(record)
+    if reader.frame_count == 0:
+        raise UserError(f"{reader.path}: the record has no camera frames (/camera/image is empty); nothing to compare")
+    models = reader.models
+    if reference == "auto":
+        if reader.has_truth:
+            reference = "truth"
+        elif models:
+            reference = models[0]
+        else:
+            raise UserError(f"{reader.path}: the record has no depth and no truth; run `uavdepth replay` first")
+    if reference == "truth":
+        if not reader.has_truth:
+            raise UserError(
+                f"{reader.path}: no /truth/depth in this record (a real flight?); "
+                f"use --reference MODEL with one of: {', '.join(models) or '(no models recorded)'}"
+            )
+    elif reference not in models:
+        have = (["truth"] if reader.has_truth else []) + models
+        raise UserError(
+            f"--reference {reference!r}: not in {reader.path}; it has: {', '.join(have) or 'no depth at all'}"
+        )
+    scored = [m for m in models if m != reference]
+    if not scored:
+        raise UserError(f"{reader.path}: only {reference!r} has depth; there is no other model to compare with it")
+    intr, mount = reader.camera()
+
+    results = {m: ModelResult(m) for m in scored}
+    ref_tc: list[float] = []
+    prev: RecordedFrame | None = None
+    prev_scaled: dict[str, np.ndarray] = {}
+    n_scored_frames = 0
+    t0 = reader.start_ns or 0
+
+    bar = _progress(progress, reader.frame_count // max(1, every), f"compare {reader.path.name}")
+    for frame in reader.frames(models, every=every, truth=reference == "truth"):
+        bar.advance()
+        ref = frame.truth_depth if reference == "truth" else frame.depths.get(reference)
+        scaled_now: dict[str, np.ndarray] = {}
+        for m in scored:
+            res = results[m]
+            st = frame.stats.get(m)
+            if st:
+                res.last_stats = st
+                total = (st.get("latency_ms") or {}).get("total")
+                if total is not None:
+                    res.latency_total_ms.append(float(total))
+            pred = frame.depths.get(m)
+            if pred is None:
+                continue
+            res.frames_with_depth += 1
+            if ref is None:
+                continue
+            pred = _resize_to(pred, ref.shape)
+            mt = eigen_metrics(pred, ref, cap=cap, median_scaling=True)
+            res.per_frame.append({
+                "index": frame.index,
+                "t_s": (frame.t_ns - t0) / 1e9,
+                **{k: mt[k] for k in (*METRIC_NAMES, "scale", "n_valid")},
+                "north": None if frame.pose is None else float(frame.pose[0][0]),
+                "east": None if frame.pose is None else float(frame.pose[0][1]),
+            })  # fmt: skip
+            scale = mt["scale"] if np.isfinite(mt["scale"]) else 1.0
+            scaled_now[m] = pred * scale
+        if ref is not None:
+            n_scored_frames += 1
+            scaled_now["__ref__"] = ref
+        if prev is not None and intr is not None and mount is not None:
+            K = intr.scaled(ref.shape[1], ref.shape[0]).K if ref is not None else intr.K
+            for m, d_now in scaled_now.items():
+                d_prev = prev_scaled.get(m)
+                if d_prev is None:
+                    continue
+                tc = temporal_consistency(d_prev, d_now, prev.pose, frame.pose, K, mount, cap)
+                (ref_tc if m == "__ref__" else results[m].tc).append(tc)
+        prev, prev_scaled = frame, scaled_now
+    bar.close()
+    if n_scored_frames == 0:
+        raise UserError(f"{reader.path}: no frame has {reference} depth; nothing to score against")
+
+    duration_s = max(1e-9, ((reader.end_ns or 0) - (reader.start_ns or 0)) / 1e9)
+    out_models = {}
+    for m, res in results.items():
+        overall = mean_metrics(res.per_frame)
+        lat = np.asarray(res.latency_total_ms, dtype=float)
+        card = reader.meta_json(f"model/{m}", "card") or {k: reader.meta_json(f"model/{m}", k) for k in reader.metadata.get(f"model/{m}", {})}  # fmt: skip
+        out_models[m] = {
+            "overall": overall,
+            "frames_scored": len(res.per_frame),
+            "frames_with_depth": res.frames_with_depth,
+            "temporal_consistency": {"tc_abs_rel": _finite_mean(res.tc), "pairs": int(np.isfinite(res.tc).sum())},
+            "latency_ms": {
+                "mean": float(lat.mean()) if lat.size else None,
+                "p50": float(np.percentile(lat, 50)) if lat.size else None,
+                "p95": float(np.percentile(lat, 95)) if lat.size else None,
+            },
+            "fps_model": (1000.0 / float(lat.mean())) if lat.size and lat.mean() > 0 else None,
+            "fps_achieved": res.frames_with_depth * max(1, every) / duration_s,
+            "drops": {k: res.last_stats.get(k) for k in ("frames_in", "frames_inferred", "frames_dropped")},
+            "card": card or {},
+            "untrained": _is_untrained(card),
+            "per_frame": res.per_frame,
+        }
+    return {
+        "record": str(reader.path),
+        "record_complete": reader.complete,
+        "reference": reference,
+        "every": every,
+        "cap_m": cap,
+        "median_scaling": True,
+        "frames": reader.frame_count,
+        "frames_scored": n_scored_frames,
+        "duration_s": duration_s,
+        "reference_temporal_consistency": _finite_mean(ref_tc),
+        "models": out_models,
+    }
+
+
+def _is_untrained(card) -> bool:
+    if not isinstance(card, dict):
+        return False
+    weights = card.get("weights")
+    if isinstance(weights, dict) and weights.get("status") == "untrained":
+        return True
+    for key in ("weights", "weights_status", "status", "trained"):
+        v = card.get(key)
+        if key == "trained" and v is False:
+            return True
+        if isinstance(v, str) and "untrained" in v.lower():
+            return True
+    return False
+
+
+class _NoBar:
+    def advance(self) -> None: ...
+
+    def close(self) -> None: ...
+
+
+class _RichBar:
+    def __init__(self, total: int, label: str):
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+        self._p = Progress(TextColumn(label), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(), transient=False)
+        self._task = self._p.add_task(label, total=total or None)
+        self._p.start()
+
+    def advance(self) -> None:
+        self._p.advance(self._task)
+
+    def close(self) -> None:
+        self._p.stop()
+
+
+def _progress(enabled: bool, total: int, label: str):
+    return _RichBar(total, label) if enabled else _NoBar()
+
+
+def write_metrics(result: dict, out_dir: Path) -> Path:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / "metrics.json"
+    path.write_text(json.dumps(_nan_to_none(result), indent=2))
+    return path
+
+
+def _nan_to_none(v):
+    if isinstance(v, dict):
+        return {k: _nan_to_none(x) for k, x in v.items()}
+    if isinstance(v, list):
+        return [_nan_to_none(x) for x in v]
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+def run_compare(record, reference="auto", every=1, out_dir="report", contact_every=None, progress=True) -> tuple[Path, Path]:  # fmt: skip
+    """compare + metrics.json + report.html; returns their paths."""
+    from flights.report import write_report
+
+    out = Path(out_dir)
+    result = compare(record, reference=reference, every=every, progress=progress)
+    metrics_path = write_metrics(result, out)
+    html = write_report(result, out, contact_every=contact_every)
+    return metrics_path, html

@@ -1,0 +1,207 @@
+"""Replay: re-run depth models on a record's frames and write a new record (the original is only read).
+
+The new record holds everything the source had — frames, poses, telemetry,
+truth, events, other models' depth, metadata — plus ``/depth/<model>`` and
+``/depth/<model>/stats`` for each replayed model (replacing that model's
+channels if the source had them).  Messages are written in log-time order,
+each frame's depth right after the frame's own messages.
+
+Frames go through ``infer_batch`` in batches (``batch``), which is where the
+throughput is; decoding and writing overlap with inference on the writer's
+thread.
+
+Resumable: the output is written as ``NEW.partial`` and renamed when done.
+If a run is interrupted (Ctrl-C, a crash, SIGKILL), running the same command
+again reads what the partial file holds (recovering an unfinished file), keeps
+every frame that already has all the new depths, and infers only the rest.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable
+from pathlib import Path
+
+from flights.common.errors import UserError
+from flights.provenance import estimator_metadata, software_versions, utc_now
+from flights.record import (
+    TOPIC_IMAGE,
+    RawMessage,
+    RecordReader,
+    RecordWriter,
+    decode_image,
+    depth_topic,
+    stats_topic,
+)
+
+
+def default_output(src: Path) -> Path:
+    return src.with_name(f"{src.stem}.replayed.mcap")
+
+
+def _partial_path(out: Path) -> Path:
+    return out.with_name(out.name + ".partial")
+
+
+def parse_models(text: str) -> list[str]:
+    names = [m.strip() for m in text.split(",") if m.strip()]
+    if not names:
+        raise UserError("--models: give one or more model names separated by commas (see `uavdepth models`)")
+    if len(set(names)) != len(names):
+        raise UserError(f"--models {text}: a model is named twice")
+    return names
+
+
+def load_estimators(models: Iterable[str], input_size=(640, 192), backend="auto", threads=2) -> dict:
+    """Each model's estimator; an unknown name is a UserError from perception naming the known ones."""
+    from perception import load_estimator
+
+    return {m: load_estimator(m, input_size=tuple(input_size), backend=backend, threads=threads) for m in models}
+
+
+def _copy(w: RecordWriter, raw: RawMessage) -> None:
+    w.log_raw(raw.topic, raw.schema_name, raw.schema_encoding, raw.schema_data, raw.message_encoding,
+              raw.log_time_ns, raw.data, raw.channel_metadata)  # fmt: skip
+
+
+def replay(
+    src: str | Path,
+    models: list[str],
+    out: str | Path | None = None,
+    *,
+    batch: int = 8,
+    progress: bool = True,
+    input_size=(640, 192),
+    backend: str = "auto",
+    threads: int = 2,
+    estimators: dict | None = None,
+    stop_after: int | None = None,
+) -> Path:
+    """Write ``out`` (default ``SRC.replayed.mcap``) with ``models``' depth for every frame of ``src``.
+
+    ``stop_after`` (frames) stops early leaving a resumable partial file — for tests of resuming.
+    """
+    src = Path(src)
+    out = Path(out) if out is not None else default_output(src)
+    if out.resolve() == src.resolve():
+        raise UserError(f"--out {out}: is the source record; replay never modifies a record, choose another name")
+    if out.exists():
+        raise UserError(f"{out}: already exists; choose another --out or remove it")
+    reader = RecordReader(src)
+    if reader.frame_count == 0:
+        raise UserError(f"{src}: the record has no camera frames (/camera/image is empty); nothing to replay")
+    if batch < 1:
+        raise UserError(f"--batch {batch}: must be at least 1")
+    estimators = estimators or load_estimators(models, input_size, backend, threads)
+
+    partial = _partial_path(out)
+    resume_t, resumed = None, 0
+    previous = None
+    if partial.exists():
+        previous = partial.with_name(partial.name + ".old")
+        os.replace(partial, previous)
+        try:
+            resume_t, resumed = _done_until(RecordReader(previous), models)
+        except UserError:
+            resume_t = None  # nothing usable in it: start over
+    replaced = {depth_topic(m) for m in models} | {stats_topic(m) for m in models}
+
+    from flights.compare import _progress
+
+    bar = _progress(progress, reader.frame_count, f"replay {', '.join(models)}")
+    w = RecordWriter(partial, block_when_full=True, queue_size=64)
+    done = 0
+    try:
+        for name, values in reader.metadata.items():
+            if not any(name == f"model/{m}" for m in models):
+                w.write_metadata(name, values)
+        for m, est in estimators.items():
+            w.write_metadata(f"model/{m}", estimator_metadata(m, est))
+        w.write_metadata("replay", {"source": str(src), "models": models, "batch": batch, "created": utc_now(),
+                                    "software": software_versions(), "source_complete": reader.complete})  # fmt: skip
+        if resume_t is not None:
+            for raw in RecordReader(previous).sorted_raw_messages():
+                if raw.log_time_ns <= resume_t:
+                    _copy(w, raw)
+            for _ in range(resumed):
+                bar.advance()
+            done = resumed
+
+        pending: list = []  # RawMessage, or ("slot", t) where a frame's new depth goes
+        frames: list[tuple[int, bytes]] = []
+        open_slot = None
+        n_in = resumed
+
+        def flush():
+            nonlocal pending, frames, done
+            if not frames:
+                for item in pending:
+                    _copy(w, item)
+                pending = []
+                return
+            images = [decode_image(data) for _, data in frames]
+            by_model = {m: est.infer_batch(images, batch_size=batch) for m, est in estimators.items()}
+            results = {t: {m: by_model[m][k] for m in estimators} for k, (t, _) in enumerate(frames)}
+            for item in pending:
+                if isinstance(item, tuple):
+                    t = item[1]
+                    for m, res in results[t].items():
+                        w.log_depth(m, t, res.depth_m)
+                        w.log_depth_stats(m, t, {"latency_ms": res.latency_ms, "relative": bool(res.relative),
+                                                 "frames_in": n_done_at[t], "frames_inferred": n_done_at[t],
+                                                 "frames_dropped": 0, "replay": True})  # fmt: skip
+                    bar.advance()
+                    done += 1
+                else:
+                    _copy(w, item)
+            pending, frames = [], []
+
+        n_done_at: dict[int, int] = {}
+        for raw in reader.sorted_raw_messages():
+            if resume_t is not None and raw.log_time_ns <= resume_t:
+                continue
+            if raw.topic in replaced:
+                continue
+            if open_slot is not None and raw.log_time_ns > open_slot:
+                pending.append(("slot", open_slot))
+                open_slot = None
+                if len(frames) >= batch:
+                    flush()
+                    if stop_after is not None and done >= stop_after:
+                        break
+            pending.append(raw)
+            if raw.topic == TOPIC_IMAGE:
+                from flights.record import _Decoder
+
+                img = _Decoder().decode(raw)
+                frames.append((raw.log_time_ns, bytes(img.data)))
+                n_in += 1
+                n_done_at[raw.log_time_ns] = n_in
+                open_slot = raw.log_time_ns
+        else:
+            if open_slot is not None:
+                pending.append(("slot", open_slot))
+            flush()
+            stop_after = None
+    finally:
+        bar.close()
+        w.close()  # even on Ctrl-C: the partial file is finalized and resumable
+        if previous is not None:
+            previous.unlink(missing_ok=True)
+    if stop_after is not None:
+        return partial
+    os.replace(partial, out)
+    return out
+
+
+def _done_until(prev: RecordReader, models: list[str]) -> tuple[int | None, int]:
+    """The last capture time up to which ``prev`` (a partial replay) holds every model's depth, and its frame count."""
+    last = {}
+    for raw in prev.raw_messages([depth_topic(m) for m in models]):
+        m = raw.topic[len("/depth/") :]
+        last[m] = max(last.get(m, raw.log_time_ns), raw.log_time_ns)
+    if set(last) != set(models):
+        return None, 0
+    t_done = min(last.values())
+    n = sum(1 for raw in prev.raw_messages([TOPIC_IMAGE]) if raw.log_time_ns <= t_done)
+    return t_done, n

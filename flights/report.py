@@ -1,0 +1,343 @@
+"""The comparison report: one self-contained ``report.html`` (inline CSS, plots as embedded PNGs).
+
+Sections, following the paper's presentation:
+
+1. accuracy table (Abs Rel, Sq Rel, RMSE, RMSE log ↓; δ<1.25, 1.25², 1.25³ ↑), best value in bold;
+2. speed and consistency table (params, GFLOPs, latency, FPS, drops, temporal consistency);
+3. δ1-vs-FPS and RMSE-vs-FPS scatter plots;
+4. error along the route: a map of the flown path coloured by Abs Rel, and Abs Rel over time;
+5. a contact sheet every N frames: image | each model's depth | reference | each model's error.
+
+Models whose card says their weights are untrained are marked on *every*
+table with a note saying the numbers measure the pipeline, not the method.
+The PNGs are also written next to the HTML for reuse.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+from pathlib import Path
+
+import numpy as np
+
+ACCURACY = (
+    ("abs_rel", "Abs Rel", False),
+    ("sq_rel", "Sq Rel", False),
+    ("rmse", "RMSE", False),
+    ("rmse_log", "RMSE log", False),
+    ("a1", "δ<1.25", True),
+    ("a2", "δ<1.25²", True),
+    ("a3", "δ<1.25³", True),
+)
+
+CSS = """
+body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;margin:2em auto;max-width:1200px;color:#222}
+h1{font-size:1.5em}h2{font-size:1.2em;margin-top:2em;border-bottom:1px solid #ccc}
+table{border-collapse:collapse;margin:1em 0}th,td{padding:4px 10px;text-align:right;border-bottom:1px solid #ddd}
+th{background:#f3f3f3}td:first-child,th:first-child{text-align:left}caption{caption-side:bottom;text-align:left;
+font-size:.85em;color:#555;padding-top:4px}.warn{background:#fff4d6;border:1px solid #e0b84f;padding:8px 12px}
+img{max-width:100%}.meta td{text-align:left}.note{color:#a05a00;font-weight:600}
+"""
+
+
+def _fmt(v, digits=3) -> str:
+    if v is None or (isinstance(v, float) and not np.isfinite(v)):
+        return "–"
+    if isinstance(v, float):
+        return f"{v:.{digits}f}"
+    return html.escape(str(v))
+
+
+def _png(fig) -> bytes:
+    import matplotlib.pyplot as plt
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def _img_tag(png: bytes, alt: str) -> str:
+    return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{base64.b64encode(png).decode()}">'
+
+
+def _untrained_note(result: dict) -> str:
+    names = [m for m, r in result["models"].items() if r.get("untrained")]
+    if not names:
+        return ""
+    return (
+        f'<p class="note">† untrained weights: {", ".join(map(html.escape, names))} — these numbers measure the '
+        "pipeline, not the method; trained weights come with a later release.</p>"
+    )
+
+
+def _label(name: str, r: dict) -> str:
+    return html.escape(name) + (" †" if r.get("untrained") else "")
+
+
+def accuracy_table(result: dict) -> str:
+    models = result["models"]
+    best = {}
+    for key, _, higher in ACCURACY:
+        vals = [r["overall"].get(key) for r in models.values()]
+        vals = [v for v in vals if v is not None and np.isfinite(v)]
+        if vals:
+            best[key] = max(vals) if higher else min(vals)
+    head = "".join(f"<th>{t} {'↑' if hi else '↓'}</th>" for _, t, hi in ACCURACY)
+    rows = []
+    for name, r in models.items():
+        cells = []
+        for key, _, _ in ACCURACY:
+            v = r["overall"].get(key)
+            s = _fmt(v)
+            if len(models) > 1 and v is not None and best.get(key) == v:
+                s = f"<b>{s}</b>"
+            cells.append(f"<td>{s}</td>")
+        rows.append(f"<tr><td>{_label(name, r)}</td>{''.join(cells)}<td>{r['frames_scored']}</td></tr>")
+    ref = "ground truth (simulator)" if result["reference"] == "truth" else f"reference model {result['reference']}"
+    caption = (
+        f"Eigen metrics against {html.escape(ref)}; depth capped at {result['cap_m']:g} m, per-frame median scaling; "
+        f"mean over {result['frames_scored']} frames (every {result['every']}). {_untrained_note(result)}"
+    )
+    return f"<table><tr><th>Model</th>{head}<th>frames</th></tr>{''.join(rows)}<caption>{caption}</caption></table>"
+
+
+def speed_table(result: dict) -> str:
+    rows = []
+    for name, r in result["models"].items():
+        card = r.get("card") or {}
+        lat = r["latency_ms"]
+        d = r["drops"]
+        rows.append(
+            "<tr>"
+            f"<td>{_label(name, r)}</td><td>{_fmt(card.get('params_m') or _params_m(card), 2)}</td>"
+            f"<td>{_fmt(card.get('gflops'), 2)}</td><td>{_fmt(lat['mean'], 1)}</td><td>{_fmt(lat['p95'], 1)}</td>"
+            f"<td>{_fmt(r['fps_model'], 1)}</td><td>{_fmt(r['fps_achieved'], 1)}</td>"
+            f"<td>{_fmt(d.get('frames_dropped'))}/{_fmt(d.get('frames_in'))}</td>"
+            f"<td>{_fmt(r['temporal_consistency']['tc_abs_rel'])}</td>"
+            "</tr>"
+        )
+    floor = result.get("reference_temporal_consistency")
+    caption = (
+        "Latency is the model's total (pre + inference + post) per frame as recorded; FPS (model) = 1000 / mean latency; "
+        "FPS (achieved) = frames that got depth per second of record. Drops: frames the worker skipped because "
+        f"inference was busy. Temporal consistency ↓: {_fmt(floor)} for the reference itself (the floor set by the "
+        f"recorded poses and occlusions). {_untrained_note(result)}"
+    )
+    return (
+        "<table><tr><th>Model</th><th>Params (M)</th><th>GFLOPs</th><th>latency ms</th><th>p95 ms</th>"
+        "<th>FPS (model)</th><th>FPS (achieved)</th><th>dropped</th><th>TC Abs Rel ↓</th></tr>"
+        f"{''.join(rows)}<caption>{caption}</caption></table>"
+    )
+
+
+def _params_m(card: dict):
+    p = card.get("params")
+    if isinstance(p, (int, float)) and p > 1000:
+        return p / 1e6
+    return p
+
+
+def scatter_plots(result: dict) -> tuple[bytes, bytes]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = []
+    for key, label in (("a1", "δ<1.25 (higher is better)"), ("rmse", "RMSE m (lower is better)")):
+        fig, ax = plt.subplots(figsize=(5, 3.6))
+        for name, r in result["models"].items():
+            fps = r["fps_model"] or r["fps_achieved"]
+            v = r["overall"].get(key)
+            if fps is None or v is None or not np.isfinite(v):
+                continue
+            ax.scatter([fps], [v], s=60)
+            ax.annotate(
+                name + (" †" if r.get("untrained") else ""), (fps, v), textcoords="offset points", xytext=(6, 4)
+            )
+        ax.set_xlabel("FPS (model, this machine)")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+        ax.set_title(("Accuracy" if key == "a1" else "RMSE") + " vs FPS")
+        out.append(_png(fig))
+    return out[0], out[1]
+
+
+def route_plots(result: dict, max_maps: int = 3) -> bytes | None:
+    """A map of the route per model coloured by Abs Rel (one colour scale), and Abs Rel over time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    models = result["models"]
+    if not any(r["per_frame"] for r in models.values()):
+        return None
+    names = list(models)[:max_maps]
+    all_err = [p["abs_rel"] for r in models.values() for p in r["per_frame"] if p.get("abs_rel") is not None]
+    vmax = max(float(np.percentile(all_err, 95)) if all_err else 1.0, 1e-6)
+    fig, axes = plt.subplots(1, len(names) + 1, figsize=(4.2 * (len(names) + 1), 4), layout="constrained")
+    sc = None
+    for ax, name in zip(axes, names):
+        pf = [p for p in models[name]["per_frame"] if p.get("north") is not None and p.get("abs_rel") is not None]
+        if pf:
+            sc = ax.scatter([p["east"] for p in pf], [p["north"] for p in pf], c=[p["abs_rel"] for p in pf],
+                            cmap="viridis", vmin=0, vmax=vmax, s=12)  # fmt: skip
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel("east of home (m)")
+        ax.set_ylabel("north of home (m)")
+        ax.set_title(f"{name}" + (" †" if models[name].get("untrained") else ""))
+    if sc is not None:
+        fig.colorbar(sc, ax=list(axes[: len(names)]), label="Abs Rel", shrink=0.8)
+    ax_t = axes[-1]
+    for name, r in models.items():
+        pts = [(p["t_s"], p["abs_rel"]) for p in r["per_frame"] if p.get("abs_rel") is not None]
+        if pts:
+            t, v = zip(*pts)
+            ax_t.plot(t, v, label=name, lw=1)
+    ax_t.set_xlabel("time (s)")
+    ax_t.set_ylabel("Abs Rel")
+    ax_t.set_title("Error over time")
+    ax_t.legend()
+    ax_t.grid(alpha=0.3)
+    return _png(fig)
+
+
+def _colorize_depth(depth: np.ndarray, near: float, far: float) -> np.ndarray:
+    """Inverse depth in magma between ``near`` (bright) and ``far`` (dark), as the papers draw it; nan/inf black."""
+    import matplotlib
+
+    d = np.asarray(depth, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = np.where(np.isfinite(d) & (d > 0), 1.0 / np.clip(d, near, far), np.nan)
+    x = (inv - 1.0 / far) / max(1.0 / near - 1.0 / far, 1e-9)
+    rgb = matplotlib.colormaps["magma"](np.nan_to_num(np.clip(x, 0, 1), nan=0.0))[..., :3]
+    rgb[~np.isfinite(inv)] = 0.0
+    return (rgb * 255).astype(np.uint8)
+
+
+def _colorize_error(err: np.ndarray) -> np.ndarray:
+    import matplotlib
+
+    e = np.nan_to_num(np.asarray(err, dtype=np.float64), nan=0.0)
+    rgb = matplotlib.colormaps["inferno"](np.clip(e / 0.5, 0, 1))[..., :3]
+    return (rgb * 255).astype(np.uint8)
+
+
+def contact_sheet(result: dict, every: int, max_rows: int = 8) -> bytes | None:
+    """image | each model's depth | reference | each model's Abs Rel error, every ``every`` frames."""
+    import cv2
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from flights.compare import _resize_to
+    from flights.record import RecordReader
+    from perception.metrics import median_scale
+
+    reader = RecordReader(result["record"])
+    ref_name = result["reference"]
+    models = list(result["models"])
+    rows = []
+    for frame in reader.frames(models + ([] if ref_name == "truth" else [ref_name]), every=every):
+        ref = frame.truth_depth if ref_name == "truth" else frame.depths.get(ref_name)
+        if ref is None or not all(m in frame.depths for m in models):
+            continue
+        h, w = ref.shape
+        image = cv2.resize(frame.image, (w, h)) if frame.image.shape[:2] != (h, w) else frame.image
+        preds = []
+        for m in models:
+            p = _resize_to(frame.depths[m], ref.shape)
+            s = median_scale(p, ref, cap=result["cap_m"])
+            preds.append(p * (s if np.isfinite(s) else 1.0))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            errs = [np.abs(p - ref) / ref for p in preds]
+        finite = ref[np.isfinite(ref) & (ref > 0)]
+        near, far = np.percentile(finite, [2, 98]) if finite.size else (1.0, result["cap_m"])
+        far = max(min(far, result["cap_m"]), near * 1.01)
+        tiles = [image] + [_colorize_depth(p, near, far) for p in preds] + [_colorize_depth(ref, near, far)]
+        tiles += [_colorize_error(e) for e in errs]
+        rows.append((frame.index, tiles))
+        if len(rows) >= max_rows:
+            break
+    if not rows:
+        return None
+    titles = ["image"] + [f"{m}" for m in models] + [ref_name] + [f"error {m}" for m in models]
+    ncol = len(titles)
+    h, w = rows[0][1][0].shape[:2]
+    fig, axes = plt.subplots(len(rows), ncol, figsize=(2.6 * ncol, 2.6 * h / w * len(rows) + 0.4), squeeze=False)
+    for r, (idx, tiles) in enumerate(rows):
+        for c, tile in enumerate(tiles):
+            ax = axes[r][c]
+            ax.imshow(tile)
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if r == 0:
+                ax.set_title(titles[c], fontsize=9)
+            if c == 0:
+                ax.set_ylabel(f"frame {idx}", fontsize=8)
+    fig.subplots_adjust(wspace=0.02, hspace=0.05)
+    return _png(fig)
+
+
+def write_report(result: dict, out_dir: Path, contact_every: int | None = None) -> Path:
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if contact_every is None:  # about 6 rows over the whole record
+        contact_every = max(1, result["frames"] // 6)
+    pngs: dict[str, bytes] = {}
+    pngs["accuracy_vs_fps.png"], pngs["rmse_vs_fps.png"] = scatter_plots(result)
+    route = route_plots(result)
+    if route is not None:
+        pngs["error_along_route.png"] = route
+    sheet = contact_sheet(result, contact_every)
+    if sheet is not None:
+        pngs["contact_sheet.png"] = sheet
+    for name, data in pngs.items():
+        (out_dir / name).write_bytes(data)
+
+    warn = ""
+    if any(r.get("untrained") for r in result["models"].values()):
+        warn = '<p class="warn">Some models run with <b>untrained</b> weights (marked †). Their accuracy is meaningless until trained weights are installed; the report shows the pipeline works end to end.</p>'  # fmt: skip
+    if not result.get("record_complete", True):
+        warn += '<p class="warn">The record was unfinished (the recorder stopped without closing it); this report covers what could be read.</p>'  # fmt: skip
+    meta = (
+        '<table class="meta">'
+        f"<tr><td>record</td><td>{html.escape(result['record'])}</td></tr>"
+        f"<tr><td>frames</td><td>{result['frames']} ({result['frames_scored']} scored, every {result['every']})</td></tr>"
+        f"<tr><td>duration</td><td>{result['duration_s']:.1f} s</td></tr>"
+        f"<tr><td>reference</td><td>{html.escape(result['reference'])}</td></tr>"
+        "</table>"
+    )
+    parts = [
+        f"<!doctype html><html><head><meta charset='utf-8'><title>uavdepth comparison — {html.escape(Path(result['record']).name)}</title>",
+        f"<style>{CSS}</style></head><body>",
+        "<h1>Depth model comparison</h1>",
+        meta,
+        warn,
+        "<h2>Accuracy</h2>",
+        accuracy_table(result),
+        "<h2>Speed and temporal consistency</h2>",
+        speed_table(result),
+        "<h2>Accuracy and RMSE vs FPS</h2>",
+        _img_tag(pngs["accuracy_vs_fps.png"], "accuracy vs FPS"),
+        _img_tag(pngs["rmse_vs_fps.png"], "RMSE vs FPS"),
+        _untrained_note(result),
+    ]
+    if route is not None:
+        parts += ["<h2>Error along the route</h2>", _img_tag(route, "error along the route"), _untrained_note(result)]
+    if sheet is not None:
+        parts += [
+            f"<h2>Contact sheet (every {contact_every} frames)</h2>",
+            "<p>Depth drawn as inverse depth (near is bright) after median scaling; error is |d − d*| / d* (0 to 0.5).</p>",
+            _img_tag(sheet, "contact sheet"),
+            _untrained_note(result),
+        ]
+    parts.append("</body></html>")
+    path = out_dir / "report.html"
+    path.write_text("\n".join(parts), encoding="utf-8")
+    return path

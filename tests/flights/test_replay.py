@@ -1,0 +1,90 @@
+"""replay: new record with the new depth and everything else; the original untouched; resumable."""
+
+import hashlib
+
+import numpy as np
+import pytest
+
+from flights.common.errors import UserError
+from flights.compare import compare
+from flights.record import RecordReader
+from flights.replay import load_estimators, replay
+from flights.synthetic import write_synthetic_record
+
+MODEL = "rtsmono-xs"
+
+
+def _sha(path):
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+class Counting:
+    """The real estimator, counting the frames it is asked for."""
+
+    def __init__(self, est):
+        self.est, self.card, self.frames = est, est.card, 0
+
+    def infer_batch(self, images, batch_size=8):
+        self.frames += len(images)
+        return self.est.infer_batch(images, batch_size=batch_size)
+
+
+@pytest.fixture(scope="module")
+def estimator():
+    return load_estimators([MODEL])[MODEL]
+
+
+@pytest.fixture
+def source(tmp_path):
+    return write_synthetic_record(tmp_path / "flight.mcap", n_frames=10, models={"old": lambda d, r: d * 0.5})
+
+
+def test_replay_adds_depth_and_carries_everything_over(source, estimator, tmp_path):
+    before = _sha(source)
+    est = Counting(estimator)
+    out = replay(source, [MODEL], tmp_path / "new.mcap", batch=4, progress=False, estimators={MODEL: est})
+    assert _sha(source) == before  # the original is byte-identical
+    assert est.frames == 10
+    src, new = RecordReader(source), RecordReader(out)
+    assert new.complete
+    for topic, n in src.topics.items():
+        assert new.topics[topic] == n, topic
+    assert new.topics[f"/depth/{MODEL}"] == 10 and new.topics[f"/depth/{MODEL}/stats"] == 10
+    assert set(new.models) == {"old", MODEL}
+    assert new.meta_json(f"model/{MODEL}", "card")["weights"]["status"] == "untrained"
+    assert new.metadata["camera"] == src.metadata["camera"]
+    frames = list(new.frames())
+    assert all(MODEL in f.depths and f.depths[MODEL].shape == (64, 96) for f in frames)
+    assert all(np.isfinite(f.depths[MODEL]).all() for f in frames)
+    res = compare(out, progress=False)  # metrics for each model against truth
+    assert set(res["models"]) == {"old", MODEL}
+    assert res["models"]["old"]["overall"]["abs_rel"] == pytest.approx(0.0, abs=1e-6)  # 0.5×truth, median-scaled
+    assert res["models"][MODEL]["untrained"] is True
+
+
+def test_interrupted_replay_resumes_without_redoing_frames(source, estimator, tmp_path):
+    out = tmp_path / "new.mcap"
+    first = Counting(estimator)
+    partial = replay(source, [MODEL], out, batch=2, progress=False, estimators={MODEL: first}, stop_after=4)
+    assert partial.name == "new.mcap.partial" and not out.exists()
+    # Simulate a crash as well: cut the partial file's tail off.
+    data = partial.read_bytes()
+    partial.write_bytes(data[: len(data) - 200])
+    second = Counting(estimator)
+    replay(source, [MODEL], out, batch=2, progress=False, estimators={MODEL: second})
+    assert first.frames == 4 and 0 < second.frames < 10  # frames kept from the partial file were not inferred again
+    new = RecordReader(out)
+    assert new.complete and not partial.exists()
+    assert new.topics["/camera/image"] == 10 and new.topics[f"/depth/{MODEL}"] == 10
+    assert [f.t_ns for f in new.frames()] == [f.t_ns for f in RecordReader(source).frames()]
+
+
+def test_bad_input(source, tmp_path):
+    with pytest.raises(UserError, match="is the source record"):
+        replay(source, [MODEL], source, progress=False)
+    with pytest.raises(UserError, match="nosuchmodel"):
+        replay(source, ["nosuchmodel"], tmp_path / "x.mcap", progress=False)
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(b"nope")
+    with pytest.raises(UserError, match="not an MCAP"):
+        replay(bad, [MODEL], tmp_path / "y.mcap", progress=False)
