@@ -42,30 +42,42 @@ def register(subparsers) -> None:
 
     m = subparsers.add_parser(
         "mission",
-        help="upload, download, start, pause, rtl or land a mission on a vehicle over MAVLink",
+        help="upload, download, start, pause, resume, rtl or land a mission on a vehicle over MAVLink",
         description="Drive a MAVLink autopilot (PX4, ArduPilot, or `uavdepth sim`) through MAVSDK.",
     )
-    m.add_argument("action", choices=["upload", "download", "start", "pause", "resume", "rtl", "land"])
-    m.add_argument(
-        "file",
-        nargs="?",
-        metavar="FILE",
-        help="upload: the route file; download: where to write it (.plan/.waypoints/.yaml)",
-    )
-    m.add_argument(
-        "--connect",
-        default=DEFAULT_URL,
-        metavar="URL",
-        help=f"MAVLink URL (default {DEFAULT_URL}); udpin://, udpout://, tcpout://, serial://",
-    )
-    m.add_argument(
-        "--timeout", type=float, default=10.0, metavar="S", help="seconds to wait for the vehicle (default 10)"
-    )
-    m.add_argument(
-        "--no-wait", action="store_true", help="start: return once started instead of following progress to the end"
-    )
-    m.add_argument("--strict", action="store_true", help="upload: refuse a route with warnings too")
-    m.set_defaults(func=_mission)
+    actions = m.add_subparsers(dest="action", metavar="ACTION", required=True)
+    helps = {
+        "upload": "check a route file and upload it (mission, fence, rally points)",
+        "download": "download the vehicle's mission; print it, or write it to FILE",
+        "start": "wait for health, arm and start the uploaded mission; follow its progress to the end",
+        "pause": "hold position",
+        "resume": "continue the mission from the current item",
+        "rtl": "return to launch",
+        "land": "land where the vehicle is",
+    }
+    for action, text in helps.items():
+        a = actions.add_parser(action, help=text, description=text)
+        if action == "upload":
+            a.add_argument(
+                "file", metavar="FILE", help="route file: .plan, .waypoints or .yaml (flight spec or mission)"
+            )
+            a.add_argument("--strict", action="store_true", help="refuse a route with warnings too")
+        if action == "download":
+            a.add_argument(
+                "file", nargs="?", metavar="FILE", help="write the mission here (.plan, .waypoints or .yaml)"
+            )
+        if action == "start":
+            a.add_argument("--no-wait", action="store_true", help="return once started instead of following progress")
+        a.add_argument(
+            "--connect",
+            default=DEFAULT_URL,
+            metavar="URL",
+            help=f"MAVLink URL (default {DEFAULT_URL}): udpin://, udpout://, tcpin://, tcpout://, serial://",
+        )
+        a.add_argument(
+            "--timeout", type=float, default=10.0, metavar="S", help="seconds to wait for the vehicle (default 10)"
+        )
+        a.set_defaults(func=_mission)
 
 
 # ---------------------------------------------------------------------------
@@ -194,11 +206,11 @@ async def _mission_async(args) -> int:
         from mission.validate import errors, validate_route
 
         route = _load(args.file)
-        bad = errors(validate_route(route, strict=args.strict))
+        bad = errors(validate_route(route, strict=getattr(args, "strict", False)))
         if bad:
             lines = "\n".join(f"  {v}" for v in bad)
             raise UserError(f"{args.file}: {len(bad)} error{'s' * (len(bad) != 1)} — not uploaded:\n{lines}")
-    if args.action == "download" and args.file:
+    if args.action == "download" and getattr(args, "file", None):
         from mission.formats import READ_SUFFIXES
 
         if Path(args.file).suffix.lower() not in READ_SUFFIXES:
@@ -212,7 +224,7 @@ async def _mission_async(args) -> int:
             console.print(f"uploaded {len(route.items)} items ({args.file}) to {args.connect}")
         elif args.action == "download":
             got = await ap.download()
-            if args.file:
+            if getattr(args, "file", None):
                 from mission.formats import save_route
 
                 save_route(got, args.file)
@@ -224,7 +236,7 @@ async def _mission_async(args) -> int:
             await ap.arm()
             await ap.start()
             console.print("mission started")
-            if not args.no_wait:
+            if not getattr(args, "no_wait", False):
                 await _follow(ap, console)
         elif args.action == "pause":
             await ap.pause()

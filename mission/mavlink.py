@@ -128,71 +128,82 @@ def _poi(item: WaypointItem):
 
 def to_mavlink(items, home: GeoPoint) -> list[MavItem]:
     """The MAVLink mission items a route's items are flown as (no home item; PX4 numbering)."""
+    return [m for _, m in to_mavlink_indexed(items, home)]
+
+
+def to_mavlink_indexed(items, home: GeoPoint) -> list[tuple[int, MavItem]]:
+    """:func:`to_mavlink`, each MAVLink item paired with the index of the route item it comes from."""
+    indexed: list[tuple[int, MavItem]] = []
     out: list[MavItem] = []
     roi = None
-    for item in items:
-        if isinstance(item, TakeoffItem):
-            out.append(
-                MavItem(NAV_TAKEOFF, FRAME_GLOBAL_RELATIVE_ALT, (0.0, 0.0, 0.0, NAN), home.lat, home.lon, item.alt)
-            )
-        elif isinstance(item, WaypointItem):
-            poi = _poi(item)
-            if poi != roi:
-                if poi is None:
-                    out.append(MavItem(DO_SET_ROI_NONE, FRAME_MISSION))
-                else:
-                    out.append(MavItem(DO_SET_ROI_LOCATION, FRAME_GLOBAL_RELATIVE_ALT, (0.0, 0.0, 0.0, 0.0), *poi))
-                roi = poi
-            yaw = item.heading_deg if item.yaw_mode == "fixed" else NAN
-            out.append(
-                MavItem(
-                    NAV_WAYPOINT,
-                    _alt_frame(item),
-                    (item.hold, item.acceptance_radius, 0.0, yaw),
-                    item.lat,
-                    item.lon,
-                    item.alt,
-                )
-            )
-            if item.speed is not None:
-                out.append(MavItem(DO_CHANGE_SPEED, FRAME_MISSION, (1.0, item.speed, -1.0, 0.0)))
-        elif isinstance(item, LoiterItem):
-            radius = item.radius if item.clockwise else -item.radius
-            if item.turns is not None:
-                cmd, p1 = NAV_LOITER_TURNS, item.turns
+    for index, item in enumerate(items):
+        start = len(out)
+        _emit(item, home, out, roi)
+        roi = _poi(item) if isinstance(item, WaypointItem) else roi
+        indexed.extend((index, m) for m in out[start:])
+    return indexed
+
+
+def _emit(item, home: GeoPoint, out: list[MavItem], roi) -> None:
+    """Append the MAVLink items of one route item (``roi``: the point of interest in force)."""
+    if isinstance(item, TakeoffItem):
+        out.append(MavItem(NAV_TAKEOFF, FRAME_GLOBAL_RELATIVE_ALT, (0.0, 0.0, 0.0, NAN), home.lat, home.lon, item.alt))
+    elif isinstance(item, WaypointItem):
+        poi = _poi(item)
+        if poi != roi:
+            if poi is None:
+                out.append(MavItem(DO_SET_ROI_NONE, FRAME_MISSION))
             else:
-                cmd, p1 = NAV_LOITER_TIME, item.time
-            out.append(MavItem(cmd, _alt_frame(item), (p1, 0.0, radius, NAN), item.lat, item.lon, item.alt))
-        elif isinstance(item, SpeedItem):
+                out.append(MavItem(DO_SET_ROI_LOCATION, FRAME_GLOBAL_RELATIVE_ALT, (0.0, 0.0, 0.0, 0.0), *poi))
+        yaw = item.heading_deg if item.yaw_mode == "fixed" else NAN
+        out.append(
+            MavItem(
+                NAV_WAYPOINT,
+                _alt_frame(item),
+                (item.hold, item.acceptance_radius, 0.0, yaw),
+                item.lat,
+                item.lon,
+                item.alt,
+            )
+        )
+        if item.speed is not None:
             out.append(MavItem(DO_CHANGE_SPEED, FRAME_MISSION, (1.0, item.speed, -1.0, 0.0)))
-        elif isinstance(item, CameraItem):
-            if item.mode == "distance":
-                shoot = 1.0 if item.value > 0 else 0.0
-                out.append(MavItem(DO_SET_CAM_TRIGG_DIST, FRAME_MISSION, (item.value, 0.0, shoot, 0.0)))
-            elif item.value > 0:
-                out.append(MavItem(IMAGE_START_CAPTURE, FRAME_MISSION, (0.0, item.value, 0.0, 0.0)))
-            else:
-                out.append(MavItem(IMAGE_STOP_CAPTURE, FRAME_MISSION, (0.0, 0.0, 0.0, 0.0)))
-        elif isinstance(item, LandItem):
-            lat, lon = (item.lat, item.lon) if item.lat is not None else (0.0, 0.0)
-            out.append(MavItem(NAV_LAND, FRAME_GLOBAL_RELATIVE_ALT, (0.0, 0.0, 0.0, NAN), lat, lon, 0.0))
-        elif isinstance(item, RtlItem):
-            out.append(MavItem(NAV_RTL, FRAME_MISSION))
-        elif isinstance(item, MavlinkItem):
-            out.append(
-                MavItem(
-                    item.command,
-                    item.frame,
-                    tuple(_nan(p) for p in item.params),
-                    item.x,
-                    item.y,
-                    item.z,
-                    item.autocontinue,
-                )
-            )
+    elif isinstance(item, LoiterItem):
+        radius = item.radius if item.clockwise else -item.radius
+        if item.turns is not None:
+            cmd, p1 = NAV_LOITER_TURNS, item.turns
         else:
-            raise TypeError(f"not a route item: {item!r}")
-    return out
+            cmd, p1 = NAV_LOITER_TIME, item.time
+        out.append(MavItem(cmd, _alt_frame(item), (p1, 0.0, radius, NAN), item.lat, item.lon, item.alt))
+    elif isinstance(item, SpeedItem):
+        out.append(MavItem(DO_CHANGE_SPEED, FRAME_MISSION, (1.0, item.speed, -1.0, 0.0)))
+    elif isinstance(item, CameraItem):
+        if item.mode == "distance":
+            shoot = 1.0 if item.value > 0 else 0.0
+            out.append(MavItem(DO_SET_CAM_TRIGG_DIST, FRAME_MISSION, (item.value, 0.0, shoot, 0.0)))
+        elif item.value > 0:
+            out.append(MavItem(IMAGE_START_CAPTURE, FRAME_MISSION, (0.0, item.value, 0.0, 0.0)))
+        else:
+            out.append(MavItem(IMAGE_STOP_CAPTURE, FRAME_MISSION, (0.0, 0.0, 0.0, 0.0)))
+    elif isinstance(item, LandItem):
+        lat, lon = (item.lat, item.lon) if item.lat is not None else (0.0, 0.0)
+        out.append(MavItem(NAV_LAND, FRAME_GLOBAL_RELATIVE_ALT, (0.0, 0.0, 0.0, NAN), lat, lon, 0.0))
+    elif isinstance(item, RtlItem):
+        out.append(MavItem(NAV_RTL, FRAME_MISSION))
+    elif isinstance(item, MavlinkItem):
+        out.append(
+            MavItem(
+                item.command,
+                item.frame,
+                tuple(_nan(p) for p in item.params),
+                item.x,
+                item.y,
+                item.z,
+                item.autocontinue,
+            )
+        )
+    else:
+        raise TypeError(f"not a route item: {item!r}")
 
 
 def from_mavlink(mav: list[MavItem]) -> list:
@@ -265,10 +276,14 @@ def fence_to_mavlink(geofence) -> list[MavItem]:
         cmd = FENCE_POLYGON_INCLUSION if poly.inclusion else FENCE_POLYGON_EXCLUSION
         n = float(len(poly.points))
         for lat, lon in poly.points:
-            out.append(MavItem(cmd, FRAME_GLOBAL, (n, float(group), 0.0, 0.0), lat, lon, 0.0, True, FENCE))
-    for circle in geofence.circles:
+            out.append(MavItem(cmd, FRAME_GLOBAL, (n, float(group), 0.0, 0.0), lat, lon, 0.0, False, FENCE))
+    for group, circle in enumerate(geofence.circles, start=len(geofence.polygons)):
         cmd = FENCE_CIRCLE_INCLUSION if circle.inclusion else FENCE_CIRCLE_EXCLUSION
-        out.append(MavItem(cmd, FRAME_GLOBAL, (circle.radius, 0.0, 0.0, 0.0), circle.lat, circle.lon, 0.0, True, FENCE))
+        out.append(
+            MavItem(
+                cmd, FRAME_GLOBAL, (circle.radius, float(group), 0.0, 0.0), circle.lat, circle.lon, 0.0, False, FENCE
+            )
+        )
     return out
 
 
@@ -291,7 +306,7 @@ def fence_from_mavlink(items: list[MavItem]) -> tuple[tuple[FencePolygon, ...], 
 
 def rally_to_mavlink(rally) -> list[MavItem]:
     return [
-        MavItem(RALLY_POINT, FRAME_GLOBAL_RELATIVE_ALT, (0.0, 0.0, 0.0, 0.0), r.lat, r.lon, r.alt, True, RALLY)
+        MavItem(RALLY_POINT, FRAME_GLOBAL_RELATIVE_ALT, (0.0, 0.0, 0.0, 0.0), r.lat, r.lon, r.alt, False, RALLY)
         for r in rally
     ]
 

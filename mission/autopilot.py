@@ -1,0 +1,601 @@
+"""The MAVSDK (>= 4) driver: connect to any MAVLink autopilot, upload a Route, fly it, stream telemetry.
+
+::
+
+    ap = await Autopilot.connect("udpin://127.0.0.1:14540", timeout_s=10)
+    await ap.wait_healthy(30)          # GPS fix, local position, home
+    await ap.upload(route)             # mission + fence + rally (MissionRaw)
+    await ap.arm(); await ap.start()
+    async for p in ap.progress(): ...  # current/total, distance to next; ends when the mission is done
+    await ap.wait_landed(120); await ap.close()
+
+Choices:
+
+* The mission goes up through **MissionRaw** with exactly the MAVLink items
+  of :func:`mission.mavlink.to_mavlink` — the same items our ``.plan`` holds
+  and MAVSDK's own ``.plan`` importer reads back — rather than through the
+  Mission plugin, which re-expands items its own way.
+* Telemetry samples are stamped with the host monotonic clock **on MAVSDK's
+  callback thread**, as they arrive (not when the event loop gets round to
+  them); where the MAVLink message has a vehicle time (ODOMETRY ``time_usec``,
+  ATTITUDE_QUATERNION timestamp) it is kept as ``t_vehicle_ns``.  In
+  simulation the vehicle clock is the flight clock.
+* Positions are local NED **at home**: ODOMETRY's position (relative to the
+  EKF origin) less HOME_POSITION's local position.
+* ``abort()`` cancels any transfer and switches to HOLD (brake and hover);
+  nothing here ever cuts the motors.
+* Every failure ends in a :class:`UserError` naming the URL and what to do.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+from collections.abc import AsyncIterator, Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from flights.common.errors import UserError
+from flights.common.frames import GeoPoint, geodetic_to_ned, quat_rotate
+from mission.mavlink import (
+    MavItem,
+    fence_from_mavlink,
+    fence_to_mavlink,
+    from_mavlink,
+    rally_from_mavlink,
+    rally_to_mavlink,
+    to_mavlink_indexed,
+)
+from mission.route import Route
+from mission.spec import Geofence
+
+# ---------------------------------------------------------------------------
+# Typed telemetry samples
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class PoseSample:
+    """Vehicle pose: local NED metres at home, quaternion (w, x, y, z) NED<-body FRD, NED velocity m/s."""
+
+    t_host_ns: int
+    t_vehicle_ns: int | None
+    position_ned: tuple[float, float, float]
+    q_ned_body: tuple[float, float, float, float]
+    velocity_ned: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class PositionSample:
+    """Global position (GLOBAL_POSITION_INT): degrees, metres AMSL and metres above home."""
+
+    t_host_ns: int
+    lat: float
+    lon: float
+    alt_amsl: float
+    alt_rel: float
+
+
+@dataclass(frozen=True)
+class AttitudeSample:
+    t_host_ns: int
+    t_vehicle_ns: int | None
+    q_ned_body: tuple[float, float, float, float]
+
+
+@dataclass(frozen=True)
+class VelocitySample:
+    t_host_ns: int
+    velocity_ned: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class GpsSample:
+    t_host_ns: int
+    num_satellites: int
+    fix_type: int  # 0 no GPS, 1 no fix, 2 2-D, 3 3-D, 4 DGPS, 5 RTK float, 6 RTK fixed
+
+
+@dataclass(frozen=True)
+class BatterySample:
+    t_host_ns: int
+    voltage_v: float
+    remaining: float  # 0..1 (NaN if unknown)
+    current_a: float
+
+
+@dataclass(frozen=True)
+class ModeSample:
+    t_host_ns: int
+    mode: str  # MAVSDK's flight mode name: HOLD, MISSION, RETURN_TO_LAUNCH, LAND, TAKEOFF, ...
+
+
+@dataclass(frozen=True)
+class FlagSample:
+    """A yes/no state (armed, in air)."""
+
+    t_host_ns: int
+    value: bool
+
+
+@dataclass(frozen=True)
+class HealthSample:
+    t_host_ns: int
+    global_position_ok: bool
+    local_position_ok: bool
+    home_position_ok: bool
+    armable: bool
+
+
+@dataclass(frozen=True)
+class Progress:
+    """Mission progress: MAVLink item ``current`` of ``total``, the route item it belongs to, metres to it."""
+
+    t_host_ns: int
+    current: int
+    total: int
+    route_index: int | None
+    distance_to_next_m: float | None
+
+    @property
+    def finished(self) -> bool:
+        return self.total > 0 and self.current >= self.total
+
+
+def _finite(*v: float) -> bool:
+    return all(isinstance(x, (int, float)) and math.isfinite(x) for x in v)
+
+
+class Telemetry:
+    """Async iterators of typed samples, each stamped on arrival with the host monotonic clock."""
+
+    def __init__(self, system):
+        from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+        self._async = TelemetryAsync(system)
+        # The synchronous plugin under the async wrapper: its callbacks run on MAVSDK's thread,
+        # where we stamp arrival time before handing samples to the event loop.
+        self._plugin = self._async._plugin
+        self.home_ned = np.zeros(3)  # home's position in the vehicle's local frame (from HOME_POSITION)
+
+    async def _stream(self, name: str, convert: Callable) -> AsyncIterator:
+        loop = asyncio.get_running_loop()
+        queue: asyncio.Queue = asyncio.Queue(maxsize=1000)
+
+        def put(item):
+            if queue.full():  # a slow consumer gets the newest samples, not an unbounded backlog
+                queue.get_nowait()
+            queue.put_nowait(item)
+
+        def callback(data, _user_data=None):
+            t = time.monotonic_ns()
+            try:
+                loop.call_soon_threadsafe(put, (t, data))
+            except RuntimeError:  # the loop has closed
+                pass
+
+        handle = getattr(self._plugin, f"subscribe_{name}")(callback)
+        try:
+            while True:
+                t, data = await queue.get()
+                sample = convert(t, data)
+                if sample is not None:
+                    yield sample
+        finally:
+            getattr(self._plugin, f"unsubscribe_{name}")(handle)
+
+    def odometry(self) -> AsyncIterator[PoseSample]:
+        """ODOMETRY: pose and velocity, with the vehicle's ``time_usec``."""
+
+        def convert(t, o):
+            q = (o.q.w, o.q.x, o.q.y, o.q.z)
+            p = o.position_body
+            v = o.velocity_body
+            if not _finite(*q, p.x_m, p.y_m, p.z_m):
+                return None
+            vel = np.array([v.x_m_s, v.y_m_s, v.z_m_s])
+            # MAVLink ODOMETRY velocity is in child_frame_id: body axes unless it names a local NED frame.
+            if int(o.child_frame_id) not in (1, 16, 18):
+                vel = quat_rotate(q, vel)
+            pos = np.array([p.x_m, p.y_m, p.z_m]) - self.home_ned
+            t_vehicle = int(o.time_usec) * 1000 if o.time_usec else None
+            return PoseSample(t, t_vehicle, tuple(map(float, pos)), tuple(map(float, q)), tuple(map(float, vel)))
+
+        return self._stream("odometry", convert)
+
+    def position(self) -> AsyncIterator[PositionSample]:
+        def convert(t, p):
+            if not _finite(p.latitude_deg, p.longitude_deg):
+                return None
+            return PositionSample(t, p.latitude_deg, p.longitude_deg, p.absolute_altitude_m, p.relative_altitude_m)
+
+        return self._stream("position", convert)
+
+    def attitude(self) -> AsyncIterator[AttitudeSample]:
+        def convert(t, q):
+            if not _finite(q.w, q.x, q.y, q.z):
+                return None
+            return AttitudeSample(t, int(q.timestamp_us) * 1000 if q.timestamp_us else None, (q.w, q.x, q.y, q.z))
+
+        return self._stream("attitude_quaternion", convert)
+
+    def velocity(self) -> AsyncIterator[VelocitySample]:
+        return self._stream("velocity_ned", lambda t, v: VelocitySample(t, (v.north_m_s, v.east_m_s, v.down_m_s)))
+
+    def gps(self) -> AsyncIterator[GpsSample]:
+        return self._stream("gps_info", lambda t, g: GpsSample(t, int(g.num_satellites), int(g.fix_type)))
+
+    def battery(self) -> AsyncIterator[BatterySample]:
+        def convert(t, b):
+            rem = b.remaining_percent / 100.0 if _finite(b.remaining_percent) else math.nan
+            return BatterySample(t, b.voltage_v, rem, b.current_battery_a)
+
+        return self._stream("battery", convert)
+
+    def flight_mode(self) -> AsyncIterator[ModeSample]:
+        return self._stream("flight_mode", lambda t, m: ModeSample(t, getattr(m, "name", str(m))))
+
+    def armed(self) -> AsyncIterator[FlagSample]:
+        return self._stream("armed", lambda t, a: FlagSample(t, bool(a)))
+
+    def in_air(self) -> AsyncIterator[FlagSample]:
+        return self._stream("in_air", lambda t, a: FlagSample(t, bool(a)))
+
+    def health(self) -> AsyncIterator[HealthSample]:
+        def convert(t, h):
+            return HealthSample(t, h.is_global_position_ok, h.is_local_position_ok, h.is_home_position_ok, h.is_armable)
+
+        return self._stream("health", convert)
+
+    def home(self) -> AsyncIterator:
+        return self._stream("home", lambda t, h: h)
+
+
+_LOGS_ROUTED = False
+
+
+def _route_mavsdk_logs() -> None:
+    """Send MAVSDK's own log lines to Python logging (logger ``mavsdk``) instead of stdout."""
+    global _LOGS_ROUTED
+    if _LOGS_ROUTED:
+        return
+    import logging
+
+    from mavsdk.logging import LogLevel, log_subscribe
+
+    log = logging.getLogger("mavsdk")
+    levels = {LogLevel.DEBUG: logging.DEBUG, LogLevel.INFO: logging.DEBUG, LogLevel.WARN: logging.WARNING}
+
+    def handler(level, message, file, line):
+        log.log(levels.get(level, logging.ERROR), "%s", message)
+        return True
+
+    log_subscribe(handler)
+    _LOGS_ROUTED = True
+
+
+def _to_raw(items: list[MavItem], mission_type: int):
+    from mavsdk.plugins.mission_raw import MissionItem
+
+    out = []
+    for seq, m in enumerate(items):
+        x, y = m.int_xy()
+        out.append(
+            MissionItem(
+                seq=seq,
+                frame=m.frame,
+                command=m.command,
+                current=1 if seq == 0 else 0,
+                autocontinue=int(m.autocontinue),
+                param1=float(m.params[0]),
+                param2=float(m.params[1]),
+                param3=float(m.params[2]),
+                param4=float(m.params[3]),
+                x=x,
+                y=y,
+                z=float(m.z),
+                mission_type=mission_type,
+            )
+        )
+    return out
+
+
+def raw_mission_items(route: Route):
+    """The MAVSDK MissionRaw items :meth:`Autopilot.upload` sends for a route (mission type 0)."""
+    return _to_raw([m for _, m in to_mavlink_indexed(route.items, route.home)], 0)
+
+
+def _from_raw(raw) -> list[MavItem]:
+    from mission.mavlink import GLOBAL_FRAMES
+
+    out = []
+    for r in raw:
+        scale = 1e-7 if r.frame in GLOBAL_FRAMES else 1.0
+        out.append(
+            MavItem(
+                r.command,
+                r.frame,
+                (float(r.param1), float(r.param2), float(r.param3), float(r.param4)),
+                r.x * scale,
+                r.y * scale,
+                float(r.z),
+                bool(r.autocontinue),
+                r.mission_type,
+            )
+        )
+    return out
+
+
+class Autopilot:
+    """One connected MAVLink autopilot (see the module docstring)."""
+
+    def __init__(self, url: str, mavsdk, system):
+        from mavsdk.asyncio.plugins.action import ActionAsync
+        from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
+
+        self.url = url
+        self._mavsdk = mavsdk
+        self.system = system
+        self._mission = MissionRawAsync(system)
+        self._action = ActionAsync(system)
+        self.telemetry = Telemetry(system)
+        self._route: Route | None = None
+        self._index: list[tuple[int, MavItem]] = []
+        self._home_task: asyncio.Task | None = None
+        self._home: GeoPoint | None = None
+
+    # -- connection ------------------------------------------------------
+
+    @classmethod
+    async def connect(cls, url: str, timeout_s: float = 10.0) -> Autopilot:
+        """Open ``url`` (udpin://, udpout://, tcpin://, tcpout://, serial://) and wait for an autopilot's heartbeat."""
+        from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, MavsdkConnectionError
+
+        _route_mavsdk_logs()
+        cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+        mavsdk = Mavsdk(cfg)
+        try:
+            await mavsdk.add_any_connection(url)
+        except MavsdkConnectionError as exc:
+            mavsdk.destroy()
+            raise UserError(
+                f"cannot open {url} ({exc}) — use udpin://HOST:PORT, udpout://HOST:PORT, tcpout://HOST:PORT "
+                "or serial:///dev/ttyUSB0:57600, and check the port is free"
+            ) from None
+        system = await mavsdk.first_autopilot(timeout_s)
+        if system is None:
+            mavsdk.destroy()
+            raise UserError(f"no heartbeat on {url} after {timeout_s:g} s — is the vehicle or `uavdepth sim` running?")
+        ap = cls(url, mavsdk, system)
+        ap._home_task = asyncio.create_task(ap._follow_home())
+        return ap
+
+    async def _follow_home(self) -> None:
+        async for h in self.telemetry.home():
+            if _finite(h.latitude_deg, h.longitude_deg):
+                self._home = GeoPoint(h.latitude_deg, h.longitude_deg, h.absolute_altitude_m)
+            if _finite(h.local_north_m, h.local_east_m, h.local_down_m):
+                self.telemetry.home_ned = np.array([h.local_north_m, h.local_east_m, h.local_down_m])
+
+    async def close(self) -> None:
+        """Stop every subscription and release MAVSDK (the vehicle keeps flying whatever it was doing)."""
+        if self._home_task is not None:
+            self._home_task.cancel()
+            try:
+                await self._home_task
+            except (asyncio.CancelledError, Exception):
+                pass
+            self._home_task = None
+        for plugin in (self._mission, self._action):
+            try:
+                plugin.destroy()
+            except Exception:
+                pass
+        if self._mavsdk is not None:
+            self._mavsdk.destroy()
+            self._mavsdk = None
+
+    async def __aenter__(self) -> Autopilot:
+        return self
+
+    async def __aexit__(self, *exc) -> None:
+        await self.close()
+
+    async def _call(self, what: str, coro, timeout_s: float = 30.0, hint: str = ""):
+        from mavsdk.asyncio import MavsdkError
+
+        try:
+            return await asyncio.wait_for(coro, timeout_s)
+        except asyncio.TimeoutError:
+            raise UserError(f"{self.url}: no answer to {what} after {timeout_s:g} s — is the link still up?") from None
+        except MavsdkError as exc:
+            result = getattr(getattr(exc, "result", None), "name", None) or str(exc)
+            raise UserError(f"{self.url}: {what} failed: {result}{' — ' + hint if hint else ''}") from None
+
+    # -- state -------------------------------------------------------------
+
+    async def wait_healthy(self, timeout_s: float = 30.0) -> HealthSample:
+        """Wait until the vehicle has a global position (GPS fix), a local position and a home position."""
+        last: HealthSample | None = None
+
+        async def wait():
+            nonlocal last
+            async for h in self.telemetry.health():
+                last = h
+                if h.global_position_ok and h.local_position_ok and h.home_position_ok:
+                    return h
+
+        try:
+            return await asyncio.wait_for(wait(), timeout_s)
+        except asyncio.TimeoutError:
+            if last is None:
+                missing = "no health report (SYS_STATUS) at all"
+            else:
+                names = {
+                    "global_position_ok": "GPS fix",
+                    "local_position_ok": "local position",
+                    "home_position_ok": "home",
+                }
+                missing = "no " + ", no ".join(n for k, n in names.items() if not getattr(last, k))
+            raise UserError(
+                f"{self.url}: vehicle not ready after {timeout_s:g} s: {missing} — wait for GPS or check the vehicle"
+            ) from None
+
+    async def home(self, timeout_s: float = 10.0) -> GeoPoint:
+        """The vehicle's home position."""
+        deadline = time.monotonic() + timeout_s
+        while self._home is None:
+            if time.monotonic() > deadline:
+                raise UserError(f"{self.url}: the vehicle sent no home position in {timeout_s:g} s")
+            await asyncio.sleep(0.05)
+        return self._home
+
+    # -- mission transfer --------------------------------------------------
+
+    async def upload(self, route: Route, fence: bool = True, rally: bool = True, timeout_s: float = 60.0) -> None:
+        """Upload the route's MAVLink items, then its geofence and rally points (when it has any)."""
+        self._index = to_mavlink_indexed(route.items, route.home)
+        items = _to_raw([m for _, m in self._index], 0)
+        await self._call(
+            "mission upload",
+            self._mission.upload_mission(items),
+            timeout_s,
+            "check the items are supported by the autopilot",
+        )
+        if fence and (route.geofence.polygons or route.geofence.circles):
+            await self._call(
+                "geofence upload",
+                self._mission.upload_geofence(_to_raw(fence_to_mavlink(route.geofence), 1)),
+                timeout_s,
+            )
+        if rally and route.rally:
+            await self._call(
+                "rally point upload",
+                self._mission.upload_rally_points(_to_raw(rally_to_mavlink(route.rally), 2)),
+                timeout_s,
+            )
+        self._route = route
+
+    async def download(self, fence: bool = True, rally: bool = True, timeout_s: float = 60.0) -> Route:
+        """The mission (and fence and rally points, where the vehicle has them) on the vehicle, as a Route."""
+        from mavsdk.asyncio import MavsdkError
+
+        raw = await self._call("mission download", self._mission.download_mission(), timeout_s)
+        home = await self.home()
+        polygons, circles, points = (), (), ()
+        if fence:
+            try:
+                polygons, circles = fence_from_mavlink(
+                    _from_raw(await asyncio.wait_for(self._mission.download_geofence(), timeout_s))
+                )
+            except (MavsdkError, asyncio.TimeoutError):
+                pass  # a vehicle without fence support: the route just has none
+        if rally:
+            try:
+                points = rally_from_mavlink(
+                    _from_raw(await asyncio.wait_for(self._mission.download_rallypoints(), timeout_s))
+                )
+            except (MavsdkError, asyncio.TimeoutError):
+                pass
+        items = from_mavlink(_from_raw(raw))
+        return Route(
+            home, tuple(items), geofence=Geofence(polygons=polygons, circles=circles), rally=points, name="downloaded"
+        )
+
+    # -- flying ------------------------------------------------------------
+
+    async def arm(self) -> None:
+        await self._call(
+            "arm", self._action.arm(), 10.0, "is the vehicle healthy (GPS, home) and in a mode that allows arming?"
+        )
+
+    async def disarm(self) -> None:
+        await self._call("disarm", self._action.disarm(), 10.0)
+
+    async def start(self) -> None:
+        """Start (or continue) the uploaded mission: AUTO.MISSION."""
+        await self._call(
+            "mission start", self._mission.start_mission(), 10.0, "is a mission uploaded and the vehicle armed?"
+        )
+
+    async def pause(self) -> None:
+        """Hold position (AUTO.LOITER); :meth:`resume` continues from the current item."""
+        await self._call("mission pause", self._mission.pause_mission(), 10.0)
+
+    async def resume(self) -> None:
+        await self.start()
+
+    async def rtl(self) -> None:
+        await self._call("return to launch", self._action.return_to_launch(), 10.0)
+
+    async def land(self) -> None:
+        await self._call("land", self._action.land(), 10.0)
+
+    async def abort(self) -> None:
+        """Cancel any transfer and brake to a hover (HOLD). Never cuts the motors."""
+        for cancel in (self._mission.cancel_mission_upload, self._mission.cancel_mission_download):
+            try:
+                await asyncio.wait_for(cancel(), 2.0)
+            except Exception:
+                pass
+        await self._call("hold (abort)", self._action.hold(), 10.0)
+
+    async def progress(self) -> AsyncIterator[Progress]:
+        """Mission progress until the last item is reached; distance to the current item from the live position."""
+        position: PositionSample | None = None
+
+        async def follow():
+            nonlocal position
+            async for p in self.telemetry.position():
+                position = p
+
+        task = asyncio.create_task(follow())
+        loop = asyncio.get_running_loop()
+        queue: asyncio.Queue = asyncio.Queue()
+
+        def callback(data, _user_data=None):
+            t = time.monotonic_ns()
+            try:
+                loop.call_soon_threadsafe(queue.put_nowait, (t, data))
+            except RuntimeError:
+                pass
+
+        handle = self._mission._plugin.subscribe_mission_progress(callback)
+        try:
+            while True:
+                t, p = await queue.get()
+                current, total = int(p.current), int(p.total)
+                route_index, dist = None, None
+                if 0 <= current < len(self._index):
+                    route_index, m = self._index[current]
+                    if position is not None and m.frame in (0, 3) and (m.x or m.y) and self._route is not None:
+                        target = geodetic_to_ned(
+                            m.x, m.y, position.alt_amsl, GeoPoint(position.lat, position.lon, position.alt_amsl)
+                        )
+                        dist = float(np.hypot(target[0], target[1]))
+                prog = Progress(t, current, total, route_index, dist)
+                yield prog
+                if prog.finished:
+                    return
+        finally:
+            self._mission._plugin.unsubscribe_mission_progress(handle)
+            task.cancel()
+            try:
+                await task
+            except (asyncio.CancelledError, Exception):
+                pass
+
+    async def wait_landed(self, timeout_s: float = 120.0) -> None:
+        """Wait until the vehicle reports it is on the ground (and not in air)."""
+
+        async def wait():
+            async for s in self.telemetry.in_air():
+                if not s.value:
+                    return
+
+        try:
+            await asyncio.wait_for(wait(), timeout_s)
+        except asyncio.TimeoutError:
+            raise UserError(f"{self.url}: the vehicle did not land within {timeout_s:g} s") from None
