@@ -1,4 +1,7 @@
-"""The ``uavdepth`` subcommands of the flights package: ``spec`` (check a flight spec) for now."""
+"""The ``uavdepth`` subcommands of the flights package: spec, fly, replay, compare, demo, import.
+
+Heavy imports stay inside the handlers so ``uavdepth --help`` is fast.
+"""
 
 from __future__ import annotations
 
@@ -7,6 +10,73 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("spec", help="validate a flight spec and print it with its defaults filled in")
     p.add_argument("spec", nargs="?", help="flight spec YAML (default: the embedded demo spec)")
     p.set_defaults(func=_cmd_spec)
+
+    p = subparsers.add_parser(
+        "fly",
+        help="fly a spec (simulated or real) with depth on every frame, recording everything to MCAP",
+        description="Fly SPEC through the autopilot, run depth models on the camera, record to DIR/record.mcap.",
+    )
+    p.add_argument("spec", nargs="?", help="flight spec YAML (default: the embedded demo spec)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--sim", action="store_true", help="start `uavdepth sim --camera` as a child and fly it")
+    where.add_argument("--connect", metavar="URL", help="a real autopilot's MAVLink URL (e.g. udpin://0.0.0.0:14540)")
+    p.add_argument("--camera", metavar="SRC", help="sim, a device index, a video file, or an rtsp:// / GStreamer URL")
+    p.add_argument("--models", metavar="A,B", help="depth models to run (comma-separated), or 'none' to record frames only")  # fmt: skip
+    p.add_argument("--out", metavar="DIR", help="output folder (default: the spec's record.out)")
+    p.add_argument("--live", action="store_true", help="also stream every channel to Foxglove on ws://127.0.0.1:PORT")
+    p.add_argument("--live-port", type=int, default=8765, metavar="PORT")
+    p.add_argument("--speed", type=float, help="sim: times real time (overrides the spec)")
+    p.add_argument("--seed", type=int, help="sim: random seed (overrides the spec)")
+    p.add_argument("--lockstep", action="store_true", help="sim: step only as fast as the flight loop keeps up")
+    p.add_argument("--timeout", type=float, default=None, metavar="S", help="end the flight after S seconds wall time")
+    p.set_defaults(func=_cmd_fly)
+
+    p = subparsers.add_parser(
+        "replay",
+        help="re-run depth models on a record's frames into a new record (the original is untouched)",
+    )
+    p.add_argument("record", help="a flight record (.mcap)")
+    p.add_argument("--models", required=True, metavar="A,B", help="models to run, comma-separated (see `uavdepth models`)")  # fmt: skip
+    p.add_argument("--out", metavar="NEW", help="new record (default: RECORD.replayed.mcap next to it)")
+    p.add_argument("--batch", type=int, default=8, help="frames per inference call (default 8)")
+    p.add_argument("--input-size", default="640x192", metavar="WxH", help="network input size (default 640x192)")
+    p.add_argument("--backend", default="auto", choices=("auto", "onnxruntime", "openvino"))
+    p.add_argument("--threads", type=int, default=2)
+    p.set_defaults(func=_cmd_replay)
+
+    p = subparsers.add_parser(
+        "compare",
+        help="compare a record's depth models: Eigen metrics, temporal consistency, FPS; metrics.json + report.html",
+    )
+    p.add_argument("record", help="a flight record (.mcap)")
+    p.add_argument("--reference", default="auto", metavar="truth|MODEL",
+                   help="what to score against: truth (sim), a model in the record, or auto (truth if present)")  # fmt: skip
+    p.add_argument("--every", type=int, default=1, metavar="N", help="score every Nth frame (default 1)")
+    p.add_argument("--contact-every", type=int, default=None, metavar="N", help="contact sheet row every N frames")
+    p.add_argument("--out", metavar="DIR", help="report folder (default: RECORD's folder/report)")
+    p.set_defaults(func=_cmd_compare)
+
+    p = subparsers.add_parser(
+        "demo",
+        help="the main job on the embedded defaults: simulated flight, replay with Lite-Mono, compare (make demo)",
+    )
+    p.add_argument("--out", metavar="DIR", default="out/demo", help="output folder (default out/demo)")
+    p.add_argument("--speed", type=float, default=None, help="sim speed (default: the demo spec's)")
+    p.set_defaults(func=_cmd_demo)
+
+    p = subparsers.add_parser(
+        "import",
+        help="build a record from a video + MAVLink .tlog / PX4 ULog, or from a KITTI raw sequence",
+    )
+    p.add_argument("source", help="a video file, or a KITTI raw drive folder (…/2011_09_26_drive_0001_sync)")
+    p.add_argument("--log", metavar="FILE", help="telemetry for the video: a MAVLink .tlog or a PX4 .ulg")
+    p.add_argument("--time-offset", type=float, default=0.0, metavar="S",
+                   help="seconds to add to video times to put them on the log's clock (video t=0 at log start + S)")  # fmt: skip
+    p.add_argument("--spec", help="flight spec with the camera's intrinsics and mount (default: the demo spec's)")
+    p.add_argument("--out", metavar="RECORD", required=True, help="the new record (.mcap)")
+    p.add_argument("--every", type=int, default=1, metavar="N", help="keep every Nth frame")
+    p.add_argument("--max-frames", type=int, default=None, metavar="N")
+    p.set_defaults(func=_cmd_import)
 
 
 def _cmd_spec(args) -> int:
@@ -20,3 +90,61 @@ def _cmd_spec(args) -> int:
     print(f"# {spec.source}: valid")
     print(yaml.safe_dump(plain, sort_keys=False), end="")
     return 0
+
+
+def _size(text: str) -> tuple[int, int]:
+    from flights.common.errors import UserError
+
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise UserError(f"--input-size {text}: expected WIDTHxHEIGHT, e.g. 640x192") from None
+    return w, h
+
+
+def _cmd_replay(args) -> int:
+    from flights.replay import parse_models, replay
+
+    models = parse_models(args.models)
+    out = replay(
+        args.record, models, args.out, batch=args.batch, input_size=_size(args.input_size), backend=args.backend,
+        threads=args.threads,
+    )  # fmt: skip
+    print(f"replayed {', '.join(models)} -> {out}")
+    return 0
+
+
+def _cmd_compare(args) -> int:
+    from pathlib import Path
+
+    from flights.common.errors import UserError
+    from flights.compare import run_compare
+
+    if args.every < 1:
+        raise UserError(f"--every {args.every}: must be at least 1")
+    out = Path(args.out) if args.out else Path(args.record).parent / "report"
+    metrics, html = run_compare(args.record, args.reference, args.every, out, args.contact_every)
+    print(f"metrics: {metrics}")
+    print(f"report:  {html}")
+    return 0
+
+
+def _cmd_fly(args) -> int:
+    from flights.fly import fly_from_args
+
+    return fly_from_args(args)
+
+
+def _cmd_demo(args) -> int:
+    from flights.demo import run_demo
+
+    return run_demo(args.out, speed=args.speed)
+
+
+def _cmd_import(args) -> int:
+    from flights.importers import import_from_args
+
+    return import_from_args(args)
+
+
+__all__ = ["register"]
