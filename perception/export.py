@@ -246,15 +246,26 @@ def _to_int8(src: Path, dst: Path, card: ModelCard, calibrate) -> Path:
             img = next(self._it, None)
             return None if img is None else {name: pre(img)[0][None]}
 
-    quantize_static(
-        str(src),
-        str(dst),
-        Reader(),
-        quant_format=QuantFormat.QDQ,
-        per_channel=True,
-        activation_type=QuantType.QUInt8,
-        weight_type=QuantType.QInt8,
-    )
+    import logging
+
+    root = logging.getLogger()
+    level = root.level
+    root.setLevel(logging.ERROR)  # the quantiser logs advice at WARNING on the root logger
+    try:
+        # Only the matmul/conv ops: quantising the layer norms and the residual adds gains little,
+        # costs accuracy, and OpenVINO's CPU plugin rejects QDQ around a constant Add.
+        quantize_static(
+            str(src),
+            str(dst),
+            Reader(),
+            quant_format=QuantFormat.QDQ,
+            per_channel=True,
+            activation_type=QuantType.QUInt8,
+            weight_type=QuantType.QInt8,
+            op_types_to_quantize=["Conv", "MatMul", "Gemm"],
+        )
+    finally:
+        root.setLevel(level)
     return dst
 
 

@@ -1,0 +1,64 @@
+"""Deployment benchmark of the depth networks (the paper's deployment table) — run on its own.
+
+    .venv/bin/python bench/perception.py [--models rtsmono-xs litemono] [--size 640x192] [--threads 2]
+
+For each model: params, GFLOPs, FPS and latency p50/p95 on ONNX Runtime CPU
+fp32, OpenVINO f32 / bf16 / int8, ONNX Runtime int8 and PyTorch eager, all in
+this one run, with each backend's accuracy change against ONNX Runtime fp32
+(see perception/bench.py).  Prints a table on stderr-free stdout, then, as the
+last line, one JSON object::
+
+    {"models": {NAME: {"params_m", "gflops", "ort_fps", "ort_p95_ms", "torch_fps", "best_fps", "best_backend", ...}}, ...}
+
+Targets (issue 7, 2 cores, 640x192): RTS-Mono-XS best_fps >= 30 and our runtime >= 2x PyTorch eager;
+the summary lists both ratios for every model ("speedup_vs_torch" = best_fps / torch_fps).
+Untrained (seeded random) weights: speed is representative, accuracy changes are only indicative.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from perception import bench  # noqa: E402
+from perception.registry import BUILTIN_NAMES, parse_size  # noqa: E402
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--models", nargs="+", default=list(BUILTIN_NAMES))
+    ap.add_argument("--size", default="640x192")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--seconds", type=float, default=2.0, help="timing per backend and model")
+    ap.add_argument("--no-int8", action="store_true", help="skip the int8 exports (they need a calibration pass)")
+    args = ap.parse_args()
+    result = bench.run(
+        args.models,
+        parse_size(args.size),
+        args.threads,
+        args.seconds,
+        int8=not args.no_int8,
+        log=lambda msg: print(f"  {msg}", file=sys.stderr, flush=True),
+    )
+    from rich.console import Console
+
+    Console(width=160).print(bench.table(result))
+    for m in result["models"].values():
+        m["speedup_vs_torch"] = round(m["best_fps"] / m["torch_fps"], 2) if m["torch_fps"] else None
+        m["ort_speedup_vs_torch"] = round(m["ort_fps"] / m["torch_fps"], 2) if m["torch_fps"] else None
+    xs = result["models"].get("rtsmono-xs")
+    if xs:
+        result["targets"] = {
+            "rtsmono-xs_best_fps>=30": xs["best_fps"] >= 30,
+            "rtsmono-xs_runtime>=2x_torch": bool(xs["speedup_vs_torch"] and xs["speedup_vs_torch"] >= 2),
+        }
+    print(json.dumps(result))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

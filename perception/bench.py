@@ -1,0 +1,281 @@
+"""The deployment benchmark behind ``uavdepth models bench`` and ``bench/perception.py``.
+
+For each model, in one process and one after the other on the same input:
+
+* ONNX Runtime CPU fp32 (the reference and ``ort_fps``);
+* OpenVINO f32 and bf16 (bf16 only where the CPU has bf16 units), and int8
+  (a static QDQ file calibrated on synthetic scenes) on ONNX Runtime and
+  OpenVINO when ``int8=True``;
+* PyTorch eager (``torch.inference_mode``, same thread count) when torch is
+  installed.
+
+Each backend's accuracy change is recorded next to its speed: the mean
+relative depth difference from ONNX Runtime fp32 (``abs_rel_vs_fp32``, the
+Eigen abs-rel with fp32 as truth, no median scaling) over a few synthetic
+scenes, for pose networks the relative difference of the pose vector.
+``best`` is the fastest backend whose accuracy change was measured and is
+below ``max_abs_rel`` (default 0.02).  Latencies are of the inference call
+alone (what the backends differ in); FPS = 1000 / median latency.
+
+Only this module's torch part imports torch, lazily.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from perception.card import ModelCard
+from perception.registry import get_card, resolve_onnx
+from perception.runtime import Postprocessor, Preprocessor
+from perception.runtime_backends import OpenVinoBackend, OrtBackend, cpu_has_bf16, openvino_installed, time_backend
+
+
+def synthetic_scene(w: int = 480, h: int = 270, seed: int = 0) -> np.ndarray:
+    """A deterministic outdoor-looking RGB image: sky gradient, textured ground in perspective, a few boxes."""
+    rng = np.random.default_rng(seed)
+    img = np.zeros((h, w, 3), np.float32)
+    horizon = int(h * rng.uniform(0.3, 0.5))
+    t = np.linspace(0, 1, horizon)[:, None]
+    img[:horizon] = (np.array([110, 150, 220]) * (1 - t) + np.array([200, 215, 235]) * t)[:, None, :]
+    v = np.arange(horizon, h)[:, None] - horizon + 1.0
+    u = np.arange(w)[None, :] - w / 2
+    z = 400.0 / v  # depth along the ground grows towards the horizon
+    checker = ((np.floor(u * z / 60.0) + np.floor(z / 2.0)) % 2)[..., None]
+    img[horizon:] = np.array([70, 110, 60]) + checker * np.array([40, 30, 20]) + rng.normal(0, 8, (h - horizon, w, 1))
+    for _ in range(4):
+        bw, bh = rng.integers(w // 12, w // 5), rng.integers(h // 8, h // 3)
+        x0, y0 = rng.integers(0, w - bw), rng.integers(horizon - bh // 2, h - bh)
+        img[y0 : y0 + bh, x0 : x0 + bw] = rng.integers(40, 220, 3)
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def _inputs(card: ModelCard, n: int = 3) -> list[np.ndarray]:
+    pre = Preprocessor(card)
+    xs = [pre(synthetic_scene(seed=i))[0][None] for i in range(n)]
+    if card.task == "pose":  # a frame pair: the scene and the next one
+        xs = [np.concatenate([x, np.roll(x, 4, axis=3)], axis=1) for x in xs]
+    return xs
+
+
+def _accuracy(card: ModelCard, outs: list[np.ndarray], refs: list[np.ndarray]) -> float:
+    if card.task == "pose":
+        return float(np.mean([np.abs(o - r).sum() / max(np.abs(r).sum(), 1e-12) for o, r in zip(outs, refs)]))
+    post = Postprocessor(card)
+    vals = []
+    for o, r in zip(outs, refs):
+        d, dr = post.to_depth(o.reshape(o.shape[-2:])), post.to_depth(r.reshape(r.shape[-2:]))
+        ok = np.isfinite(d) & np.isfinite(dr)
+        vals.append(float(np.mean(np.abs(d[ok] - dr[ok]) / dr[ok])))
+    return float(np.mean(vals))
+
+
+def _row(times: list[float]) -> dict:
+    p50 = float(np.median(times))
+    return {"fps": round(1000.0 / p50, 2), "p50_ms": round(p50, 2), "p95_ms": round(float(np.percentile(times, 95)), 2)}
+
+
+def _torch_times(card: ModelCard, x: np.ndarray, threads: int, seconds: float) -> tuple[list[float], np.ndarray]:
+    import torch
+
+    from perception.export import deploy_module
+
+    torch.set_num_threads(threads)
+    module = deploy_module(card)
+    xt = torch.from_numpy(x)
+    with torch.inference_mode():
+
+        class Runner:
+            def run(self, arr):
+                return module(xt).numpy()
+
+        out = Runner().run(x)
+        return time_backend(Runner(), x, seconds=seconds, warmup=2, min_runs=5), out
+
+
+def _int8_file(card: ModelCard, workdir: Path) -> Path:
+    """A QDQ int8 export calibrated on synthetic scenes (needs torch)."""
+    from perception.export import export_model
+
+    calib = workdir / "calib"
+    calib.mkdir(exist_ok=True)
+    import cv2
+
+    for i in range(16):
+        cv2.imwrite(str(calib / f"{i:02d}.png"), synthetic_scene(seed=100 + i)[:, :, ::-1])
+    out = workdir / f"{card.name}-int8.onnx"
+    export_model(card, out, int8=True, calibrate=calib, verify=False)
+    return out
+
+
+def torch_available() -> bool:
+    from perception.registry import torch_available as avail
+
+    return avail()
+
+
+def bench_model(
+    name: str,
+    size: tuple[int, int] = (640, 192),
+    threads: int = 2,
+    seconds: float = 3.0,
+    backends: tuple[str, ...] = ("onnxruntime", "openvino"),
+    providers=None,
+    with_torch: bool = True,
+    int8: bool = False,
+    max_abs_rel: float = 0.02,
+    log=None,
+) -> dict:
+    """Benchmark one model; returns the JSON row (see the module docstring)."""
+    say = log or (lambda msg: None)
+    card = get_card(name).at_size(*size)
+    path = resolve_onnx(card)
+    xs = _inputs(card)
+    x = xs[0]
+    rows: dict[str, dict] = {}
+
+    errors: dict[str, str] = {}
+
+    def measure(label, open_backend, file_path=path):
+        say(f"{name}: {label}")
+        try:
+            backend = open_backend()
+            times = time_backend(backend, x, seconds=seconds)
+            outs = [backend.run(xi) for xi in xs]
+        except Exception as exc:  # one backend failing on one model must not end the benchmark
+            errors[label] = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:200]
+            return
+        rows[label] = {**_row(times), "outs": outs, "file": str(file_path)}
+
+    ort_be = OrtBackend(path, threads, providers)
+    ref_label = "onnxruntime-fp32" if ort_be.device == "CPU" else f"onnxruntime-{ort_be.device.lower()}-fp32"
+    measure(ref_label, lambda: ort_be)
+    refs = rows[ref_label]["outs"]
+    if "openvino" in backends and openvino_installed():
+        measure("openvino-fp32", lambda: OpenVinoBackend(path, threads, "fp32"))
+        if cpu_has_bf16():
+            measure("openvino-bf16", lambda: OpenVinoBackend(path, threads, "bf16"))
+    tmp = None
+    if int8 and torch_available():
+        tmp = tempfile.TemporaryDirectory()
+        q = _int8_file(card, Path(tmp.name))
+        measure("onnxruntime-int8", lambda: OrtBackend(q, threads, ["cpu"]), q)
+        if "openvino" in backends and openvino_installed():
+            measure("openvino-int8", lambda: OpenVinoBackend(q, threads, "fp32"), q)
+    torch_row = None
+    if with_torch and torch_available():
+        say(f"{name}: pytorch eager")
+        times, out = _torch_times(card, x, threads, seconds)
+        torch_row = _row(times)
+        torch_row["max_abs_diff_vs_onnx"] = float(np.max(np.abs(out - refs[0])))
+    for row in rows.values():
+        outs = row.pop("outs")
+        row["abs_rel_vs_fp32"] = _accuracy(card, outs, refs)
+    if tmp is not None:
+        tmp.cleanup()
+    ok = {k: r for k, r in rows.items() if r["abs_rel_vs_fp32"] <= max_abs_rel}
+    best = max(ok, key=lambda k: ok[k]["fps"])
+    ort = rows[ref_label]
+    return {
+        "params_m": round(card.params / 1e6, 3),
+        "gflops": card.gflops,
+        "weights": card.weights.status,
+        "ort_fps": ort["fps"],
+        "ort_p50_ms": ort["p50_ms"],
+        "ort_p95_ms": ort["p95_ms"],
+        "torch_fps": torch_row["fps"] if torch_row else None,
+        "torch_p95_ms": torch_row["p95_ms"] if torch_row else None,
+        "best_fps": rows[best]["fps"],
+        "best_backend": best,
+        "best_abs_rel_vs_fp32": rows[best]["abs_rel_vs_fp32"],
+        "backends": {k: {kk: vv for kk, vv in r.items() if kk != "file"} for k, r in rows.items()},
+        "errors": errors,
+    }
+
+
+def environment() -> dict:
+    import platform
+
+    import onnxruntime
+
+    info = {
+        "cpu": platform.processor() or platform.machine(),
+        "cores": os.cpu_count(),
+        "onnxruntime": onnxruntime.__version__,
+        "bf16_units": cpu_has_bf16(),
+    }
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    info["cpu"] = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    if openvino_installed():
+        import openvino
+
+        info["openvino"] = openvino.__version__
+    return info
+
+
+def run(
+    models: list[str],
+    size: tuple[int, int],
+    threads: int,
+    seconds: float,
+    backends=("onnxruntime", "openvino"),
+    providers=None,
+    with_torch=True,
+    int8=False,
+    log=None,
+) -> dict:
+    t0 = time.perf_counter()
+    out = {
+        name: bench_model(name, size, threads, seconds, tuple(backends), providers, with_torch, int8, log=log)
+        for name in models
+    }
+    return {
+        "models": out,
+        "size": "{}x{}".format(*size),
+        "threads": threads,
+        "env": environment(),
+        "wall_s": round(time.perf_counter() - t0, 1),
+    }
+
+
+def table(result: dict):
+    """A rich table like the paper's deployment table."""
+    from rich.table import Table
+
+    t = Table(title=f"Depth networks at {result['size']}, {result['threads']} threads ({result['env']['cpu']})")
+    for col in ("model", "weights", "params M", "GFLOPs", "backend", "FPS", "p50 ms", "p95 ms", "Δ abs-rel vs fp32"):
+        t.add_column(col, justify="left" if col in ("model", "weights", "backend") else "right")
+    for name, m in result["models"].items():
+        first = True
+        rows = list(m["backends"].items())
+        if m["torch_fps"] is not None:
+            rows.append(
+                ("pytorch-eager", {"fps": m["torch_fps"], "p50_ms": 1000 / m["torch_fps"], "p95_ms": m["torch_p95_ms"]})
+            )
+        for label, r in rows:
+            star = " *" if label == m["best_backend"] else ""
+            dr = r.get("abs_rel_vs_fp32")
+            t.add_row(
+                name if first else "",
+                m["weights"] if first else "",
+                f"{m['params_m']:.2f}" if first else "",
+                f"{m['gflops']:.2f}" if first else "",
+                label + star,
+                f"{r['fps']:.1f}",
+                f"{r['p50_ms']:.1f}",
+                f"{r['p95_ms']:.1f}",
+                "" if dr is None else f"{dr:.2e}",
+            )
+            first = False
+        t.add_section()
+    return t
