@@ -1,0 +1,518 @@
+"""``uavdepth fly``: run a mission through the autopilot with depth on every frame, recording everything.
+
+Threads and tasks of one flight::
+
+    camera thread   cam.read() -> pose at capture time -> record image/calibration/pose/truth -> worker.submit
+    perception      PerceptionWorker: newest frame only; results -> /depth/<model>, /depth/<model>/stats
+    record writer   RecordWriter's own thread (bounded queue, never blocks the others)
+    asyncio loop    MAVSDK telemetry -> PoseBuffer, /tf, /gps, /telemetry, /mission/events; mission progress;
+                    link watchdog; Ctrl-C
+
+Clock: in simulation the flight clock is the sim clock — camera frames are
+stamped with it and odometry carries it (``t_vehicle_ns``); samples that have
+only a host arrival time are moved onto it with the running host→sim offset.
+On real flights it is the host's monotonic clock (camera frames and telemetry
+are both stamped on arrival).
+
+How a flight ends (always with the record closed and the sim child stopped):
+mission complete and landed; Ctrl-C (a second Ctrl-C aborts the wait); the
+link lost (no odometry for ``LINK_LOST_S``); ``--timeout``; a failure while
+flying.  A failsafe (the autopilot switching to RTL/LAND on its own) is
+recorded as an event and the flight is followed until it lands.  On a real
+vehicle an interrupted flight commands RTL before letting go.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from flights.common.clock import monotonic_ns
+from flights.common.errors import UserError
+from flights.poses import PoseBuffer
+from flights.provenance import estimator_metadata, software_versions, utc_now
+from flights.record import FRAME_BODY, FRAME_CAMERA, FRAME_WORLD, TOPIC_TRUTH_POSE, RecordWriter
+
+LINK_LOST_S = 5.0
+FAILSAFE_MODES = {"RETURN_TO_LAUNCH", "LAND"}
+
+
+@dataclass
+class FlightOptions:
+    spec: object  # flights.spec.FlightSpec
+    out_dir: Path
+    sim: bool = False
+    connect: str | None = None
+    camera: str | None = None
+    models: list[str] | None = None  # None: the spec's
+    live: bool = False
+    live_port: int = 8765
+    speed: float | None = None
+    seed: int | None = None
+    lockstep: bool = False
+    timeout_s: float | None = None
+    record_name: str = "record.mcap"
+
+
+@dataclass
+class FlightSummary:
+    record: Path
+    end_reason: str = "unknown"
+    frames: int = 0
+    frames_inferred: int = 0
+    frames_dropped: int = 0
+    record_dropped: int = 0
+    poses: dict = field(default_factory=dict)  # pose status -> count
+    pose_error_p95_m: float | None = None  # sim: stored pose vs truth
+    errors: dict = field(default_factory=dict)
+
+
+# ---------------------------------------------------------------------------
+# The simulator as a child process
+# ---------------------------------------------------------------------------
+
+
+def free_port(kind: int = socket.SOCK_DGRAM) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class SimProcess:
+    """``uavdepth sim --camera`` in a child process on free loopback ports; stopped on exit."""
+
+    def __init__(self, spec, speed=None, seed=None, lockstep=False, ready_timeout_s: float = 120.0):
+        self.api_port, self.gcs_port = free_port(), free_port()
+        self.camera_port = free_port(socket.SOCK_STREAM)
+        sim = spec.vehicle.sim
+        cam = spec.camera
+        args = [
+            sys.executable, "-m", "flights", "sim",
+            "--speed", str(speed if speed is not None else (sim.speed if sim else 1.0)),
+            "--seed", str(seed if seed is not None else (sim.seed if sim else 0)),
+            "--api-port", str(self.api_port), "--gcs-port", str(self.gcs_port),
+            "--home", f"{spec.mission.home.lat},{spec.mission.home.lon},{spec.mission.home.alt}",
+            "--camera", "--camera-port", str(self.camera_port),
+            "--world", str(sim.world_seed if sim else 7),
+            "--camera-size", f"{cam.width}x{cam.height}", "--camera-hfov", str(cam.hfov_deg),
+            "--camera-rate", str(cam.rate_hz), "--camera-pitch", str(cam.mount.pitch_deg),
+        ]  # fmt: skip
+        if lockstep or (sim and sim.lockstep):
+            args.append("--lockstep")
+        if sim and sim.wind:
+            args += ["--wind", sim.wind]
+        for fault in sim.faults if sim else ():
+            args += ["--fault", fault]
+        self.args = args
+        self._stderr_path = Path(os.environ.get("TMPDIR", "/tmp")) / f"uavdepth-sim-{os.getpid()}-{self.api_port}.log"
+        self._stderr = open(self._stderr_path, "w+")
+        self.proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=self._stderr, text=True,
+                                     env={**os.environ, "PYTHONUNBUFFERED": "1"})  # fmt: skip
+        self.ready_line = self._wait_ready(ready_timeout_s)
+
+    @property
+    def mavlink_url(self) -> str:
+        return f"udpin://127.0.0.1:{self.api_port}"
+
+    @property
+    def camera_url(self) -> str:
+        return f"tcp://127.0.0.1:{self.camera_port}"
+
+    def _wait_ready(self, timeout_s: float) -> str:
+        lines: list[str] = []
+        done = threading.Event()
+
+        def reader():
+            for line in self.proc.stdout:
+                lines.append(line.rstrip())
+                if "ready" in line.lower():
+                    done.set()
+                    break
+            done.set()
+
+        threading.Thread(target=reader, daemon=True).start()
+        if not done.wait(timeout_s) or self.proc.poll() is not None or not lines or "ready" not in lines[-1].lower():
+            self.stop()
+            tail = self.stderr_tail()
+            raise UserError(f"the simulator did not start ({' '.join(self.args[2:6])} …): {tail or 'no output'}")
+        # Keep draining stdout so the child never blocks on a full pipe.
+        threading.Thread(target=lambda: [None for _ in self.proc.stdout], daemon=True).start()
+        return lines[-1]
+
+    def stderr_tail(self, n: int = 3) -> str:
+        try:
+            self._stderr.flush()
+            text = self._stderr_path.read_text()
+        except OSError:
+            return ""
+        return " | ".join(text.strip().splitlines()[-n:])
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.proc.terminate()
+                try:
+                    self.proc.wait(5)
+                except subprocess.TimeoutExpired:
+                    self.proc.kill()
+                    self.proc.wait(5)
+        self._stderr.close()
+        self._stderr_path.unlink(missing_ok=True)
+
+
+# ---------------------------------------------------------------------------
+# The flight
+# ---------------------------------------------------------------------------
+
+
+class Flight:
+    """One flight's shared state: record, pose buffer, perception worker, counters."""
+
+    def __init__(self, opts: FlightOptions, estimators: dict, rec: RecordWriter, is_sim: bool):
+        from flights.perception_worker import PerceptionWorker
+
+        self.opts, self.spec, self.rec, self.is_sim = opts, opts.spec, rec, is_sim
+        self.poses = PoseBuffer()
+        self.stop = threading.Event()
+        self.end_reason: str | None = None
+        self.frames = 0
+        self.pose_status: dict[str, int] = {}
+        self.pose_errors: list[float] = []
+        self.host_to_flight_ns = 0  # sim: t_sim - t_host, from odometry
+        self.last_odometry_wall = time.monotonic()
+        self.mode: str | None = None
+        self.commanded_mode = True
+        self.state: dict = {}
+        self.mount = self.spec.camera.mount.mount()
+        self.worker = PerceptionWorker(estimators, self._on_result) if estimators else None
+
+    def end(self, reason: str) -> None:
+        if self.end_reason is None:
+            self.end_reason = reason
+            self.rec.log_event(self.flight_now(), "end", f"flight ended: {reason}")
+        self.stop.set()
+
+    def flight_now(self) -> int:
+        return monotonic_ns() + self.host_to_flight_ns
+
+    # -- camera thread ---------------------------------------------------------
+
+    def camera_loop(self, cam) -> None:
+        from flights.camera import EndOfStream
+
+        every = self.spec.record.every_n
+        seen = 0
+        first = True
+        try:
+            while not self.stop.is_set():
+                try:
+                    frame = cam.read(timeout_s=0.5)
+                except EndOfStream as exc:
+                    self.rec.log_event(self.flight_now(), "camera", f"camera stream ended ({exc})")
+                    return
+                if frame is None:
+                    continue
+                seen += 1
+                if (seen - 1) % every:
+                    continue
+                t = int(frame.t_capture_ns)
+                if first:
+                    self._camera_metadata(frame, cam)
+                    first = False
+                pose = self.poses.wait_at(t, timeout_s=0.5)
+                self.rec.log_image(t, frame.image)
+                self.rec.log_calibration(t, frame.intrinsics)
+                if pose is not None:
+                    self.rec.log_pose(t, pose.position_ned, pose.q_ned_body)
+                    self.pose_status[pose.status] = self.pose_status.get(pose.status, 0) + 1
+                else:
+                    self.pose_status["none"] = self.pose_status.get("none", 0) + 1
+                if frame.truth_depth is not None:
+                    self.rec.log_truth_depth(t, frame.truth_depth)
+                if frame.truth_pose is not None:
+                    p_true, q_true = frame.truth_pose
+                    self.rec.log_pose(t, p_true, q_true, topic=TOPIC_TRUTH_POSE)
+                    if pose is not None:
+                        self.pose_errors.append(float(np.linalg.norm(np.asarray(pose.position_ned) - p_true)))
+                self.frames += 1
+                if self.worker is not None:
+                    self.worker.submit(frame)
+        except Exception as exc:  # the flight goes on being recorded; say why frames stopped
+            self.rec.log_event(self.flight_now(), "camera", f"camera failed: {type(exc).__name__}: {exc}")
+
+    def _camera_metadata(self, frame, cam) -> None:
+        i, m = frame.intrinsics, self.mount
+        self.rec.write_metadata("camera", {
+            "source": getattr(cam, "source", "?"),
+            "intrinsics": {"width": i.width, "height": i.height, "fx": i.fx, "fy": i.fy, "cx": i.cx, "cy": i.cy,
+                           "distortion": list(i.distortion)},
+            "mount": {"position": list(m.position), "pitch": m.pitch, "yaw": m.yaw, "roll": m.roll},
+        })  # fmt: skip
+        self.rec.log_tf(int(frame.t_capture_ns), FRAME_BODY, FRAME_CAMERA, m.position, m.quat_body_optical())
+
+    def _on_result(self, inf) -> None:
+        t = int(inf.frame.t_capture_ns)
+        c = inf.counts
+        for name, res in inf.results.items():
+            self.rec.log_depth(name, t, res.depth_m)
+            self.rec.log_depth_stats(name, t, {
+                "latency_ms": res.latency_ms, "relative": bool(res.relative), "age_ms": inf.age_ms,
+                "frames_in": c.frames_in, "frames_inferred": c.frames_inferred, "frames_dropped": c.frames_dropped,
+            })  # fmt: skip
+
+    # -- telemetry tasks ---------------------------------------------------------
+
+    def _t(self, sample) -> int:
+        tv = getattr(sample, "t_vehicle_ns", None)
+        if self.is_sim and tv is not None:
+            return int(tv)
+        return int(sample.t_host_ns) + self.host_to_flight_ns
+
+    async def follow_odometry(self, ap) -> None:
+        async for s in ap.telemetry.odometry():
+            if self.is_sim and s.t_vehicle_ns is not None:
+                self.host_to_flight_ns = int(s.t_vehicle_ns) - int(s.t_host_ns)
+            t = self._t(s)
+            self.last_odometry_wall = time.monotonic()
+            self.poses.add(t, s.position_ned, s.q_ned_body)
+            self.rec.log_tf(t, FRAME_WORLD, FRAME_BODY, s.position_ned, s.q_ned_body)
+            v = s.velocity_ned
+            self.state.update(velocity_ned_m_s=list(v), ground_speed_m_s=float(np.hypot(v[0], v[1])),
+                              climb_rate_m_s=float(-v[2]))  # fmt: skip
+
+    async def follow_position(self, ap) -> None:
+        async for s in ap.telemetry.position():
+            self.rec.log_gps(self._t(s), s.lat, s.lon, s.alt_amsl)
+
+    async def follow_battery(self, ap) -> None:
+        async for s in ap.telemetry.battery():
+            self.state.update(battery_voltage_v=s.voltage_v, battery_remaining=s.remaining)
+
+    async def follow_flags(self, ap) -> None:
+        async def armed():
+            async for s in ap.telemetry.armed():
+                if self.state.get("armed") != s.value:
+                    self.rec.log_event(
+                        self._t(s), "armed" if s.value else "disarmed", "armed" if s.value else "disarmed"
+                    )
+                self.state["armed"] = s.value
+
+        async def in_air():
+            async for s in ap.telemetry.in_air():
+                if self.state.get("in_air") != s.value:
+                    self.rec.log_event(self._t(s), "in_air" if s.value else "landed", "in air" if s.value else "landed")
+                self.state["in_air"] = s.value
+
+        async def mode():
+            async for s in ap.telemetry.flight_mode():
+                if s.mode != self.mode:
+                    failsafe = s.mode in FAILSAFE_MODES and not self.commanded_mode
+                    kind = "failsafe" if failsafe else "mode"
+                    self.rec.log_event(self._t(s), kind, f"{'failsafe: ' if failsafe else ''}mode {s.mode}")
+                    self.mode = s.mode
+                self.state["flight_mode"] = s.mode
+
+        await asyncio.gather(armed(), in_air(), mode())
+
+    async def telemetry_ticker(self) -> None:
+        while not self.stop.is_set():
+            self.rec.log_telemetry(self.flight_now(), dict(self.state))
+            await asyncio.sleep(0.5)
+
+    async def watchdog(self) -> None:
+        while not self.stop.is_set():
+            if time.monotonic() - self.last_odometry_wall > LINK_LOST_S:
+                self.end(f"link lost (no odometry for {LINK_LOST_S:g} s)")
+                return
+            await asyncio.sleep(0.25)
+
+    async def fly_mission(self, ap, route) -> None:
+        await ap.wait_healthy(60)
+        await ap.upload(route)
+        self.rec.log_event(self.flight_now(), "mission", f"uploaded {len(route.items)} route items")
+        await ap.arm()
+        await ap.start()
+        self.rec.log_event(self.flight_now(), "mission", "mission started")
+        self.commanded_mode = False  # from here on, an RTL/LAND we did not ask for is a failsafe
+        current = None
+        async for p in ap.progress():
+            if p.current != current and current is not None:
+                self.rec.log_event(self.flight_now(), "item_reached", f"mission item {current} reached",
+                                   seq=current, route_index=p.route_index)  # fmt: skip
+            current = p.current
+        self.rec.log_event(self.flight_now(), "mission", "mission complete")
+        await ap.wait_landed(600)
+        self.end("mission complete, landed")
+
+
+async def _fly_async(flight: Flight, url: str, route, cam) -> None:
+    from mission.autopilot import Autopilot
+
+    loop = asyncio.get_running_loop()
+    interrupted = asyncio.Event()
+
+    def on_sigint():
+        if interrupted.is_set():
+            raise KeyboardInterrupt
+        interrupted.set()
+        flight.end("interrupted (Ctrl-C)")
+
+    try:
+        loop.add_signal_handler(signal.SIGINT, on_sigint)
+    except (NotImplementedError, RuntimeError):
+        pass
+    cam_thread = threading.Thread(target=flight.camera_loop, args=(cam,), name="camera", daemon=True)
+    cam_thread.start()
+    try:
+        ap = await Autopilot.connect(url, flight.spec.vehicle.connect_timeout)
+    except BaseException as exc:
+        flight.end(f"failed: {exc}")
+        cam_thread.join(5)
+        raise
+    flight.rec.log_event(flight.flight_now(), "link", f"connected to {url}")
+    tasks = [
+        asyncio.create_task(flight.follow_odometry(ap)),
+        asyncio.create_task(flight.follow_position(ap)),
+        asyncio.create_task(flight.follow_battery(ap)),
+        asyncio.create_task(flight.follow_flags(ap)),
+        asyncio.create_task(flight.telemetry_ticker()),
+        asyncio.create_task(flight.watchdog()),
+    ]
+    mission = asyncio.create_task(flight.fly_mission(ap, route))
+    stop_wait = asyncio.create_task(asyncio.to_thread(flight.stop.wait))
+    deadline = flight.opts.timeout_s
+    try:
+        done, _ = await asyncio.wait({mission, stop_wait}, timeout=deadline, return_when=asyncio.FIRST_COMPLETED)
+        if not done:
+            flight.end(f"--timeout {deadline:g} s")
+        elif mission in done and mission.exception() is not None:
+            exc = mission.exception()
+            flight.end(f"failed: {exc}")
+            if not isinstance(exc, UserError):
+                raise exc
+    finally:
+        flight.stop.set()
+        if not mission.done():
+            mission.cancel()
+        if interrupted.is_set() and not flight.is_sim and flight.state.get("in_air"):
+            try:  # a real vehicle is never left to itself: bring it home
+                await asyncio.wait_for(ap.rtl(), 10)
+                flight.rec.log_event(flight.flight_now(), "mission", "RTL commanded after Ctrl-C")
+            except Exception as exc:
+                flight.rec.log_event(flight.flight_now(), "mission", f"RTL after Ctrl-C failed: {exc}")
+        for t in tasks:
+            t.cancel()
+        await asyncio.gather(*tasks, mission, return_exceptions=True)
+        await ap.close()
+        stop_wait.cancel()
+        cam_thread.join(5)
+        try:
+            loop.remove_signal_handler(signal.SIGINT)
+        except (NotImplementedError, RuntimeError):
+            pass
+
+
+def fly(opts: FlightOptions) -> FlightSummary:
+    """Fly ``opts.spec``; the record is closed whatever happens."""
+    from flights.camera import open_camera
+    from flights.replay import load_estimators
+    from mission import route_from_spec
+
+    spec = opts.spec
+    models = list(spec.perception.models) if opts.models is None else opts.models
+    out_dir = Path(opts.out_dir)
+    path = out_dir / opts.record_name
+    if path.exists():
+        raise UserError(f"{path}: already exists; choose another --out (records are never overwritten)")
+    route = route_from_spec(spec.mission)
+    p = spec.perception
+    estimators = load_estimators(models, p.input_size, p.backend, p.threads) if models else {}
+    is_sim = opts.sim
+    sim = None
+    cam = None
+    rec = None
+    summary = FlightSummary(path)
+    try:
+        if is_sim:
+            sim = SimProcess(spec, opts.speed, opts.seed, opts.lockstep)
+            url = sim.mavlink_url
+        else:
+            url = opts.connect or spec.vehicle.connect
+        source = opts.camera or spec.camera.source
+        cam = open_camera(source, spec.camera.camera_intrinsics(), sim_url=sim.camera_url if sim else None)
+        rec = RecordWriter(path, live=opts.live, live_port=opts.live_port, image_encoding=spec.record.image_encoding,
+                           jpeg_quality=spec.record.jpeg_quality)  # fmt: skip
+        if opts.live:
+            print(f"live: Foxglove → ws://127.0.0.1:{rec.live_port}", flush=True)
+        rec.write_metadata("uavdepth", {"kind": "fly", "created": utc_now(), "clock": "sim" if is_sim else "host",
+                                        "world_frame": "local NED at home", "connect": url,
+                                        "home": [spec.mission.home.lat, spec.mission.home.lon, spec.mission.home.alt]})  # fmt: skip
+        rec.write_metadata("spec", {"source": spec.source, "yaml": spec.text})
+        rec.write_metadata("software", software_versions())
+        for name, est in estimators.items():
+            rec.write_metadata(f"model/{name}", estimator_metadata(name, est))
+        flight = Flight(opts, estimators, rec, is_sim)
+        try:
+            asyncio.run(_fly_async(flight, url, route, cam))
+        finally:
+            counts = flight.worker.close(drain=True) if flight.worker else None
+            summary.end_reason = flight.end_reason or "ended"
+            summary.frames = flight.frames
+            if counts is not None:
+                summary.frames_inferred, summary.frames_dropped = counts.frames_inferred, counts.frames_dropped
+                summary.errors = dict(flight.worker.errors)
+            summary.poses = dict(flight.pose_status)
+            if flight.pose_errors:
+                summary.pose_error_p95_m = float(np.percentile(flight.pose_errors, 95))
+            rec.write_metadata("summary", {
+                "end_reason": summary.end_reason, "frames": summary.frames,
+                "frames_inferred": summary.frames_inferred, "frames_dropped": summary.frames_dropped,
+                "record_queue_dropped": rec.dropped, "poses": summary.poses,
+                "pose_error_p95_m": summary.pose_error_p95_m, "model_errors": summary.errors,
+            })  # fmt: skip
+    finally:
+        if cam is not None:
+            cam.close()
+        if rec is not None:
+            rec.close()
+            summary.record_dropped = rec.dropped
+        if sim is not None:
+            sim.stop()
+    return summary
+
+
+def fly_from_args(args) -> int:
+    from flights.replay import parse_models
+    from flights.spec import demo_spec_path, load_spec
+
+    spec = load_spec(args.spec or demo_spec_path())
+    models = None
+    if args.models is not None:
+        models = [] if args.models.strip().lower() == "none" else parse_models(args.models)
+    sim = args.sim or (args.connect is None and spec.vehicle.sim is not None and not args.connect)
+    opts = FlightOptions(
+        spec=spec, out_dir=Path(args.out or spec.record.out), sim=bool(sim), connect=args.connect,
+        camera=args.camera, models=models, live=args.live, live_port=args.live_port, speed=args.speed,
+        seed=args.seed, lockstep=args.lockstep, timeout_s=args.timeout,
+    )  # fmt: skip
+    s = fly(opts)
+    print(f"flight ended: {s.end_reason}")
+    print(f"record: {s.record}  ({s.frames} frames, {s.frames_inferred} with depth, {s.frames_dropped} dropped)")
+    if s.pose_error_p95_m is not None:
+        print(f"pose vs truth: p95 {s.pose_error_p95_m:.3f} m")
+    if s.end_reason.startswith("interrupted"):
+        return 130
+    return 0 if not s.end_reason.startswith(("failed", "link lost")) else 1

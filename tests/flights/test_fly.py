@@ -1,0 +1,121 @@
+"""uavdepth fly: the end-to-end simulated flight, and the ways a flight ends badly but cleanly."""
+
+from __future__ import annotations
+
+import importlib.util
+import subprocess
+import sys
+
+import cv2
+import numpy as np
+import pytest
+
+from flights.fly import free_port
+from flights.poses import PoseBuffer
+from flights.record import RecordReader
+
+SHORT_SPEC = """
+name: e2e-short
+mission:
+  home: {{lat: 47.397742, lon: 8.545594, alt: 488.0}}
+  cruise_speed: 8.0
+  route:
+    - {{type: takeoff, alt: 12}}
+    - {{type: waypoint, north: 40, east: 0, alt: 12}}
+    - {{type: rtl}}
+vehicle:
+  connect: {connect}
+  connect_timeout: {timeout}
+  sim: {sim}
+camera:
+  source: {camera}
+  width: 160
+  height: 96
+  rate_hz: 10
+perception:
+  models: [rtsmono-xs]
+record:
+  out: out/e2e
+"""
+
+
+def _sim_available() -> str | None:
+    if importlib.util.find_spec("sim.camera_stream") is None:
+        return "sim.camera_stream (issue 5) does not exist yet"
+    out = subprocess.run([sys.executable, "-m", "flights", "sim", "--help"], capture_output=True, text=True)
+    if out.returncode != 0 or "--camera" not in out.stdout:
+        return "`uavdepth sim --camera` (issues 3 and 5) is not available yet"
+    return None
+
+
+def _video(path, n=40):
+    out = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 20.0, (160, 96))
+    for i in range(n):
+        out.write(np.full((96, 160, 3), (i * 6) % 255, np.uint8))
+    out.release()
+    return path
+
+
+def test_unknown_model_fails_before_anything_starts(cli, tmp_path):
+    spec = tmp_path / "s.yaml"
+    spec.write_text(SHORT_SPEC.format(connect="udpin://127.0.0.1:9", timeout=1, sim="null", camera="0"))
+    r = cli("fly", str(spec), "--models", "nosuchmodel", "--out", str(tmp_path / "o"), timeout=120)
+    assert r.returncode == 2, r.stderr
+    assert "unknown model 'nosuchmodel'" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "o" / "record.mcap").exists()
+
+
+def test_no_autopilot_ends_in_one_message_and_keeps_the_record(cli, tmp_path):
+    """A dead link (nobody on the port): exit 2, one line, and the frames already recorded are kept."""
+    video = _video(tmp_path / "cam.avi")
+    port = free_port()
+    spec = tmp_path / "s.yaml"
+    spec.write_text(SHORT_SPEC.format(connect=f"udpin://127.0.0.1:{port}", timeout=2, sim="null", camera=video))
+    r = cli("fly", str(spec), "--models", "none", "--out", str(tmp_path / "o"), timeout=120)
+    assert r.returncode == 2, r.stderr
+    assert "no heartbeat" in r.stderr and f"127.0.0.1:{port}" in r.stderr
+    assert "Traceback" not in r.stderr
+    rec = RecordReader(tmp_path / "o" / "record.mcap")
+    assert rec.complete
+    assert rec.metadata["uavdepth"]["kind"] == "fly"
+    assert "e2e-short" in rec.metadata["spec"]["yaml"]
+    assert rec.frame_count > 0  # the camera ran while we waited for the autopilot
+    assert rec.metadata["summary"]["end_reason"].startswith("failed")
+
+
+@pytest.mark.slow
+def test_end_to_end_simulated_flight(cli, tmp_path):
+    reason = _sim_available()
+    if reason:
+        pytest.skip(reason)
+    spec = tmp_path / "s.yaml"
+    spec.write_text(SHORT_SPEC.format(connect="udpin://127.0.0.1:14540", timeout=30, sim="{speed: 4, seed: 3}", camera="sim"))  # fmt: skip
+    out = tmp_path / "o"
+    r = cli("fly", str(spec), "--sim", "--out", str(out), "--timeout", "55", timeout=90)
+    assert r.returncode == 0, r.stdout + r.stderr
+    rec = RecordReader(out / "record.mcap")
+    assert rec.complete
+    for topic in ("/camera/image", "/camera/calibration", "/tf", "/pose", "/gps", "/telemetry",
+                  "/depth/rtsmono-xs", "/depth/rtsmono-xs/stats", "/truth/depth", "/truth/pose", "/mission/events"):  # fmt: skip
+        assert rec.topics.get(topic, 0) > 0, topic
+    assert {"uavdepth", "spec", "software", "camera", "model/rtsmono-xs", "summary"} <= set(rec.metadata)
+    frames = list(rec.frames(truth=False))
+    # /pose and /truth/pose: same world frame (local NED at home), stamped with the frame's capture time
+    with_both = [f for f in frames if f.pose is not None and f.truth_pose is not None]
+    assert len(with_both) > 0.9 * len(frames)
+    err = np.array([np.linalg.norm(f.pose[0] - f.truth_pose[0]) for f in with_both])
+    assert np.percentile(err, 95) < 1.0, f"p95 pose error {np.percentile(err, 95):.2f} m"
+    # interpolation adds no error of its own: truth through the same pose buffer, every other frame
+    buf = PoseBuffer(horizon_s=1e9)
+    for f in with_both[::2]:
+        buf.add(f.t_ns, *f.truth_pose)
+    interp = [(buf.at(f.t_ns), f) for f in with_both[1:-1:2]]
+    worst = max(np.linalg.norm(p.position_ned - f.truth_pose[0]) for p, f in interp if p is not None)
+    assert worst < 0.05
+    # drops are counted and add up
+    s = rec.metadata["summary"]
+    n_frames, n_inf, n_drop = int(s["frames"]), int(s["frames_inferred"]), int(s["frames_dropped"])
+    assert n_frames == rec.frame_count == n_inf + n_drop
+    assert rec.topics["/depth/rtsmono-xs"] == n_inf
+    last = [f.stats["rtsmono-xs"] for f in frames if "rtsmono-xs" in f.stats][-1]
+    assert last["frames_inferred"] == n_inf and last["frames_in"] == n_frames
