@@ -166,26 +166,24 @@ class SimStreamCamera:
         from sim.camera_stream import CameraStreamClient
 
         self.source = url
-        try:
-            self._client = CameraStreamClient(url=url)
-        except (OSError, ConnectionError) as exc:
-            raise UserError(f"camera {url}: cannot connect to the sim camera stream ({exc}); is `uavdepth sim --camera` running?") from None  # fmt: skip
-        self.intrinsics: Intrinsics | None = None
-        self._first_timeout = timeout_s
+        # CameraStreamClient's own errors are UserErrors naming the URL and what to do.
+        self._client = CameraStreamClient(url, connect_timeout=timeout_s)
+        self.intrinsics: Intrinsics | None = self._client.intrinsics
+        self.mount = self._client.mount  # the sim's own mount: the truth of where its camera sits
 
     def read(self, timeout_s: float = 1.0) -> Frame | None:
+        from sim.camera_stream import CameraStreamError
+
         try:
             frame = self._client.read(timeout_s)
-        except (EOFError, ConnectionError) as exc:
-            raise EndOfStream(f"{self.source}: {exc}") from None
+        except CameraStreamError as exc:  # BYE, or the sim went away
+            raise EndOfStream(str(exc)) from None
         if frame is not None and self.intrinsics is None:
             self.intrinsics = frame.intrinsics
         return frame
 
     def close(self) -> None:
-        close = getattr(self._client, "close", None)
-        if close is not None:
-            close()
+        self._client.close()
 
 
 def open_camera(

@@ -254,6 +254,8 @@ class Flight:
             self.rec.log_event(self.flight_now(), "camera", f"camera failed: {type(exc).__name__}: {exc}")
 
     def _camera_metadata(self, frame, cam) -> None:
+        if getattr(cam, "mount", None) is not None:
+            self.mount = cam.mount  # the sim stream says where its camera sits
         i, m = frame.intrinsics, self.mount
         self.rec.write_metadata("camera", {
             "source": getattr(cam, "source", "?"),

@@ -65,3 +65,38 @@ def test_missing_file_and_device_fail_clearly(tmp_path):
         open_camera("57")
     with pytest.raises(UserError, match="needs the simulator"):
         open_camera("sim")
+
+
+def test_sim_stream_camera_over_real_tcp():
+    """The sim camera path: a real CameraStreamServer on loopback, read through open_camera('tcp://…')."""
+    from flights.common.frames import CameraMount
+    from flights.common.types import Frame
+    from flights.fly import free_port
+
+    sim_stream = pytest.importorskip("sim.camera_stream")
+    port = free_port(__import__("socket").SOCK_STREAM)
+    intr = Intrinsics.from_hfov(32, 24, 1.5)
+    mount = CameraMount((0.1, 0.0, 0.0), -0.3)
+    hello = {"intrinsics": {"width": 32, "height": 24, "fx": intr.fx, "fy": intr.fy, "cx": intr.cx, "cy": intr.cy},
+             "mount": {"position": [0.1, 0, 0], "pitch": -0.3, "yaw": 0.0, "roll": 0.0}}  # fmt: skip
+    server = sim_stream.CameraStreamServer(port=port, hello=hello, mount=mount).start()
+    try:
+        cam = open_camera(f"tcp://127.0.0.1:{port}")
+        assert cam.intrinsics.width == 32 and cam.mount.pitch == pytest.approx(-0.3)
+        deadline = time.time() + 5
+        while server.clients == 0 and time.time() < deadline:
+            time.sleep(0.01)
+        for i in range(3):
+            depth = np.full((24, 32), 10.0 + i, np.float32)
+            server.publish(Frame(1_000_000 * i, np.zeros((24, 32, 3), np.uint8), intr, seq=i, truth_depth=depth,
+                                 truth_pose=(np.array([i, 0.0, -5.0]), np.array([1.0, 0, 0, 0]))))  # fmt: skip
+            time.sleep(0.05)
+        got = [cam.read(2.0) for _ in range(3)]
+        assert [f.t_capture_ns for f in got] == [0, 1_000_000, 2_000_000]
+        assert got[2].truth_depth[0, 0] == 12.0 and got[1].truth_pose[0][0] == 1.0
+    finally:
+        server.close()
+    with pytest.raises(EndOfStream):
+        for _ in range(5):
+            cam.read(2.0)
+    cam.close()
