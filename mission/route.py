@@ -172,6 +172,20 @@ class Route:
         """The flown path's corners as an (N, 3) array of NED metres at home."""
         return np.array([v.ned for v in self.path()], dtype=float).reshape(-1, 3)
 
+    def distance_to_path(self, points_ned, start: int = 0, stop: int | None = None) -> np.ndarray:
+        """Each point's 3-D distance (m) to the flown path (its legs ``start`` to ``stop``): the cross-track error."""
+        path = self.path_ned()[start : None if stop is None else stop + 1]
+        pts = np.asarray(points_ned, dtype=float).reshape(-1, 3)
+        if len(path) == 1:
+            return np.linalg.norm(pts - path[0], axis=1)
+        a, b = path[:-1], path[1:]
+        ab = b - a
+        den = np.maximum((ab * ab).sum(axis=1), 1e-12)
+        # Projection of every point onto every leg, clamped to the leg: (points, legs)
+        t = np.clip(((pts[:, None, :] - a[None]) * ab[None]).sum(axis=2) / den[None], 0.0, 1.0)
+        nearest = a[None] + t[..., None] * ab[None]
+        return np.linalg.norm(pts[:, None, :] - nearest, axis=2).min(axis=1)
+
     def length_m(self) -> float:
         """3-D length of the flown path plus the circles flown by loiter-turns items."""
         p = self.path_ned()

@@ -209,3 +209,11 @@ def test_planner_items_load_from_yaml_with_errors_located():
     text = "home: {lat: 47, lon: 8}\nroute:\n  - {type: orbit, north: 1, east: 2, radius: 0}\n"
     with pytest.raises(ConfigError, match=r"x.yaml:3: route\[0\].radius: 0.0 is out of range \[1, 10000\]"):
         build(MissionSpec, parse_yaml(text, "x.yaml").data, parse_yaml(text, "x.yaml"))
+
+
+def test_distance_to_path_is_the_cross_track_error():
+    route = route_from_spec(
+        MissionSpec(home=HOME, route=(TakeoffItem(alt=10.0), WaypointItem(north=100.0, east=0.0, alt=10.0)))
+    )
+    d = route.distance_to_path([[50.0, 3.0, -10.0], [0.0, 0.0, -5.0], [120.0, 0.0, -10.0], [50.0, 0.0, -14.0]])
+    assert d == pytest.approx([3.0, 0.0, 20.0, 4.0], abs=0.02)
