@@ -545,7 +545,7 @@ class Autopilot:
                 self._rtl_phase = "descend"
             return
         if self._rtl_phase == "descend":
-            target_d = min(hd - P["RTL_DESCEND_ALT"], p[2]) if self.height() > P["RTL_DESCEND_ALT"] else p[2]
+            target_d = max(hd - P["RTL_DESCEND_ALT"], p[2])  # down to RTL_DESCEND_ALT, never up
             if self.height() <= P["RTL_DESCEND_ALT"] + 0.5:
                 self._rtl_phase = "delay"
                 self._rtl_t = self.t
