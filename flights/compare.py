@@ -103,7 +103,10 @@ def compare(
 
     reader = RecordReader(record)
     if reader.frame_count == 0:
-        raise UserError(f"{reader.path}: the record has no camera frames (/camera/image is empty); nothing to compare")
+        raise UserError(
+            f"{reader.path}: the record has no camera frames (/camera/image is empty); nothing to compare"
+            + (f" (the file is damaged or unfinished: {reader.damage})" if reader.damage else "")
+        )
     models = reader.models
     if reference == "auto":
         if reader.has_truth:

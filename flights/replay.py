@@ -89,7 +89,10 @@ def replay(
         raise UserError(f"{out}: already exists; choose another --out or remove it")
     reader = RecordReader(src)
     if reader.frame_count == 0:
-        raise UserError(f"{src}: the record has no camera frames (/camera/image is empty); nothing to replay")
+        raise UserError(
+            f"{src}: the record has no camera frames (/camera/image is empty); nothing to replay"
+            + (f" (the file is damaged or unfinished: {reader.damage})" if reader.damage else "")
+        )
     if batch < 1:
         raise UserError(f"--batch {batch}: must be at least 1")
     estimators = estimators or load_estimators(models, input_size, backend, threads)
