@@ -303,6 +303,8 @@ def load_estimator(
             )
         return DepthEstimator(path, the_card, backend, threads, precision, providers, color)
     the_card = registry.get_card(text)
+    if the_card.task != "depth":  # before any export: a pose network never becomes a DepthEstimator
+        raise UserError(f"model {the_card.name} is a {the_card.task} network, not a depth network")
     if input_size is not None:
         if registry.is_user_model(the_card) and tuple(input_size) != the_card.input.size:
             raise UserError(f"model {text}: an imported model runs at its card's size {the_card.input.size} only")

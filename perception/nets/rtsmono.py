@@ -20,13 +20,17 @@ reweight, 1x1 conv -> ReLU.
 
 Choices where the paper is ambiguous (written down as the issue asks):
 
-* Every ``Conv3x3`` is a reflect-padded 3x3 conv + ELU (Monodepth2/Lite-Mono
-  convention), except the disparity head, which has no activation before the sigmoid.
+* Every ``Conv3x3`` is a 3x3 conv + ELU, except the disparity head, which has
+  no activation before the sigmoid.  Padding is zeros, not Monodepth2's
+  reflection: no official weights constrain it, and reflect ``Pad`` nodes are
+  slow on CPU backends and what old TensorRT parsers reject.
+* Feature maps are upsampled x2 by nearest neighbour (Monodepth2's choice,
+  and cheaper than bilinear on CPUs); the final disparity upsampling is bilinear.
 * Width ``c = 64`` for both the H/4 and H/8 paths.
 * Resolutions of the last equation: F0 and F are both at H/4, so "up" there
   brings *both* to H/2 (x2 bilinear) before the concat; the ``Conv3x3`` of the
   last equation is read as a 3x3 ConvELU (d0 + c -> 32) at H/2 followed by the
-  3x3 disparity head (32 -> 1); the outer ``up`` is x2 bilinear to the input
+  3x3 disparity head (32 -> 1); the outer ``up`` is x2 to the input
   resolution, then the sigmoid.  With these choices the decoder has 0.18 M
   parameters and 1.8 GFLOPs (multiply-accumulates, the papers' convention)
   at 640x192, matching the paper's "about 0.2 M / 2 G" within its precision.
@@ -38,7 +42,23 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from perception.nets.litemono import Conv3x3, ConvELU, LiteMonoEncoder, up2
+from perception.nets.litemono import LiteMonoEncoder, up2
+
+
+class ZConv(nn.Module):
+    """3x3 conv, zero padding, optional ELU."""
+
+    def __init__(self, c_in: int, c_out: int, act: bool = True):
+        super().__init__()
+        self.conv = nn.Conv2d(c_in, c_out, 3, padding=1)
+        self.act = nn.ELU(inplace=True) if act else nn.Identity()
+
+    def forward(self, x):
+        return self.act(self.conv(x))
+
+
+def up_nearest(x):
+    return up2(x, mode="nearest")
 
 
 class FSE(nn.Module):
@@ -57,7 +77,7 @@ class FSE(nn.Module):
         self.relu = nn.ReLU(inplace=True)
 
     def forward(self, shallow, deep):
-        x = torch.cat((shallow, up2(deep)), 1)
+        x = torch.cat((shallow, up_nearest(deep)), 1)
         w = self.fc(x.mean(dim=(2, 3)))
         return self.relu(self.conv_se(x * w[:, :, None, None]))
 
@@ -69,23 +89,23 @@ class SDecoder(nn.Module):
         super().__init__()
         d0, d1, d2 = num_ch_enc
         c = width
-        self.conv_f1 = ConvELU(d0, c)
-        self.conv_f2 = ConvELU(d1, c)
+        self.conv_f1 = ZConv(d0, c)
+        self.conv_f2 = ZConv(d1, c)
         self.att_deep = FSE(c, d2, c)
         self.fusion = nn.Sequential(nn.Conv2d(2 * c, c, kernel_size=1), nn.ELU(inplace=True))
-        self.conv_f1b = ConvELU(c, c)
+        self.conv_f1b = ZConv(c, c)
         self.att_shallow = FSE(c, c, c)
-        self.conv_out = ConvELU(d0 + c, head_width)
-        self.disp_head = Conv3x3(head_width, 1)
+        self.conv_out = ZConv(d0 + c, head_width)
+        self.disp_head = ZConv(head_width, 1, act=False)
 
     def forward(self, feats):
         f0, f1, f2, f3 = feats
         f1p = self.conv_f1(f1)
         f2p = self.conv_f2(f2)
         f2pp = self.att_deep(f2p, f3)
-        f1pp = self.fusion(torch.cat((f1p, up2(f2p)), 1))
+        f1pp = self.fusion(torch.cat((f1p, up_nearest(f2p)), 1))
         f = self.att_shallow(self.conv_f1b(f1pp), f2pp)
-        x = self.conv_out(torch.cat((up2(f0), up2(f)), 1))
+        x = self.conv_out(up_nearest(torch.cat((f0, f), 1)))
         return {("disp", 0): torch.sigmoid(up2(self.disp_head(x)))}
 
 

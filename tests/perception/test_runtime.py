@@ -73,3 +73,52 @@ def test_every_builtin_is_listed_untrained():
 def test_bad_image_is_one_clear_message(est, bad):
     with pytest.raises(UserError, match="expected"):
         est.infer(bad)
+
+
+def test_openvino_backend_agrees_with_onnxruntime(est):
+    pytest.importorskip("openvino")
+    img = camera_image(seed=3)
+    ref = est.infer(img).depth_m
+    f32 = load_estimator("rtsmono-xs", input_size=SMALL, backend="openvino", precision="fp32", threads=2)
+    assert f32.backend_label == "openvino:CPU:fp32"
+    np.testing.assert_allclose(f32.infer(img).depth_m, ref, rtol=1e-4)
+    batch = f32.infer_batch([img, camera_image(seed=4)])
+    np.testing.assert_allclose(batch[0].depth_m, ref, rtol=1e-4)
+    auto = load_estimator("rtsmono-xs", input_size=SMALL, backend="auto", threads=2)
+    assert auto.backend.name == "openvino"  # an x86 CPU with openvino installed and no GPU provider
+    rel = np.nanmean(np.abs(auto.infer(img).depth_m - ref) / ref)
+    assert rel < 0.02  # bf16 (where the CPU has it) changes depth by well under 2 %
+
+
+def test_crop_policy_marks_outside_as_unknown(est):
+    import dataclasses
+
+    from perception.runtime import DepthEstimator
+
+    card = dataclasses.replace(est.card, input=dataclasses.replace(est.card.input, resize="crop"))
+    crop = DepthEstimator(est.path, card, backend="onnxruntime", threads=1)
+    img = camera_image(240, 180)  # 4:3 camera, 3:1 network: a centre band of 240x80 is used
+    depth = crop.infer(img).depth_m
+    assert depth.shape == (180, 240)
+    rows = np.isfinite(depth).all(axis=1)
+    assert rows.sum() == 80 and rows[50:130].all() and not rows[:50].any() and not rows[130:].any()
+
+
+def test_bgr_input_is_swapped_to_the_cards_order(est):
+    from perception.runtime import DepthEstimator
+
+    img = camera_image(seed=9)
+    bgr = DepthEstimator(est.path, est.card, backend="onnxruntime", threads=1, color="bgr")
+    np.testing.assert_allclose(bgr.infer(img[:, :, ::-1].copy()).depth_m, est.infer(img).depth_m, rtol=1e-5)
+
+
+def test_pose_network_is_not_a_depth_estimator():
+    with pytest.raises(UserError, match="posenet is a pose network"):
+        load_estimator("posenet", input_size=SMALL)
+
+
+def test_unknown_backend_and_precision():
+    with pytest.raises(UserError, match="choose one of auto, onnxruntime, openvino"):
+        load_estimator("rtsmono-xs", input_size=SMALL, backend="tensorflow")
+    with pytest.raises(UserError, match="bf16 needs --backend openvino"):
+        load_estimator("rtsmono-xs", input_size=SMALL, backend="onnxruntime", precision="bf16")
