@@ -56,15 +56,13 @@ class Mixer:
 
     def mix(self, roll: float, pitch: float, yaw: float, thrust: float) -> list[float]:
         """Torques (N m, body FRD) and collective thrust (N) -> motor commands 0..1."""
-        n = self.n
         pr, pp, py, pt = self._p_roll, self._p_pitch, self._p_yaw, self._p_thrust
-        u_rp = [pr[i] * roll + pp[i] * pitch for i in range(n)]
-        u_t = [pt[i] * thrust for i in range(n)]
+        u_rp = [a * roll + b * pitch for a, b in zip(pr, pp)]
+        u_t = [c * thrust for c in pt]
         u = self._fit_along_thrust(u_rp, u_t)
-        u_y = [py[i] * yaw for i in range(n)]
-        k = 1.0
+        k = 1.0  # the share of the yaw demand that still fits
         for i in self._active:
-            y = u_y[i]
+            y = py[i] * yaw
             if y > 1e-12:
                 r = (1.0 - u[i]) / y
             elif y < -1e-12:
@@ -75,10 +73,12 @@ class Mixer:
                 k = r
         if k < 0.0:
             k = 0.0
+        kyaw = k * yaw
+        sqrt = math.sqrt
         out = []
-        for i in range(n):
-            v = u[i] + k * u_y[i]
-            out.append(0.0 if v <= 0.0 else (1.0 if v >= 1.0 else math.sqrt(v)))
+        for ui, c in zip(u, py):
+            v = ui + kyaw * c
+            out.append(0.0 if v <= 0.0 else (1.0 if v >= 1.0 else sqrt(v)))
         return out
 
     def _fit_along_thrust(self, u_rp: list[float], u_t: list[float]) -> list[float]:
@@ -87,11 +87,11 @@ class Mixer:
         n = self.n
         scale = 1.0
         for _ in range(12):
-            u = [u_t[i] + scale * u_rp[i] for i in range(n)]
+            u = [a + scale * b for a, b in zip(u_t, u_rp)]
             lo = max([-u[i] * k for i, k in zip(act, dinv)])  # allowed shift s along d: lo <= s <= hi
             hi = min([(1.0 - u[i]) * k for i, k in zip(act, dinv)])
             if lo <= hi:
                 s = 0.0 if lo <= 0.0 <= hi else (lo if lo > 0.0 else hi)
-                return [u[i] + s * d[i] for i in range(n)]
+                return u if s == 0.0 else [a + s * b for a, b in zip(u, d)]
             scale *= 0.7  # roll/pitch alone do not fit: give up some attitude authority
         return [min(max(u_t[i], 0.0), 1.0) for i in range(n)]

@@ -90,7 +90,7 @@ class Sensors:
         return pos, vel
 
     def baro(self, height_m: float, dt: float) -> float:
-        """Barometric height (m above the start point) with drift and noise."""
+        """Barometric height (m above the home altitude) with drift and noise."""
         n, s = self.n, self.n.scale
         a = math.exp(-dt / n.baro_tau)
         self.baro_err = a * self.baro_err + math.sqrt(1 - a * a) * self.rng.gauss(0, n.baro_drift * s)

@@ -39,7 +39,7 @@ from sim.control import FlightController
 from sim.estimator import Estimator
 from sim.params import Params
 from sim.sensors import SensorNoise, Sensors
-from sim.vehicle import OCTO_X, Vehicle
+from sim.vehicle import FT, OCTO_X, Vehicle
 from sim.wind import Wind, parse_wind
 
 TICK_HZ = 250
@@ -166,7 +166,7 @@ class Simulator:
             from sim.mavlink_endpoint import MavlinkEndpoint
 
             self.endpoint = MavlinkEndpoint(self, config.bind, config.api_port, config.gcs_port)
-        self._snapshot = self._make_truth()
+        self._raw = self._raw_state()
 
     # --- public API ----------------------------------------------------------------
 
@@ -182,7 +182,8 @@ class Simulator:
         return time.monotonic() - self._wall0
 
     def truth(self) -> TruthState:
-        return self._snapshot
+        """The latest truth (updated at 50 Hz of sim time; listeners get it every call)."""
+        return _truth_from(self._raw, self.cfg.home)
 
     def add_step_listener(self, fn, rate_hz: float) -> None:
         """Call ``fn(TruthState)`` on the sim thread every 1/rate_hz of sim time (rounded to whole 4 ms ticks)."""
@@ -299,7 +300,7 @@ class Simulator:
                 entry[2] += entry[1]
                 entry[0](self._make_truth())
         if slow:
-            self._snapshot = self._make_truth()
+            self._raw = self._raw_state()
             if self.endpoint is not None:
                 self.endpoint.service_sim()
 
@@ -311,7 +312,7 @@ class Simulator:
         t = self._ticks * self.dt
         self._apply_faults(t)
         # sensors + fusion at 50 Hz (GPS at 10 Hz)
-        baro = self.sensors.baro(v.height_above_ground(), sdt)
+        baro = self.sensors.baro(v.state[2] - self.cfg.home.alt, sdt)  # height above the home altitude
         heading = self.sensors.heading(v.euler()[2])
         self._gps_dt += sdt
         gps = None
@@ -326,7 +327,8 @@ class Simulator:
             if gps is not None:
                 est.fuse_gps(*gps)
             est.fuse_baro(baro)
-            est.fuse_heading(heading)
+            if gps is not None or not self.sensors.gps_ok and self._ticks % (DIVIDER * 5) == 0:
+                est.fuse_heading(heading)  # the compass at 10 Hz is plenty for a slowly drifting yaw
         # battery, wind
         af = v.af
         power = sum(af.k_torque * w * w * w for w in v.omega)
@@ -389,21 +391,28 @@ class Simulator:
 
     # --- truth -----------------------------------------------------------------------
 
-    def _make_truth(self) -> TruthState:
-        v = self.vehicle
-        s = v.state
+    def _raw_state(self) -> tuple:
+        """An immutable snapshot, cheap to take; :func:`_truth_from` turns it into a TruthState when asked."""
         ap = self.autopilot
-        return TruthState(
-            t_ns=self.time_ns,
-            position_ned=geodetic_to_ned(s[0], s[1], s[2], self.cfg.home),
-            velocity_ned=np.array(v.velocity_ned()),
-            q_ned_body=quat_from_euler(s[6], s[7], s[8]),
-            angular_velocity_body=np.array(v.rates()),
-            armed=ap.armed,
-            in_air=ap.in_air,
-            mode=ap.mode,
-            geodetic=(s[0], s[1], s[2]),
-        )
+        return (self.time_ns, tuple(self.vehicle.state), ap.armed, ap.in_air, ap.mode)
+
+    def _make_truth(self) -> TruthState:
+        return _truth_from(self._raw_state(), self.cfg.home)
+
+
+def _truth_from(raw: tuple, home: GeoPoint) -> TruthState:
+    t_ns, s, armed, in_air, mode = raw
+    return TruthState(
+        t_ns=t_ns,
+        position_ned=geodetic_to_ned(s[0], s[1], s[2], home),
+        velocity_ned=np.array(s[3:6]) * FT,
+        q_ned_body=quat_from_euler(s[6], s[7], s[8]),
+        angular_velocity_body=np.array(s[9:12]),
+        armed=armed,
+        in_air=in_air,
+        mode=mode,
+        geodetic=(s[0], s[1], s[2]),
+    )
 
 
 class _quiet_stdout:
@@ -423,6 +432,12 @@ class _quiet_stdout:
         return self
 
     def __exit__(self, *exc):
+        try:  # C++ iostreams buffer: flush them into /dev/null before giving fd 1 back
+            import ctypes
+
+            ctypes.CDLL(None).fflush(None)
+        except (OSError, AttributeError):
+            pass
         if self._saved is not None:
             os.dup2(self._saved, 1)
             os.close(self._saved)
