@@ -817,11 +817,29 @@ def _split(rng, x0, x1, y0, y1, max_size, depth=0):
     return _split(rng, x0, x1, y0, ym, max_size, depth + 1) + _split(rng, x0, x1, ym, y1, max_size, depth + 1)
 
 
+_CITY_CACHE: dict[tuple, World] = {}
+
+
 def build_city(seed: int, size_m: float = 1000.0, home: GeoPoint = DEFAULT_HOME) -> World:
-    """A procedural city of ``size_m`` x ``size_m`` centred on ``home``; the same seed gives the same World."""
+    """A procedural city of ``size_m`` x ``size_m`` centred on ``home``; the same seed gives the same World.
+
+    The last few cities are kept in memory (their arrays are read-only), since
+    a process often asks for the same one again (a camera, a render, a check).
+    """
+    key = (int(seed), float(size_m), home)
+    if key not in _CITY_CACHE:
+        world = _build_city(int(seed), float(size_m), home)
+        for a in (world.vertices, world.indices, world.chunks, world.chunk_bounds):
+            a.setflags(write=False)
+        while len(_CITY_CACHE) >= 3:
+            _CITY_CACHE.pop(next(iter(_CITY_CACHE)))
+        _CITY_CACHE[key] = world
+    return _CITY_CACHE[key]
+
+
+def _build_city(seed: int, size_m: float, home: GeoPoint) -> World:
     if not 100.0 <= size_m <= 5000.0:
         raise ValueError(f"city size {size_m} m is outside 100..5000 m")
-    seed = int(seed)
     city = _City(seed, size_m)
     park_half = city.rng.uniform(38.0, 50.0)
     xc, xl = _road_positions(city.rng, city.half, park_half)

@@ -15,7 +15,9 @@ def city():
 
 
 def test_same_seed_same_world_other_seed_other_world(city):
-    again = build_city(7)
+    from sim.world import _build_city
+
+    again = _build_city(7, 1000.0, city.home)  # built afresh, not the cached one
     assert again.fingerprint() == city.fingerprint()
     assert np.array_equal(again.vertices, city.vertices) and np.array_equal(again.textures, city.textures)
     assert build_city(8).fingerprint() != city.fingerprint()
