@@ -12,7 +12,9 @@ For each model, in one process and one after the other on the same input:
 Each backend's accuracy change is recorded next to its speed: the mean
 relative depth difference from ONNX Runtime fp32 (``abs_rel_vs_fp32``, the
 Eigen abs-rel with fp32 as truth, no median scaling) over a few synthetic
-scenes, for pose networks the relative difference of the pose vector.
+scenes, for pose networks the relative difference of the pose vector; and
+``err_over_spread``, the RMS output difference over the fp32 output's spread
+across the image (untrained networks vary little, so abs-rel alone flatters).
 ``best`` is the fastest backend whose accuracy change was measured and is
 below ``max_abs_rel`` (default 0.02).  Latencies are of the inference call
 alone (what the backends differ in); FPS = 1000 / median latency.
@@ -71,6 +73,19 @@ def _accuracy(card: ModelCard, outs: list[np.ndarray], refs: list[np.ndarray]) -
         d, dr = post.to_depth(o.reshape(o.shape[-2:])), post.to_depth(r.reshape(r.shape[-2:]))
         ok = np.isfinite(d) & np.isfinite(dr)
         vals.append(float(np.mean(np.abs(d[ok] - dr[ok]) / dr[ok])))
+    return float(np.mean(vals))
+
+
+def _spread_error(outs: list[np.ndarray], refs: list[np.ndarray]) -> float:
+    """RMS output difference over the reference output's own spread (std over pixels), mean over inputs.
+
+    Untrained networks give nearly constant disparity, which makes depth abs-rel changes look tiny; this
+    ratio shows the precision loss against the variation the network actually produces.
+    """
+    vals = []
+    for o, r in zip(outs, refs):
+        spread = float(np.std(r))
+        vals.append(float(np.sqrt(np.mean((o - r) ** 2))) / spread if spread > 0 else 0.0)
     return float(np.mean(vals))
 
 
@@ -175,6 +190,7 @@ def bench_model(
     for row in rows.values():
         outs = row.pop("outs")
         row["abs_rel_vs_fp32"] = _accuracy(card, outs, refs)
+        row["err_over_spread"] = round(_spread_error(outs, refs), 6)
     if tmp is not None:
         tmp.cleanup()
     ok = {k: r for k, r in rows.items() if r["abs_rel_vs_fp32"] <= max_abs_rel}

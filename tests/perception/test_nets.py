@@ -95,10 +95,15 @@ def _official_decoder_keys(dims):
 
 def _random_state(layout, seed):
     g = torch.Generator().manual_seed(seed)
-    return {
-        k: (torch.tensor(7) if k.endswith("num_batches_tracked") else torch.randn(shape, generator=g) * 0.05)
-        for k, shape in layout.items()
-    }
+    out = {}
+    for k, shape in layout.items():
+        if k.endswith("num_batches_tracked"):
+            out[k] = torch.tensor(7)
+        elif k.endswith("running_var"):
+            out[k] = torch.rand(shape, generator=g) + 0.5  # variances are positive
+        else:
+            out[k] = torch.randn(shape, generator=g) * 0.05
+    return out
 
 
 @pytest.mark.parametrize(
@@ -120,6 +125,16 @@ def test_official_lite_mono_checkpoint_loads_strictly(tmp_path, variant, arch, d
     key = "stages.2.3.pwconv1.weight"
     assert torch.equal(fresh.encoder.state_dict()[key], enc[key])
     assert torch.equal(fresh.decoder.state_dict()["decoder.7.conv.weight"], dec["decoder.7.conv.weight"])
+    if variant == "tiny":  # exporting from the official files: a trained model, parity-checked
+        import onnx
+
+        from perception.export import export_model
+
+        card = get_card(arch).at_size(192, 64)
+        report = export_model(card, tmp_path / "t.onnx", checkpoint=tmp_path)
+        assert report["max_abs_diff"] <= 1e-4
+        meta = {p.key: p.value for p in onnx.load(report["path"]).metadata_props}
+        assert meta["weights"] == "trained"
 
 
 def test_checkpoint_with_wrong_names_is_a_clear_error(tmp_path):
