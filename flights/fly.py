@@ -111,6 +111,8 @@ class SimProcess:
             args.append("--lockstep")
         if sim and sim.wind:
             args += ["--wind", sim.wind]
+        if sim and not sim.gusts:
+            args.append("--no-gusts")
         for fault in sim.faults if sim else ():
             args += ["--fault", fault]
         self.args = args
@@ -192,6 +194,9 @@ class Flight:
         self.pose_status: dict[str, int] = {}
         self.pose_errors: list[float] = []
         self.host_to_flight_ns = 0  # sim: t_sim - t_host, from odometry
+        self.clock_known = not is_sim  # in sim, known from the first odometry sample
+        self._early_events: list[tuple[int, str, str, dict]] = []
+        self._event_lock = threading.Lock()
         self.last_odometry_wall = time.monotonic()
         self.mode: str | None = None
         self.commanded_mode = True
@@ -202,8 +207,28 @@ class Flight:
     def end(self, reason: str) -> None:
         if self.end_reason is None:
             self.end_reason = reason
-            self.rec.log_event(self.flight_now(), "end", f"flight ended: {reason}")
+            self.event("end", f"flight ended: {reason}")
         self.stop.set()
+
+    def event(self, kind: str, text: str, t_host_ns: int | None = None, **extra) -> None:
+        """A /mission/events entry at host time ``t_host_ns`` (now), moved onto the flight clock.
+
+        In sim, events before the first odometry sample (which gives the host→sim
+        offset) wait in a list and are written once the offset is known.
+        """
+        t_host = monotonic_ns() if t_host_ns is None else int(t_host_ns)
+        with self._event_lock:
+            if not self.clock_known:
+                self._early_events.append((t_host, kind, text, extra))
+                return
+        self.rec.log_event(t_host + self.host_to_flight_ns, kind, text, **extra)
+
+    def _clock_now_known(self) -> None:
+        with self._event_lock:
+            self.clock_known = True
+            early, self._early_events = self._early_events, []
+        for t_host, kind, text, extra in early:
+            self.rec.log_event(t_host + self.host_to_flight_ns, kind, text, **extra)
 
     def flight_now(self) -> int:
         return monotonic_ns() + self.host_to_flight_ns
@@ -221,7 +246,7 @@ class Flight:
                 try:
                     frame = cam.read(timeout_s=0.5)
                 except EndOfStream as exc:
-                    self.rec.log_event(self.flight_now(), "camera", f"camera stream ended ({exc})")
+                    self.event("camera", f"camera stream ended ({exc})")
                     return
                 if frame is None:
                     continue
@@ -232,7 +257,11 @@ class Flight:
                 if first:
                     self._camera_metadata(frame, cam)
                     first = False
-                pose = self.poses.wait_at(t, timeout_s=0.5)
+                newest = self.poses.newest_ns
+                if newest is not None and t - newest < 1_000_000_000:
+                    pose = self.poses.wait_at(t, timeout_s=0.5)  # telemetry flows: the bracketing sample is ms away
+                else:  # no telemetry (yet, or the link is gone): never hold frames up waiting for it
+                    pose = self.poses.at(t, max_extrapolate_ns=0)
                 self.rec.log_image(t, frame.image)
                 self.rec.log_calibration(t, frame.intrinsics)
                 if pose is not None:
@@ -251,7 +280,7 @@ class Flight:
                 if self.worker is not None:
                     self.worker.submit(frame)
         except Exception as exc:  # the flight goes on being recorded; say why frames stopped
-            self.rec.log_event(self.flight_now(), "camera", f"camera failed: {type(exc).__name__}: {exc}")
+            self.event("camera", f"camera failed: {type(exc).__name__}: {exc}")
 
     def _camera_metadata(self, frame, cam) -> None:
         if getattr(cam, "mount", None) is not None:
@@ -287,6 +316,8 @@ class Flight:
         async for s in ap.telemetry.odometry():
             if self.is_sim and s.t_vehicle_ns is not None:
                 self.host_to_flight_ns = int(s.t_vehicle_ns) - int(s.t_host_ns)
+                if not self.clock_known:
+                    self._clock_now_known()
             t = self._t(s)
             self.last_odometry_wall = time.monotonic()
             self.poses.add(t, s.position_ned, s.q_ned_body)
@@ -297,7 +328,8 @@ class Flight:
 
     async def follow_position(self, ap) -> None:
         async for s in ap.telemetry.position():
-            self.rec.log_gps(self._t(s), s.lat, s.lon, s.alt_amsl)
+            if self.clock_known:
+                self.rec.log_gps(self._t(s), s.lat, s.lon, s.alt_amsl)
 
     async def follow_battery(self, ap) -> None:
         async for s in ap.telemetry.battery():
@@ -307,15 +339,14 @@ class Flight:
         async def armed():
             async for s in ap.telemetry.armed():
                 if self.state.get("armed") != s.value:
-                    self.rec.log_event(
-                        self._t(s), "armed" if s.value else "disarmed", "armed" if s.value else "disarmed"
-                    )
+                    word = "armed" if s.value else "disarmed"
+                    self.event(word, word, s.t_host_ns)
                 self.state["armed"] = s.value
 
         async def in_air():
             async for s in ap.telemetry.in_air():
                 if self.state.get("in_air") != s.value:
-                    self.rec.log_event(self._t(s), "in_air" if s.value else "landed", "in air" if s.value else "landed")
+                    self.event("in_air" if s.value else "landed", "in air" if s.value else "landed", s.t_host_ns)
                 self.state["in_air"] = s.value
 
         async def mode():
@@ -323,7 +354,7 @@ class Flight:
                 if s.mode != self.mode:
                     failsafe = s.mode in FAILSAFE_MODES and not self.commanded_mode
                     kind = "failsafe" if failsafe else "mode"
-                    self.rec.log_event(self._t(s), kind, f"{'failsafe: ' if failsafe else ''}mode {s.mode}")
+                    self.event(kind, f"{'failsafe: ' if failsafe else ''}mode {s.mode}", s.t_host_ns)
                     self.mode = s.mode
                 self.state["flight_mode"] = s.mode
 
@@ -331,7 +362,8 @@ class Flight:
 
     async def telemetry_ticker(self) -> None:
         while not self.stop.is_set():
-            self.rec.log_telemetry(self.flight_now(), dict(self.state))
+            if self.clock_known:
+                self.rec.log_telemetry(self.flight_now(), dict(self.state))
             await asyncio.sleep(0.5)
 
     async def watchdog(self) -> None:
@@ -344,18 +376,19 @@ class Flight:
     async def fly_mission(self, ap, route) -> None:
         await ap.wait_healthy(60)
         await ap.upload(route)
-        self.rec.log_event(self.flight_now(), "mission", f"uploaded {len(route.items)} route items")
+        self.event("mission", f"uploaded {len(route.items)} route items")
         await ap.arm()
         await ap.start()
-        self.rec.log_event(self.flight_now(), "mission", "mission started")
+        self.event("mission", "mission started")
         self.commanded_mode = False  # from here on, an RTL/LAND we did not ask for is a failsafe
         current = None
         async for p in ap.progress():
             if p.current != current and current is not None:
-                self.rec.log_event(self.flight_now(), "item_reached", f"mission item {current} reached",
+                self.event("item_reached", f"mission item {current} reached",
                                    seq=current, route_index=p.route_index)  # fmt: skip
             current = p.current
-        self.rec.log_event(self.flight_now(), "mission", "mission complete")
+        self.commanded_mode = True  # the route's own RTL/land follows: not a failsafe
+        self.event("mission", "mission complete")
         await ap.wait_landed(600)
         self.end("mission complete, landed")
 
@@ -384,7 +417,7 @@ async def _fly_async(flight: Flight, url: str, route, cam) -> None:
         flight.end(f"failed: {exc}")
         cam_thread.join(5)
         raise
-    flight.rec.log_event(flight.flight_now(), "link", f"connected to {url}")
+    flight.event("link", f"connected to {url}")
     tasks = [
         asyncio.create_task(flight.follow_odometry(ap)),
         asyncio.create_task(flight.follow_position(ap)),
@@ -412,9 +445,9 @@ async def _fly_async(flight: Flight, url: str, route, cam) -> None:
         if interrupted.is_set() and not flight.is_sim and flight.state.get("in_air"):
             try:  # a real vehicle is never left to itself: bring it home
                 await asyncio.wait_for(ap.rtl(), 10)
-                flight.rec.log_event(flight.flight_now(), "mission", "RTL commanded after Ctrl-C")
+                flight.event("mission", "RTL commanded after Ctrl-C")
             except Exception as exc:
-                flight.rec.log_event(flight.flight_now(), "mission", f"RTL after Ctrl-C failed: {exc}")
+                flight.event("mission", f"RTL after Ctrl-C failed: {exc}")
         for t in tasks:
             t.cancel()
         await asyncio.gather(*tasks, mission, return_exceptions=True)
@@ -470,6 +503,8 @@ def fly(opts: FlightOptions) -> FlightSummary:
         try:
             asyncio.run(_fly_async(flight, url, route, cam))
         finally:
+            if not flight.clock_known:  # no odometry ever came: keep the events, on the host clock
+                flight._clock_now_known()
             counts = flight.worker.close(drain=True) if flight.worker else None
             summary.end_reason = flight.end_reason or "ended"
             summary.frames = flight.frames
