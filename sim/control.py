@@ -138,6 +138,7 @@ class AttitudeController:
 
     def reset(self) -> None:
         self.int = [0.0, 0.0, 0.0]
+        self.dterm = [0.0, 0.0, 0.0]
         self.prev_rate = None
 
     def update(self, q, q_sp, rates, dt: float, integrate: bool = True):
@@ -160,12 +161,16 @@ class AttitudeController:
         self.prev_rate = rates
         J = self.J
         tau = []
+        # the D term acts on the gyro's derivative, low-passed at ~30 Hz (PX4's MC_DTERM_CUTOFF): raw
+        # differences of a noisy gyro would shake the motors
+        a = 1.0 - math.exp(-dt * 2 * math.pi * 30.0) if dt > 0 else 1.0
         for i, om in enumerate(rates):
             e = rsp[i] - om
             if integrate:
                 self.int[i] = _clamp(self.int[i] + g.ki_rate[i] * e * dt, 0.5)
-            deriv = -(om - prev[i]) / dt if dt > 0 else 0.0
-            tau.append(J[i] * (g.k_rate[i] * e + self.int[i] + g.kd_rate[i] * deriv))
+            raw = -(om - prev[i]) / dt if dt > 0 else 0.0
+            self.dterm[i] += a * (raw - self.dterm[i])
+            tau.append(J[i] * (g.k_rate[i] * e + self.int[i] + g.kd_rate[i] * self.dterm[i]))
         # gyroscopic feed-forward omega x J omega
         tau[0] += (J[2] - J[1]) * qq * r
         tau[1] += (J[0] - J[2]) * p * r

@@ -133,8 +133,8 @@ class Estimator:
         F[6:9, 12:15] = -R * dt
         # process noise: accel / gyro white noise (per-second densities) and bias random walks
         q = np.zeros(15)
-        q[3:6] = 0.35**2 * dt
-        q[6:9] = 0.01**2 * dt
+        q[3:6] = 0.05**2 * dt
+        q[6:9] = 0.0005**2 * dt
         q[9:12] = (1e-3) ** 2 * dt
         q[12:15] = (1e-4) ** 2 * dt
         self.P = F @ self.P @ F.T + np.diag(q)

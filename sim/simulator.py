@@ -45,6 +45,7 @@ from sim.wind import Wind, parse_wind
 TICK_HZ = 250
 DIVIDER = 5  # the 50 Hz loops run every 5th tick
 TICK_NS = 1_000_000_000 // TICK_HZ
+ESC_DETECT_S = 0.1  # how long until a stopped motor is reported by its ESC
 FAULTS = ("gps-loss", "motor-failure", "battery-drop", "link-loss")
 
 
@@ -161,6 +162,7 @@ class Simulator:
         self._error: BaseException | None = None
         self._wall0 = time.monotonic()
         self._gps_dt = 0.0
+        self._failed_since: float | None = None
         self.endpoint = None
         if config.api_port is not None or config.gcs_port is not None:
             from sim.mavlink_endpoint import MavlinkEndpoint
@@ -338,10 +340,15 @@ class Simulator:
         wind = self.wind.update(max(v.height_above_ground(), 0.0), math.sqrt(sum(c * c for c in vel)), sdt)
         v.set_wind_ned(wind)
         # motor failures become known to the autopilot (ESC telemetry) and the mixer
+        # ... after ESC_DETECT_S: ESC telemetry (PX4's failure detector) needs a few samples to call it
         if v.failed != self.controller.mixer.failed:
-            self.controller.mixer.set_failed(v.failed)
-            for i in v.failed:
-                ap.motor_failed(i)
+            if self._failed_since is None:
+                self._failed_since = t
+            elif t - self._failed_since >= ESC_DETECT_S:
+                self._failed_since = None
+                self.controller.mixer.set_failed(v.failed)
+                for i in v.failed:
+                    ap.motor_failed(i)
         # link loss (the fault) is handled by the endpoint dropping traffic; the autopilot sees its verdict
         if self.endpoint is not None:
             ap.gcs_lost = self.endpoint.gcs_link_lost()

@@ -149,8 +149,8 @@ class Vehicle:
         for i in range(8):
             c = commands[i]
             c = 0.0 if c < 0.0 else (1.0 if c > 1.0 else c)
-            target = 0.0 if i in self.failed else c * wmax
-            w = omega[i] + alpha * (target - omega[i])
+            # a failed motor (burnt ESC, lost prop) stops producing at once, it does not spin down
+            w = 0.0 if i in self.failed else omega[i] + alpha * (c * wmax - omega[i])
             omega[i] = w
             w2 = w * w
             self._rotor_nodes[i].set_double_value(kt * w2 / LBF)
