@@ -669,7 +669,8 @@ def attach_camera(simulator, args) -> CameraAttachment | None:
         "world_seed": world.seed,
         "world_mesh": getattr(args, "world_mesh", None),
     }
-    server = CameraStreamServer(port=args.camera_port, hello=hello, mount=camera.mount).start()
+    host = getattr(args, "bind", None) or "127.0.0.1"  # `uavdepth sim --bind`, loopback by default
+    server = CameraStreamServer(host, args.camera_port, hello=hello, mount=camera.mount).start()
     handoff = _PoseHandoff(lockstep)
     att = CameraAttachment(camera, server, None, handoff, simulator)  # type: ignore[arg-type]
 

@@ -125,4 +125,114 @@ def _run_sim(args) -> int:
 
 
 def _register_render(subparsers) -> None:
-    """Owned by the world/camera work (issue 5)."""
+    """``uavdepth render``: one RGB | depth view of a world, for a person to judge."""
+    p = subparsers.add_parser(
+        "render",
+        help="render one view of the procedural world: RGB and colourised depth side by side",
+        description=(
+            "Render the sim camera's view of a procedural city (or your mesh) and write RGB | colourised depth "
+            "side by side.  Without --pose it looks north from 40 m above the world's centre, pitched down 15 deg."
+        ),
+    )
+    p.add_argument("--world", type=int, default=0, metavar="SEED", help="which procedural city (default 0)")
+    p.add_argument(
+        "--world-mesh", default=None, metavar="FILE", help="render this mesh (OBJ/GLB, metres around home) instead"
+    )
+    p.add_argument(
+        "--pose",
+        default=None,
+        metavar="LAT,LON,ALT,YAW,PITCH",
+        help="camera position (deg, deg, m AMSL) and yaw/pitch in degrees (yaw from north, clockwise; pitch negative looks down)",
+    )
+    p.add_argument(
+        "--home",
+        default=None,
+        metavar="LAT,LON,ALT",
+        help="the world's centre (default PX4 SITL home 47.397742,8.545594,488)",
+    )
+    p.add_argument("--size", default="480x270", metavar="WxH", help="image size (default 480x270)")
+    p.add_argument("--hfov", type=float, default=90.0, metavar="DEG", help="horizontal field of view (default 90)")
+    p.add_argument("--out", default="view.png", metavar="PNG", help="where to write the picture (default view.png)")
+    p.set_defaults(func=_render)
+
+
+def _floats(text: str, n: int, option: str, expected: str) -> list[float]:
+    import math
+
+    from flights.common.errors import UserError
+
+    parts = [x.strip() for x in text.split(",")]
+    try:
+        values = [float(x) for x in parts]
+    except ValueError:
+        values = []
+    if len(values) != n or not all(math.isfinite(v) for v in values):
+        raise UserError(f"{option} {text!r}: expected {expected}")
+    return values
+
+
+def _render(args) -> int:
+    import math
+    import os
+    from pathlib import Path
+
+    import cv2
+    import numpy as np
+
+    from flights.common.errors import UserError
+    from flights.common.frames import CameraMount, GeoPoint, camera_pose_ned, geodetic_to_ned, quat_from_euler
+    from flights.common.types import Intrinsics
+    from sim.camera_stream import parse_size
+    from sim.render import Renderer, colourize_depth, depth_legend
+    from sim.world import DEFAULT_HOME, build_city, load_mesh_world
+
+    home = DEFAULT_HOME
+    if args.home:
+        lat, lon, alt = _floats(args.home, 3, "--home", "LAT,LON,ALT in degrees and metres, e.g. 47.3977,8.5456,488")
+        try:
+            home = GeoPoint(lat, lon, alt)
+        except ValueError as err:
+            raise UserError(f"--home {args.home!r}: {err}") from None
+    pose_help = "LAT,LON,ALT,YAW,PITCH (degrees, degrees, metres AMSL, degrees, degrees), e.g. 47.3977,8.5456,528,0,-15"
+    if args.pose:
+        lat, lon, alt, yaw, pitch = _floats(args.pose, 5, "--pose", pose_help)
+        if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+            raise UserError(f"--pose {args.pose!r}: latitude must be -90..90 and longitude -180..180 degrees")
+        if not -90 <= pitch <= 90:
+            raise UserError(f"--pose {args.pose!r}: pitch must be -90..90 degrees")
+        position = geodetic_to_ned(lat, lon, alt, home)
+    else:
+        position, yaw, pitch = np.array([0.0, 0.0, -40.0]), 0.0, -15.0
+    w, h = parse_size(args.size, "--size")
+    if not 1.0 <= args.hfov <= 170.0:
+        raise UserError(f"--hfov {args.hfov}: must be 1..170 degrees")
+    out = Path(args.out)
+    if out.suffix.lower() not in (".png", ".jpg", ".jpeg"):
+        raise UserError(f"--out {out}: give a .png (or .jpg) file name")
+    if not out.parent.is_dir():
+        raise UserError(f"--out {out}: the folder {out.parent} does not exist")
+    if not os.access(out.parent, os.W_OK) or (out.exists() and not os.access(out, os.W_OK)):
+        raise UserError(f"--out {out}: cannot write it (is the folder writable?)")
+    world = load_mesh_world(args.world_mesh, home) if args.world_mesh else build_city(args.world, home=home)
+    intr = Intrinsics.from_hfov(w, h, math.radians(args.hfov))
+    pose = camera_pose_ned(
+        position, quat_from_euler(0.0, 0.0, math.radians(yaw)), CameraMount(pitch=math.radians(pitch))
+    )
+    with Renderer(world, w, h) as r:
+        rgb, depth = r.render(intr.K, pose)
+    colour, near, far = colourize_depth(depth)
+    picture = np.concatenate([rgb, colour], axis=1)
+    legend = np.concatenate([np.zeros((22, w, 3), np.uint8), depth_legend(w, near, far)], axis=1)
+    picture = np.concatenate([picture, legend], axis=0)
+    try:
+        ok = cv2.imwrite(str(out), np.ascontiguousarray(picture[..., ::-1]))
+    except cv2.error:
+        ok = False
+    if not ok:
+        raise UserError(f"--out {out}: cannot write it (is the folder writable?)")
+    sky = float(np.isinf(depth).mean())
+    where = f"world {args.world_mesh}" if args.world_mesh else f"city seed {args.world}"
+    print(
+        f"wrote {out}: {w}x{h} RGB | depth ({near:.1f}-{far:.0f} m, {sky:.0%} sky), {where}, {world.triangles} triangles"
+    )
+    return 0

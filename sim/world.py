@@ -108,6 +108,7 @@ class WorldBuilder:
 
     def __init__(self) -> None:
         self._parts: list[np.ndarray] = []
+        self._quads: list[tuple] = []
 
     def add_triangles(self, pos, uv, layer, tint=(1.0, 1.0, 1.0), normals=None) -> None:
         """Triangles ``pos`` (T, 3, 3) with ``uv`` (T, 3, 2); ``layer``/``tint`` per triangle or scalar.
@@ -137,15 +138,28 @@ class WorldBuilder:
         self._parts.append(out)
 
     def add_quad(self, corners, uvs, layer, tint=(1.0, 1.0, 1.0), facing=None) -> None:
-        """A planar quad from 4 corners in order around it; ``facing`` (a vector) picks the front side."""
-        c = np.asarray(corners, dtype=np.float64)
-        uv = np.asarray(uvs, dtype=np.float64)
-        if facing is not None:
-            n = np.cross(c[1] - c[0], c[2] - c[0])
-            if np.dot(n, facing) < 0:
-                c, uv = c[::-1], uv[::-1]
-        idx = np.array([[0, 1, 2], [0, 2, 3]])
-        self.add_triangles(c[idx], uv[idx], layer, tint)
+        """A planar quad from 4 corners in order around it; ``facing`` (a vector) picks the front side.
+
+        Quads are collected and turned into triangles in one vectorised step
+        (a city has tens of thousands of them).
+        """
+        self._quads.append((corners, uvs, layer, tint, (np.nan, np.nan, np.nan) if facing is None else facing))
+
+    def _flush_quads(self) -> None:
+        if not self._quads:
+            return
+        c = np.array([q[0] for q in self._quads], dtype=np.float64).reshape(-1, 4, 3)
+        uv = np.array([q[1] for q in self._quads], dtype=np.float64).reshape(-1, 4, 2)
+        layer = np.array([q[2] for q in self._quads], dtype=np.float64)
+        tint = np.array([q[3] for q in self._quads], dtype=np.float64).reshape(-1, 3)
+        facing = np.array([q[4] for q in self._quads], dtype=np.float64).reshape(-1, 3)
+        self._quads = []
+        n = np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0])
+        flip = np.einsum("ij,ij->i", n, np.nan_to_num(facing)) < 0
+        c[flip], uv[flip] = c[flip, ::-1], uv[flip, ::-1]
+        idx = np.array([0, 1, 2, 0, 2, 3])
+        tris = c[:, idx].reshape(-1, 3, 3)
+        self.add_triangles(tris, uv[:, idx].reshape(-1, 3, 2), np.repeat(layer, 2), np.repeat(tint, 2, axis=0))
 
     def add_rect(self, x0, y0, x1, y1, z, layer, tile=(1.0, 1.0), tint=(1.0, 1.0, 1.0), uv_origin=(0.0, 0.0)) -> None:
         """An upward-facing horizontal rectangle; uv = world metres / ``tile`` (so textures stay to scale)."""
@@ -231,6 +245,7 @@ class WorldBuilder:
         cull_backfaces: bool = True,
         info: dict | None = None,
     ) -> World:
+        self._flush_quads()
         if not self._parts:
             raise ValueError("a world needs at least one triangle")
         tris = np.concatenate(self._parts).reshape(-1, 3, VERTEX_FLOATS)
@@ -306,6 +321,7 @@ def _box_template(boxes) -> _Template:
         b.add_wall((x0, y1), (x0, y0), z0, z1, end, 1.0, 1.0)
         b.add_rect(x0, y0, x1, y1, z1, top, (x1 - x0, y1 - y0), uv_origin=(x0, y1))
         tinted += [t_side, t_side, t_end, t_end, True]
+    b._flush_quads()
     tris = np.concatenate(b._parts)
     return _Template(
         pos=tris[..., 0:3].astype(np.float64),
