@@ -551,6 +551,10 @@ class Autopilot:
             async for p in self.telemetry.position():
                 position = p
 
+        if not self._index:
+            # Not uploaded by this connection: MAVSDK does not know the item count then (its progress
+            # reports total 0), so read the mission back to know where it ends and where its items are.
+            await self._learn_mission()
         task = asyncio.create_task(follow())
         loop = asyncio.get_running_loop()
         queue: asyncio.Queue = asyncio.Queue()
@@ -566,11 +570,11 @@ class Autopilot:
         try:
             while True:
                 t, p = await queue.get()
-                current, total = int(p.current), int(p.total)
+                current, total = int(p.current), max(int(p.total), len(self._index))
                 route_index, dist = None, None
                 if 0 <= current < len(self._index):
                     route_index, m = self._index[current]
-                    if position is not None and m.frame in (0, 3) and (m.x or m.y) and self._route is not None:
+                    if position is not None and m.frame in (0, 3) and (m.x or m.y):
                         target = geodetic_to_ned(
                             m.x, m.y, position.alt_amsl, GeoPoint(position.lat, position.lon, position.alt_amsl)
                         )
@@ -586,6 +590,21 @@ class Autopilot:
                 await task
             except (asyncio.CancelledError, Exception):
                 pass
+
+    @property
+    def mission_items(self) -> list[MavItem]:
+        """The MAVLink items of the mission last uploaded (or read back by :meth:`progress`)."""
+        return [m for _, m in self._index]
+
+    async def _learn_mission(self) -> None:
+        raw = await self._call("mission download", self._mission.download_mission(), 60.0)
+        mav = _from_raw(raw)
+        home = self._home or GeoPoint(0.0, 0.0, 0.0)
+        indexed = to_mavlink_indexed(from_mavlink(mav), home)
+        if len(indexed) == len(mav):
+            self._index = [(i, m) for (i, _), m in zip(indexed, mav)]
+        else:  # a mission we would write differently: keep its items, without route indices
+            self._index = [(None, m) for m in mav]
 
     async def wait_landed(self, timeout_s: float = 120.0) -> None:
         """Wait until the vehicle reports it is on the ground (and not in air)."""

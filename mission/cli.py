@@ -271,3 +271,10 @@ async def _follow(ap, console) -> None:
             desc = f"next in {p.distance_to_next_m:.0f} m" if p.distance_to_next_m is not None else ""
             bar.update(task, completed=p.current, description=desc)
     console.print("mission finished")
+    from mission.mavlink import NAV_LAND, NAV_RTL
+
+    items = ap.mission_items
+    if items and items[-1].command in (NAV_LAND, NAV_RTL):
+        console.print("waiting for the landing")
+        await ap.wait_landed(600)
+        console.print("landed")

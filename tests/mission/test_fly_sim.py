@@ -34,7 +34,7 @@ pytestmark = [
 ]
 
 HOME = Home(47.397742, 8.545594, 488.0)
-SPEED = 4.0  # sim seconds per wall second
+SPEED = 8.0  # sim seconds per wall second (the sim runs slower, never faster, when the host is busy)
 CROSS_TRACK_LIMIT_M = 3.0
 
 

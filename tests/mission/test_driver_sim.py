@@ -1,0 +1,179 @@
+"""The driver's commands and telemetry against the simulated vehicle, in-process and through the CLI."""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from flights.common.frames import GeoPoint
+from mission import route_from_spec, save_route
+from mission.spec import Home, MissionSpec, TakeoffItem, WaypointItem
+
+from .test_fly_sim import SIM_READY, free_udp_port
+
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.skipif(
+        not SIM_READY,
+        reason="the simulator's MAVLink endpoint (sim/mavlink_endpoint.py, issue 3) is not in the tree yet",
+    ),
+]
+
+HOME = Home(47.397742, 8.545594, 488.0)
+SPEED = 8.0  # sim seconds per wall second (the sim runs slower, never faster, when the host is busy)
+
+
+def _out_and_back():
+    spec = MissionSpec(
+        home=HOME,
+        route=(
+            TakeoffItem(alt=12.0),
+            WaypointItem(north=80.0, east=0.0, alt=12.0, speed=5.0),
+            WaypointItem(north=0.0, east=30.0, alt=12.0),
+        ),
+        finish="land_home",
+    )
+    return route_from_spec(spec)
+
+
+async def _first(aiter, pred=lambda s: True, timeout=20.0):
+    async def get():
+        async for s in aiter:
+            if pred(s):
+                return s
+
+    return await asyncio.wait_for(get(), timeout)
+
+
+async def sim_sleep(sim, seconds: float) -> None:
+    """Wait ``seconds`` of sim time (the sim may run slower than asked on a busy host)."""
+    end = sim.time_s + seconds
+    while sim.time_s < end:
+        await asyncio.sleep(0.01)
+
+
+def test_pause_resume_rtl_land_and_typed_telemetry():
+    from mission.autopilot import (
+        AttitudeSample,
+        Autopilot,
+        BatterySample,
+        FlagSample,
+        GpsSample,
+        ModeSample,
+        PositionSample,
+    )
+    from sim import SimConfig, Simulator
+
+    port = free_udp_port()
+    cfg = SimConfig(home=GeoPoint(HOME.lat, HOME.lon, HOME.alt), speed=SPEED, api_port=port, gcs_port=None, gusts=False)
+    route = _out_and_back()
+    with Simulator(cfg) as sim:
+
+        async def run():
+            ap = await Autopilot.connect(f"udpin://127.0.0.1:{port}", timeout_s=20)
+            try:
+                await ap.wait_healthy(60)
+                tel = ap.telemetry
+                pos = await _first(tel.position())
+                assert isinstance(pos, PositionSample) and abs(pos.lat - HOME.lat) < 1e-4
+                att = await _first(tel.attitude())
+                assert isinstance(att, AttitudeSample) and abs(np.linalg.norm(att.q_ned_body) - 1) < 1e-3
+                assert isinstance(await _first(tel.battery()), BatterySample)
+                gps = await _first(tel.gps())
+                assert isinstance(gps, GpsSample) and gps.fix_type >= 3
+                disarmed = await _first(tel.armed())
+                assert isinstance(disarmed, FlagSample) and disarmed.value is False
+                await ap.upload(route)
+                await ap.arm()
+                assert (await _first(tel.armed(), lambda s: s.value)).value
+                await ap.start()
+                # Outbound leg (MAVLink item 1 is the first waypoint): pause halfway.
+                await _first(
+                    ap.progress(),
+                    lambda p: p.current >= 1 and p.distance_to_next_m is not None and p.distance_to_next_m < 50,
+                    60,
+                )
+                await ap.pause()
+                mode = await _first(tel.flight_mode(), lambda m: m.mode == "HOLD")
+                assert isinstance(mode, ModeSample)
+                await sim_sleep(sim, 4.0)  # braking
+                held = sim.truth()
+                await sim_sleep(sim, 3.0)
+                assert np.linalg.norm(sim.truth().position_ned[:2] - held.position_ned[:2]) < 1.0  # holding
+                await ap.resume()
+                await _first(tel.flight_mode(), lambda m: m.mode == "MISSION")
+                await sim_sleep(sim, 3.0)
+                assert np.linalg.norm(sim.truth().velocity_ned[:2]) > 1.0  # moving again
+                await ap.rtl()
+                await _first(tel.flight_mode(), lambda m: m.mode == "RETURN_TO_LAUNCH")
+                await sim_sleep(sim, 2.0)
+                await ap.land()
+                await _first(tel.flight_mode(), lambda m: m.mode == "LAND")
+                assert (await _first(tel.in_air())).value
+                await ap.wait_landed(120)
+            finally:
+                await ap.close()
+
+        asyncio.run(asyncio.wait_for(run(), 150))
+        assert not sim.truth().in_air
+
+
+def test_cli_upload_download_start_against_uavdepth_sim(cli, tmp_path):
+    route = _out_and_back()
+    plan = tmp_path / "out.plan"
+    save_route(route, plan)
+    port = free_udp_port()
+    gcs = free_udp_port()
+    url = f"udpin://127.0.0.1:{port}"
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    sim = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "flights",
+            "sim",
+            "--speed",
+            str(SPEED),
+            "--api-port",
+            str(port),
+            "--gcs-port",
+            str(gcs),
+            "--no-gusts",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+    try:
+        up = cli("mission", "upload", str(plan), "--connect", url, "--timeout", "20")
+        assert up.returncode == 0, up.stderr
+        assert f"uploaded {len(route.items)} items" in up.stdout
+        back = tmp_path / "back.plan"
+        down = cli("mission", "download", str(back), "--connect", url, "--timeout", "20")
+        assert down.returncode == 0, down.stderr
+        from mission import load_route
+
+        got = load_route(back)
+        assert [i.TYPE for i in got.items] == [i.TYPE for i in route.items]
+        for a, b in zip(got.items, route.items):
+            if hasattr(b, "lat") and b.lat is not None:
+                assert abs(a.lat - b.lat) < 1e-7 and abs(a.lon - b.lon) < 1e-7
+        t0 = time.monotonic()
+        start = cli("mission", "start", "--connect", url, "--timeout", "60", timeout=240)
+        assert start.returncode == 0, start.stderr
+        assert "mission started" in start.stdout and "mission finished" in start.stdout and "landed" in start.stdout
+        assert time.monotonic() - t0 > 5
+    finally:
+        sim.terminate()
+        try:
+            sim.wait(10)
+        except subprocess.TimeoutExpired:
+            sim.kill()
+            sim.wait()
