@@ -403,16 +403,25 @@ class Autopilot:
     async def __aexit__(self, *exc) -> None:
         await self.close()
 
-    async def _call(self, what: str, coro, timeout_s: float = 30.0, hint: str = ""):
+    async def _call(self, what: str, make, timeout_s: float = 30.0, hint: str = "", retries: int = 1):
+        """Run ``make()`` (a coroutine factory) with a timeout; retry on TIMEOUT/BUSY; failures -> UserError."""
         from mavsdk.asyncio import MavsdkError
 
-        try:
-            return await asyncio.wait_for(coro, timeout_s)
-        except asyncio.TimeoutError:
-            raise UserError(f"{self.url}: no answer to {what} after {timeout_s:g} s — is the link still up?") from None
-        except MavsdkError as exc:
-            result = getattr(getattr(exc, "result", None), "name", None) or str(exc)
-            raise UserError(f"{self.url}: {what} failed: {result}{' — ' + hint if hint else ''}") from None
+        for attempt in range(retries + 1):
+            try:
+                return await asyncio.wait_for(make(), timeout_s)
+            except asyncio.TimeoutError:
+                if attempt == retries:
+                    raise UserError(
+                        f"{self.url}: no answer to {what} after {timeout_s:g} s"
+                        f"{f' ({retries + 1} tries)' if retries else ''} — is the link still up?"
+                    ) from None
+            except MavsdkError as exc:
+                result = getattr(getattr(exc, "result", None), "name", None) or str(exc)
+                if result in ("TIMEOUT", "BUSY") and attempt < retries:
+                    await asyncio.sleep(0.5)
+                    continue
+                raise UserError(f"{self.url}: {what} failed: {result}{' — ' + hint if hint else ''}") from None
 
     # -- state -------------------------------------------------------------
 
@@ -460,20 +469,20 @@ class Autopilot:
         items = _to_raw([m for _, m in self._index], 0)
         await self._call(
             "mission upload",
-            self._mission.upload_mission(items),
+            lambda: self._mission.upload_mission(items),
             timeout_s,
             "check the items are supported by the autopilot",
         )
         if fence and (route.geofence.polygons or route.geofence.circles):
             await self._call(
                 "geofence upload",
-                self._mission.upload_geofence(_to_raw(fence_to_mavlink(route.geofence), 1)),
+                lambda: self._mission.upload_geofence(_to_raw(fence_to_mavlink(route.geofence), 1)),
                 timeout_s,
             )
         if rally and route.rally:
             await self._call(
                 "rally point upload",
-                self._mission.upload_rally_points(_to_raw(rally_to_mavlink(route.rally), 2)),
+                lambda: self._mission.upload_rally_points(_to_raw(rally_to_mavlink(route.rally), 2)),
                 timeout_s,
             )
         self._route = route
@@ -482,7 +491,7 @@ class Autopilot:
         """The mission (and fence and rally points, where the vehicle has them) on the vehicle, as a Route."""
         from mavsdk.asyncio import MavsdkError
 
-        raw = await self._call("mission download", self._mission.download_mission(), timeout_s)
+        raw = await self._call("mission download", lambda: self._mission.download_mission(), timeout_s)
         home = await self.home()
         polygons, circles, points = (), (), ()
         if fence:
@@ -508,30 +517,33 @@ class Autopilot:
 
     async def arm(self) -> None:
         await self._call(
-            "arm", self._action.arm(), 10.0, "is the vehicle healthy (GPS, home) and in a mode that allows arming?"
+            "arm",
+            lambda: self._action.arm(),
+            10.0,
+            "is the vehicle healthy (GPS, home) and in a mode that allows arming?",
         )
 
     async def disarm(self) -> None:
-        await self._call("disarm", self._action.disarm(), 10.0)
+        await self._call("disarm", lambda: self._action.disarm(), 10.0)
 
     async def start(self) -> None:
         """Start (or continue) the uploaded mission: AUTO.MISSION."""
         await self._call(
-            "mission start", self._mission.start_mission(), 10.0, "is a mission uploaded and the vehicle armed?"
+            "mission start", lambda: self._mission.start_mission(), 10.0, "is a mission uploaded and the vehicle armed?"
         )
 
     async def pause(self) -> None:
         """Hold position (AUTO.LOITER); :meth:`resume` continues from the current item."""
-        await self._call("mission pause", self._mission.pause_mission(), 10.0)
+        await self._call("mission pause", lambda: self._mission.pause_mission(), 10.0)
 
     async def resume(self) -> None:
         await self.start()
 
     async def rtl(self) -> None:
-        await self._call("return to launch", self._action.return_to_launch(), 10.0)
+        await self._call("return to launch", lambda: self._action.return_to_launch(), 10.0)
 
     async def land(self) -> None:
-        await self._call("land", self._action.land(), 10.0)
+        await self._call("land", lambda: self._action.land(), 10.0)
 
     async def abort(self) -> None:
         """Cancel any transfer and brake to a hover (HOLD). Never cuts the motors."""
@@ -540,7 +552,7 @@ class Autopilot:
                 await asyncio.wait_for(cancel(), 2.0)
             except Exception:
                 pass
-        await self._call("hold (abort)", self._action.hold(), 10.0)
+        await self._call("hold (abort)", lambda: self._action.hold(), 10.0)
 
     async def progress(self) -> AsyncIterator[Progress]:
         """Mission progress until the last item is reached; distance to the current item from the live position."""
@@ -597,7 +609,7 @@ class Autopilot:
         return [m for _, m in self._index]
 
     async def _learn_mission(self) -> None:
-        raw = await self._call("mission download", self._mission.download_mission(), 60.0)
+        raw = await self._call("mission download", lambda: self._mission.download_mission(), 60.0)
         mav = _from_raw(raw)
         home = self._home or GeoPoint(0.0, 0.0, 0.0)
         indexed = to_mavlink_indexed(from_mavlink(mav), home)

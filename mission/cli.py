@@ -9,6 +9,7 @@ the handlers so ``uavdepth --help`` is fast.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from pathlib import Path
 
 from flights.common.errors import UserError
@@ -141,9 +142,9 @@ def _items_table(route):
         lon = f"{p.lon:.7f}" if p else ""
         alt = f"{route.alt_relative(item):.1f}" if hasattr(item, "alt") else ""
         details = ", ".join(
-            f"{k}={v}"
-            for k, v in vars(item).items()
-            if k not in ("lat", "lon", "alt", "north", "east") and v not in (None, "relative")
+            f"{f.name}={getattr(item, f.name)}"
+            for f in dataclasses.fields(item)
+            if f.name not in ("lat", "lon", "alt", "north", "east", "alt_mode") and getattr(item, f.name) != f.default
         )
         t.add_row(str(i), item.TYPE, lat, lon, alt, details)
     return t

@@ -177,3 +177,28 @@ def test_cli_upload_download_start_against_uavdepth_sim(cli, tmp_path):
         except subprocess.TimeoutExpired:
             sim.kill()
             sim.wait()
+
+
+def test_no_gps_ends_in_clear_messages_not_hangs():
+    from flights.common.errors import UserError
+    from mission.autopilot import Autopilot
+    from sim import SimConfig, Simulator
+
+    port = free_udp_port()
+    cfg = SimConfig(
+        home=GeoPoint(HOME.lat, HOME.lon, HOME.alt), speed=SPEED, api_port=port, gcs_port=None, faults=("gps-loss@0",)
+    )
+    with Simulator(cfg):
+
+        async def run():
+            ap = await Autopilot.connect(f"udpin://127.0.0.1:{port}", timeout_s=20)
+            try:
+                with pytest.raises(UserError) as err:
+                    await ap.wait_healthy(3)
+                assert str(err.value).startswith(f"udpin://127.0.0.1:{port}: vehicle not ready after 3 s: no GPS fix")
+                with pytest.raises(UserError, match=r"arm failed: \w+ — is the vehicle healthy"):
+                    await ap.arm()
+            finally:
+                await ap.close()
+
+        asyncio.run(asyncio.wait_for(run(), 60))
