@@ -184,7 +184,7 @@ class Simulator:
         return time.monotonic() - self._wall0
 
     def truth(self) -> TruthState:
-        """The latest truth (updated at 50 Hz of sim time; listeners get it every call)."""
+        """Truth at the end of the latest 4 ms tick."""
         return _truth_from(self._raw, self.cfg.home)
 
     def add_step_listener(self, fn, rate_hz: float) -> None:
@@ -301,8 +301,8 @@ class Simulator:
             if self._ticks >= entry[2]:
                 entry[2] += entry[1]
                 entry[0](self._make_truth())
+        self._raw = self._raw_state()
         if slow:
-            self._raw = self._raw_state()
             if self.endpoint is not None:
                 self.endpoint.service_sim()
 
