@@ -140,3 +140,18 @@ def test_mixer_reallocates_around_a_failed_motor():
     assert u[2] == 0.0
     achieved = mixer.B @ u
     assert achieved == pytest.approx([0.3, -0.2, 0.05, hover], abs=1e-3)
+
+
+def test_holds_position_in_8_m_s_wind_with_gusts_leaning_into_it():
+    sim = _hovering(wind="8@270")  # from the west
+    sim.run_for(10.0)
+    sp = np.array(sim.autopilot.setpoint.position)
+    rolls = []
+    for _ in range(20 * 25):
+        sim.run_for(0.04)
+        tr = sim.truth()
+        assert np.linalg.norm(tr.position_ned - sp) < 0.2
+        rolls.append(euler_from_quat(tr.q_ned_body)[0])
+    # drag 0.5 rho CdA v^2 ~ 3 N pushes east; the thrust leans west (left wing down) by ~2 deg to hold
+    assert -3.5 < math.degrees(np.mean(rolls)) < -1.2
+    assert np.std(rolls) > 1e-4  # the gusts move it around

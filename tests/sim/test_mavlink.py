@@ -245,3 +245,60 @@ async def _eventually(fn, timeout: float = 5.0) -> bool:
             return True
         await asyncio.sleep(0.1)
     return False
+
+
+def test_mavsdk_offboard_position_and_velocity_then_goto_and_land():
+    from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw, VelocityNedYaw
+    from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
+
+    from flights.common.frames import euler_from_quat, ned_to_geodetic
+    from sim import SimConfig, Simulator
+
+    port = free_udp_port()
+
+    async def fly(sim):
+        mavsdk, system = await connect(port)
+        try:
+            action, offboard, telemetry = ActionAsync(system), OffboardAsync(system), TelemetryAsync(system)
+            while sim.autopilot.arming_check():
+                await asyncio.sleep(0.05)
+            await action.arm()
+            await action.takeoff()
+            assert await _eventually(lambda: _true(sim.autopilot.mode == "HOLD" and sim.autopilot.in_air), 10)
+            await offboard.set_position_ned(PositionNedYaw(10.0, 5.0, -8.0, 90.0))
+            await offboard.start()
+            assert await telemetry.flight_mode() == FlightMode.OFFBOARD or await _eventually(
+                lambda: _true(sim.autopilot.mode == "OFFBOARD")
+            )
+
+            def at_target():
+                tr = sim.truth()
+                yaw = euler_from_quat(tr.q_ned_body)[2]
+                near = np.linalg.norm(tr.position_ned - [10.0, 5.0, -8.0]) < 0.5
+                return _true(near and abs(math.degrees(yaw) - 90.0) < 3.0)
+
+            assert await _eventually(at_target, 10), sim.truth().position_ned
+            await offboard.set_velocity_ned(VelocityNedYaw(0.0, 2.0, 0.0, 90.0))
+            await asyncio.sleep(2.0)  # 10 s of sim time
+            assert sim.truth().velocity_ned[1] == pytest.approx(2.0, abs=0.3)
+            await offboard.stop()
+            assert await _eventually(lambda: _true(sim.autopilot.mode == "HOLD"), 5)
+            lat, lon, alt = ned_to_geodetic(-10.0, -10.0, -12.0, sim.cfg.home)
+            await action.goto_location(float(lat), float(lon), float(alt), 0.0)
+
+            def at_goto():
+                return _true(np.linalg.norm(sim.truth().position_ned - [-10.0, -10.0, -12.0]) < 0.6)
+
+            assert await _eventually(at_goto, 15), sim.truth().position_ned
+            await action.land()
+            assert await _eventually(lambda: _not(telemetry.armed), 15)
+        finally:
+            mavsdk.destroy()
+
+    with Simulator(SimConfig(speed=5.0, api_port=port, gcs_port=None, params={"MIS_TAKEOFF_ALT": 5.0})) as sim:
+        asyncio.run(fly(sim))
+
+
+async def _true(value: bool) -> bool:
+    return value
