@@ -10,6 +10,8 @@ Prints one JSON object on its last line:
 The target (issue 3) is real_time_factor >= 50.  ``real_time_factor_cpu`` divides
 by this process's CPU time instead of wall time: on a shared machine it is
 what the code costs, free of the time other processes took the core away;
+``real_time_factor_median_ticks`` builds the rate from the median cost of an
+ordinary tick and of a 50 Hz tick, which preemption hardly moves;
 ``load_average_1min`` says how shared the machine was.
 """
 
@@ -28,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 
 from flights.common.frames import ned_to_geodetic  # noqa: E402
-from sim.simulator import TICK_HZ, SimConfig, Simulator  # noqa: E402
+from sim.simulator import DIVIDER, TICK_HZ, SimConfig, Simulator  # noqa: E402
 
 
 def main() -> None:
@@ -55,6 +57,7 @@ def main() -> None:
     n = int(args.seconds * TICK_HZ)
     times = np.empty(n)
     sent0 = sum(lk.sent for lk in sim.endpoint.links)
+    first_tick = sim._ticks
     clock = time.perf_counter_ns
     cpu0 = time.process_time()
     wall0 = clock()
@@ -68,8 +71,17 @@ def main() -> None:
     sim.stop()
     for s in sinks:
         s.close()
+    # median cost of an ordinary tick and of a 50 Hz tick (estimator fusion, autopilot, MAVLink): robust to
+    # the preemptions a shared machine inflicts on the wall-clock figures
+    slow = np.zeros(n, dtype=bool)
+    slow[(np.arange(n) + first_tick) % DIVIDER == 0] = True
+    p50_fast, p50_slow = float(np.median(times[~slow])), float(np.median(times[slow]))
+    typical_s = ((DIVIDER - 1) * p50_fast + p50_slow) / DIVIDER * 1e-9
     result = {
         "real_time_factor": round(args.seconds / wall, 1),
+        "real_time_factor_median_ticks": round(1.0 / (typical_s * TICK_HZ), 1),
+        "tick_us_p50_ordinary": round(p50_fast / 1000, 1),
+        "tick_us_p50_50hz": round(p50_slow / 1000, 1),
         "real_time_factor_cpu": round(args.seconds / cpu, 1),
         "step_us_p50": round(float(np.percentile(times, 50)) / 1000, 1),
         "step_us_p99": round(float(np.percentile(times, 99)) / 1000, 1),

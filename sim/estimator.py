@@ -57,6 +57,26 @@ class Estimator:
         w, x, y, z = self.q
         return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
+    # Scalar forms of flights.common.frames' conversions for this estimate, for the 50-250 Hz loops where
+    # numpy's per-call overhead dominates; tests/sim/test_vehicle.py checks they agree with frames.py.
+
+    def euler(self) -> tuple[float, float, float]:
+        """(roll, pitch, yaw) of the estimate, ZYX, radians."""
+        w, x, y, z = self.q
+        roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+        pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+        return roll, pitch, self.yaw()
+
+    def velocity_body(self) -> tuple[float, float, float]:
+        """The estimated velocity in body FRD (R^T v)."""
+        w, x, y, z = self.q
+        vn, ve, vd = self.v
+        return (
+            (1 - 2 * (y * y + z * z)) * vn + 2 * (x * y + w * z) * ve + 2 * (x * z - w * y) * vd,
+            2 * (x * y - w * z) * vn + (1 - 2 * (x * x + z * z)) * ve + 2 * (y * z + w * x) * vd,
+            2 * (x * z + w * y) * vn + 2 * (y * z - w * x) * ve + (1 - 2 * (x * x + y * y)) * vd,
+        )
+
     # --- initialisation -------------------------------------------------------
 
     def initialise(self, accel, heading: float, position, velocity) -> None:

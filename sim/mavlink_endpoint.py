@@ -38,7 +38,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from flights.common.frames import euler_from_quat, ned_to_body, ned_to_geodetic  # noqa: E402
+from flights.common.frames import ned_to_geodetic  # noqa: E402
 from sim.autopilot import (  # noqa: E402
     FENCE_COMMANDS,
     GLOBAL_FRAMES,
@@ -601,7 +601,7 @@ class MavlinkEndpoint:
         t_ms = sim.time_ns // 1_000_000
         t_us = sim.time_ns // 1000
         if mid == M.MAVLINK_MSG_ID_ATTITUDE:
-            r, p, y = euler_from_quat(est.q)
+            r, p, y = est.euler()
             return M.MAVLink_attitude_message(t_ms, r, p, y, *est.rates)
         if mid == M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
             return M.MAVLink_attitude_quaternion_message(t_ms, *est.q, *est.rates, [0.0, 0.0, 0.0, 0.0])
@@ -616,7 +616,7 @@ class MavlinkEndpoint:
         if mid == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
             return M.MAVLink_local_position_ned_message(t_ms, *est.p, *est.v)
         if mid == M.MAVLINK_MSG_ID_ODOMETRY:
-            vb = ned_to_body(est.q, est.v)
+            vb = est.velocity_body()
             P = est.P
             pose_cov = [math.nan] * 21
             vel_cov = [math.nan] * 21

@@ -83,6 +83,9 @@ class Mixer:
 
     def _fit_along_thrust(self, u_rp: list[float], u_t: list[float]) -> list[float]:
         """u_rp + u_t shifted along the thrust direction (then u_rp scaled) so every entry is in [0, 1]."""
+        u = [a + b for a, b in zip(u_t, u_rp)]
+        if min(u) >= 0.0 and max(u) <= 1.0:  # the common case: nothing saturates
+            return u
         d, act, dinv = self._d, self._active, self._dinv
         n = self.n
         scale = 1.0

@@ -162,3 +162,16 @@ def test_step_listeners_run_on_sim_time():
     sim.run_for(1.0)
     # 30 Hz rounds to whole 4 ms ticks: every 8 ticks = 32 ms
     assert len(stamps) == 31 and np.all(np.diff(stamps) == 32_000_000)
+
+
+def test_the_estimators_scalar_conversions_agree_with_frames():
+    from flights.common.frames import euler_from_quat, ned_to_body, quat_from_euler
+    from sim.estimator import Estimator
+
+    est = Estimator()
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        est.q = tuple(quat_from_euler(*rng.uniform(-1.4, 1.4, 3)))
+        est.v = list(rng.normal(0, 5, 3))
+        assert np.allclose(est.euler(), euler_from_quat(est.q), atol=1e-12)
+        assert np.allclose(est.velocity_body(), ned_to_body(est.q, est.v), atol=1e-12)
