@@ -47,7 +47,10 @@ def _goto(sim: Simulator, north: float, east: float, down: float, speed: float) 
 def _step_figures(t, x, target, step):
     err = np.abs(x - target)
     outside = np.nonzero(err > 0.02 * abs(step))[0]  # settled = within 2 % of the step for good
-    settle = t[outside[-1] + 1] if len(outside) else 0.0
+    if len(outside) and outside[-1] == len(t) - 1:
+        settle = math.inf  # never settled
+    else:
+        settle = t[outside[-1] + 1] if len(outside) else 0.0
     overshoot = max(0.0, float(np.max((x - target) * np.sign(step)))) / abs(step)
     return settle, overshoot
 
