@@ -388,7 +388,7 @@ class Autopilot:
             except (asyncio.CancelledError, Exception):
                 pass
             self._home_task = None
-        for plugin in (self._mission, self._action):
+        for plugin in (self._mission, self._action, self.telemetry._async):
             try:
                 plugin.destroy()
             except Exception:

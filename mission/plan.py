@@ -37,10 +37,13 @@ from mission.spec import (
     CameraItem,
     CorridorItem,
     LandItem,
+    LoiterItem,
     MissionSpec,
     OrbitItem,
     RtlItem,
+    SpeedItem,
     SurveyItem,
+    TakeoffItem,
     WaypointItem,
 )
 
@@ -283,7 +286,20 @@ def expand(spec: MissionSpec) -> list:
         out.extend(items)
     for poly in spec.geofence.polygons:
         checked_polygon(to_local(home, poly.points), "geofence")
-    return _finish(spec, out)
+    return _finish(spec, _command_cruise(spec, out))
+
+
+def _command_cruise(spec: MissionSpec, items: list) -> list:
+    """Tell the vehicle the cruise speed before the first leg, unless the route already does."""
+    if not spec.command_cruise:
+        return items
+    for item in items:
+        if isinstance(item, SpeedItem):
+            return items
+        if isinstance(item, (WaypointItem, LoiterItem, LandItem)):
+            at = 1 if items and isinstance(items[0], TakeoffItem) else 0
+            return [*items[:at], SpeedItem(speed=spec.cruise_speed), *items[at:]]
+    return items
 
 
 def _finish(spec: MissionSpec, items: list) -> list:
@@ -293,8 +309,12 @@ def _finish(spec: MissionSpec, items: list) -> list:
         return [*items, RtlItem()]
     if spec.finish == "land_here":
         return [*items, LandItem()]
-    last_alt = next((i.alt for i in reversed(items) if isinstance(i, WaypointItem)), 10.0)
-    return [*items, WaypointItem(north=0.0, east=0.0, alt=last_alt), LandItem(north=0.0, east=0.0)]
+    # Home at the altitude (above home) of the last positioned item.
+    last = next((i for i in reversed(items) if isinstance(i, (WaypointItem, LoiterItem, TakeoffItem))), None)
+    alt = 10.0 if last is None else last.alt
+    if getattr(last, "alt_mode", "relative") == "amsl":
+        alt -= spec.home.alt
+    return [*items, WaypointItem(north=0.0, east=0.0, alt=alt), LandItem(north=0.0, east=0.0)]
 
 
 def route_from_spec(spec: MissionSpec, name: str = "") -> Route:

@@ -45,6 +45,9 @@ RouteItem = TakeoffItem | WaypointItem | LoiterItem | SpeedItem | CameraItem | L
 
 # A loiter with "default" radius (0) is costed at this radius for length and duration.
 DEFAULT_LOITER_RADIUS_M = 10.0
+# Landing as PX4 does it (its defaults): the descent slows from descent_rate at LAND_ALT1
+# to LAND_SPEED at LAND_ALT2 and stays there to the ground.
+LAND_SPEED, LAND_ALT1, LAND_ALT2 = 0.7, 10.0, 5.0
 
 
 class BBox(NamedTuple):
@@ -218,8 +221,12 @@ class Route:
             d = pts[k] - pts[k - 1]
             horiz, vert = float(np.hypot(d[0], d[1])), float(d[2])
             if horiz < 1e-6:
-                rate = self.climb_rate if vert < 0 else self.descent_rate
-                total += abs(vert) / rate
+                if vert < 0:
+                    total += -vert / self.climb_rate
+                elif pts[k][2] == 0.0:  # a landing
+                    total += _landing_time(-pts[k - 1][2], self.descent_rate)
+                else:
+                    total += vert / self.descent_rate
                 continue
             total += _trapezoid_time(float(np.linalg.norm(d)), corner[k - 1], corner[k], speeds[k - 1], self.accel)
         for item in self.items:
@@ -250,6 +257,20 @@ class Route:
 
     def with_items(self, items) -> Route:
         return dataclasses.replace(self, items=tuple(items))
+
+
+def _landing_time(height: float, descent_rate: float) -> float:
+    """Seconds to land from ``height`` m: descent_rate above LAND_ALT1, LAND_SPEED below LAND_ALT2, linear between."""
+    if descent_rate <= LAND_SPEED:
+        return height / descent_rate
+    t = max(height - LAND_ALT1, 0.0) / descent_rate
+    top, bottom = min(height, LAND_ALT1), min(height, LAND_ALT2)
+    if top > bottom:  # v(z) linear in z between the two heights: integrate dz / v
+        slope = (descent_rate - LAND_SPEED) / (LAND_ALT1 - LAND_ALT2)
+        v_top = LAND_SPEED + slope * (top - LAND_ALT2)
+        v_bottom = LAND_SPEED + slope * (bottom - LAND_ALT2)
+        t += math.log(v_top / v_bottom) / slope
+    return t + bottom / LAND_SPEED
 
 
 def _trapezoid_time(length: float, v_in: float, v_out: float, v_max: float, a: float) -> float:

@@ -343,6 +343,10 @@ class MissionSpec:
     end in ``land`` or ``rtl``: ``rtl`` (the autopilot's return), ``land_home``
     (fly straight back to home at the last altitude, then land),
     ``land_here`` (land at the last point) or ``none`` (hover at the end).
+    ``command_cruise`` puts a ``speed`` item with ``cruise_speed`` at the start
+    of the route (after the take-off) unless the route sets a speed before its
+    first leg, so the vehicle flies the speed the duration estimate assumes
+    rather than its own default (PX4: MPC_XY_CRUISE).
     ``endurance`` (s) is the vehicle's flight time on a full battery; a route
     must fit in it with ``reserve`` (a fraction) to spare.  ``accel`` and
     ``climb_rate``/``descent_rate`` feed the duration estimate.
@@ -356,6 +360,7 @@ class MissionSpec:
     geofence: Geofence = Geofence()
     rally: tuple[RallyPoint, ...] = ()
     finish: Literal["none", "rtl", "land_home", "land_here"] = "none"
+    command_cruise: bool = True
     endurance: float | None = field(default=None, metadata={"range": (1, 1e6)})
     reserve: float = field(default=0.2, metadata={"range": (0, 0.9)})
     accel: float = field(default=2.0, metadata={"range": (0.1, 20)})

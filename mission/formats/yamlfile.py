@@ -53,6 +53,7 @@ def route_to_spec(route: Route) -> MissionSpec:
         accel=route.accel,
         climb_rate=route.climb_rate,
         descent_rate=route.descent_rate,
+        command_cruise=False,  # the route's items are already what is flown
     )
 
 

@@ -91,7 +91,7 @@ def test_self_intersecting_polygon_and_waypoint_outside_fence_exit_2(cli, tmp_pa
     out = cli("plan", str(outside), "--export", str(export))
     assert out.returncode == 2
     _no_traceback(out)
-    assert "error: item 1 at (47.40583" in out.stderr and "outside the geofence's inclusion zone" in out.stderr
+    assert "error: item 2 at (47.40583" in out.stderr and "outside the geofence's inclusion zone" in out.stderr
     assert not export.exists()  # nothing is exported from a route with errors
 
 

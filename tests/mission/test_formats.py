@@ -198,4 +198,4 @@ def test_plan_route_reads_every_format(tmp_path):
         assert plan_route(tmp_path / name).items == route.items
     with pytest.raises(UserError, match="unknown route file type '.kml'"):
         load_route(tmp_path / "r.kml")
-    assert isinstance(route.items[0], TakeoffItem) and isinstance(route.items[2], WaypointItem)
+    assert isinstance(route.items[0], TakeoffItem) and any(isinstance(i, WaypointItem) for i in route.items)

@@ -217,3 +217,30 @@ def test_distance_to_path_is_the_cross_track_error():
     )
     d = route.distance_to_path([[50.0, 3.0, -10.0], [0.0, 0.0, -5.0], [120.0, 0.0, -10.0], [50.0, 0.0, -14.0]])
     assert d == pytest.approx([3.0, 0.0, 20.0, 4.0], abs=0.02)
+
+
+def test_land_home_keeps_the_last_altitude_above_home_for_amsl_items():
+    last = WaypointItem(north=50.0, east=0.0, alt=HOME.alt + 25.0, alt_mode="amsl")
+    route = route_from_spec(MissionSpec(home=HOME, route=(TakeoffItem(alt=20.0), last), finish="land_home"))
+    back_home = route.items[-2]
+    assert back_home.alt_mode == "relative" and back_home.alt == pytest.approx(25.0)
+
+
+def test_cruise_speed_is_commanded_once_before_the_first_leg():
+    spec = MissionSpec(home=HOME, route=(TakeoffItem(alt=20.0), WaypointItem(north=50.0, east=0.0)), cruise_speed=6.5)
+    items = route_from_spec(spec).items
+    assert [i.TYPE for i in items] == ["takeoff", "speed", "waypoint"] and items[1].speed == 6.5
+    own = MissionSpec(home=HOME, route=(SpeedItem(speed=3.0), WaypointItem(north=50.0, east=0.0)))
+    assert [i.TYPE for i in route_from_spec(own).items] == ["speed", "waypoint"]
+    # Re-planning a planned route (as a YAML export does) adds nothing.
+    again = MissionSpec(home=HOME, route=items, command_cruise=False)
+    assert route_from_spec(again).items == items
+
+
+def test_landing_time_follows_px4_descent_profile():
+    from mission.route import _landing_time
+
+    # 30 m: 20 m at 1.5 m/s, 10 -> 5 m slowing to 0.7 m/s, 5 m at 0.7 m/s.
+    expected = 20 / 1.5 + (5 / 0.8) * math.log(1.5 / 0.7) + 5 / 0.7
+    assert _landing_time(30.0, 1.5) == pytest.approx(expected)
+    assert _landing_time(3.0, 1.5) == pytest.approx(3.0 / 0.7)

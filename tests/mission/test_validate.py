@@ -28,7 +28,9 @@ SQUARE = (
 
 
 def _route(*wps, **kw):
-    return route_from_spec(MissionSpec(home=HOME, route=(TakeoffItem(alt=20.0), *wps, RtlItem()), **kw))
+    """Take-off, the given items, RTL (no cruise speed item, so item k of ``wps`` is route item k + 1)."""
+    spec = MissionSpec(home=HOME, route=(TakeoffItem(alt=20.0), *wps, RtlItem()), command_cruise=False, **kw)
+    return route_from_spec(spec)
 
 
 def test_a_clean_route_has_no_violations():
