@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 
 demo: $(STAMP)
 	$(BIN)/uavdepth doctor
-	$(BIN)/uavdepth spec
+	$(BIN)/uavdepth demo --out out/demo
 
 test: $(STAMP)
 	$(BIN)/python -m pytest

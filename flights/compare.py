@@ -185,14 +185,19 @@ def compare(
         raise UserError(f"{reader.path}: no frame has {reference} depth; nothing to score against")
 
     duration_s = max(1e-9, ((reader.end_ns or 0) - (reader.start_ns or 0)) / 1e9)
+    # The main numbers are over the frames every model has depth for (models that flew skip frames
+    # when inference is busy; replayed ones have them all), so the table compares like with like.
+    common = set.intersection(*({p["index"] for p in r.per_frame} for r in results.values()))
     out_models = {}
     for m, res in results.items():
-        overall = mean_metrics(res.per_frame)
+        overall = mean_metrics([p for p in res.per_frame if p["index"] in common] if common else res.per_frame)
         lat = np.asarray(res.latency_total_ms, dtype=float)
         card = reader.meta_json(f"model/{m}", "card") or {k: reader.meta_json(f"model/{m}", k) for k in reader.metadata.get(f"model/{m}", {})}  # fmt: skip
         out_models[m] = {
-            "overall": overall,
+            "overall": overall,  # over the common frames
+            "overall_all_frames": mean_metrics(res.per_frame),
             "frames_scored": len(res.per_frame),
+            "measured_in": "replay" if res.last_stats.get("replay") else "flight",
             "frames_with_depth": res.frames_with_depth,
             "temporal_consistency": {"tc_abs_rel": _finite_mean(res.tc), "pairs": int(np.isfinite(res.tc).sum())},
             "latency_ms": {
@@ -216,6 +221,7 @@ def compare(
         "median_scaling": True,
         "frames": reader.frame_count,
         "frames_scored": n_scored_frames,
+        "frames_common": len(common),
         "duration_s": duration_s,
         "reference_temporal_consistency": _finite_mean(ref_tc),
         "models": out_models,

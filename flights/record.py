@@ -33,6 +33,9 @@ block.  The writer thread closes the current chunk every ``flush_interval_s``
 and patches it on close, so an unclosed chunk is unreadable, and periodic
 flushes bound what a SIGKILL can lose to that interval plus the queue.
 
+Depth is stored rounded to 12 mantissa bits (relative error ≤ 0.012 %, see
+:func:`round_mantissa`); ``depth_mantissa_bits=None`` keeps it lossless.
+
 Reading (:class:`RecordReader`) streams the file record by record (mcap's
 ``StreamReader``) instead of trusting the summary, so an unfinished file — no
 footer, a torn last chunk — reads up to its last complete chunk and says so
@@ -150,6 +153,27 @@ def _pose_msg(position, q_wxyz):
     return Pose(position=v, orientation=q)
 
 
+DEPTH_MANTISSA_BITS = 12
+
+
+def round_mantissa(depth: np.ndarray, bits: int | None) -> np.ndarray:
+    """float32 rounded to ``bits`` mantissa bits (relative error <= 2**-(bits+1)); inf/nan kept as they are.
+
+    Depth is stored this way by default (12 bits: <= 0.012 %, 1 cm at 80 m — far below any depth
+    network's or renderer's precision) because float32 noise in the low bits makes depth nearly
+    incompressible: rounding lets lz4 shrink depth 3-5x, which keeps records a few hundred MB.
+    ``None`` stores depth losslessly.
+    """
+    if bits is None or bits >= 23:
+        return depth
+    drop = 23 - bits
+    u = depth.view(np.uint32)
+    half = np.uint32(1 << (drop - 1))
+    mask = np.uint32((0xFFFFFFFF << drop) & 0xFFFFFFFF)
+    rounded = ((u + half) & mask).view(np.float32)
+    return np.where(np.isfinite(depth), rounded, depth)
+
+
 def encode_image(rgb: np.ndarray, encoding: str = "jpeg", quality: int = 90) -> bytes:
     """RGB uint8 -> JPEG/PNG bytes (OpenCV wants BGR)."""
     import cv2
@@ -199,6 +223,7 @@ class RecordWriter:
         queue_size: int = 512,
         flush_interval_s: float = 0.5,
         compression: str = "lz4",
+        depth_mantissa_bits: int | None = DEPTH_MANTISSA_BITS,
         image_encoding: str = "jpeg",
         jpeg_quality: int = 90,
         live: bool = False,
@@ -224,6 +249,7 @@ class RecordWriter:
         except Exception as exc:  # foxglove raises its own error types for I/O
             raise UserError(f"{self.path}: cannot create the record ({exc})") from None
         self.image_encoding, self.jpeg_quality = image_encoding, jpeg_quality
+        self.depth_mantissa_bits = depth_mantissa_bits
         self.flush_interval_s = flush_interval_s
         self._channels: dict[str, Any] = {}
         self._queue: queue.Queue = queue.Queue(maxsize=queue_size)
@@ -393,7 +419,7 @@ class RecordWriter:
             ch.log(msg, log_time=int(t))
         elif kind == "depth":
             _, topic, t, depth = item
-            d = np.ascontiguousarray(depth, dtype=np.float32)
+            d = round_mantissa(np.ascontiguousarray(depth, dtype=np.float32), self.depth_mantissa_bits)
             h, w = d.shape
             ch = self._channel(topic, lambda: fc.RawImageChannel(topic, context=ctx))
             msg = fm.RawImage(

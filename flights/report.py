@@ -95,13 +95,15 @@ def accuracy_table(result: dict) -> str:
             if len(models) > 1 and v is not None and best.get(key) == v:
                 s = f"<b>{s}</b>"
             cells.append(f"<td>{s}</td>")
-        rows.append(f"<tr><td>{_label(name, r)}</td>{''.join(cells)}<td>{r['frames_scored']}</td></tr>")
+        rows.append(f"<tr><td>{_label(name, r)}</td>{''.join(cells)}</tr>")
     ref = "ground truth (simulator)" if result["reference"] == "truth" else f"reference model {result['reference']}"
     caption = (
         f"Eigen metrics against {html.escape(ref)}; depth capped at {result['cap_m']:g} m, per-frame median scaling; "
-        f"mean over {result['frames_scored']} frames (every {result['every']}). {_untrained_note(result)}"
+        f"mean over the {result['frames_common']} frames every model has depth for (every {result['every']}; "
+        "metrics.json also has each model over all its frames). "
+        f"{_untrained_note(result)}"
     )
-    return f"<table><tr><th>Model</th>{head}<th>frames</th></tr>{''.join(rows)}<caption>{caption}</caption></table>"
+    return f"<table><tr><th>Model</th>{head}</tr>{''.join(rows)}<caption>{caption}</caption></table>"
 
 
 def speed_table(result: dict) -> str:
@@ -114,21 +116,24 @@ def speed_table(result: dict) -> str:
             "<tr>"
             f"<td>{_label(name, r)}</td><td>{_fmt(card.get('params_m') or _params_m(card), 2)}</td>"
             f"<td>{_fmt(card.get('gflops'), 2)}</td><td>{_fmt(lat['mean'], 1)}</td><td>{_fmt(lat['p95'], 1)}</td>"
-            f"<td>{_fmt(r['fps_model'], 1)}</td><td>{_fmt(r['fps_achieved'], 1)}</td>"
+            f"<td>{_fmt(r['fps_model'], 1)}</td><td>{html.escape(r.get('measured_in', ''))}</td>"
+            f"<td>{_fmt(r['fps_achieved'], 1)}</td>"
             f"<td>{_fmt(d.get('frames_dropped'))}/{_fmt(d.get('frames_in'))}</td>"
             f"<td>{_fmt(r['temporal_consistency']['tc_abs_rel'])}</td>"
             "</tr>"
         )
     floor = result.get("reference_temporal_consistency")
     caption = (
-        "Latency is the model's total (pre + inference + post) per frame as recorded; FPS (model) = 1000 / mean latency; "
-        "FPS (achieved) = frames that got depth per second of record. Drops: frames the worker skipped because "
+        "Latency is the model's total (pre + inference + post) per frame as recorded — during the flight (sharing the "
+        "CPU with everything else) or during a replay (batched) — and FPS (model) = 1000 / mean latency, so compare "
+        "FPS between models measured in the same way. Depth frames/s: frames that got depth per second of record. "
+        "Drops: frames the flight's worker skipped because "
         f"inference was busy. Temporal consistency ↓: {_fmt(floor)} for the reference itself (the floor set by the "
         f"recorded poses and occlusions). {_untrained_note(result)}"
     )
     return (
         "<table><tr><th>Model</th><th>Params (M)</th><th>GFLOPs</th><th>latency ms</th><th>p95 ms</th>"
-        "<th>FPS (model)</th><th>FPS (achieved)</th><th>dropped</th><th>TC Abs Rel ↓</th></tr>"
+        "<th>FPS (model)</th><th>measured in</th><th>depth frames/s</th><th>dropped</th><th>TC Abs Rel ↓</th></tr>"
         f"{''.join(rows)}<caption>{caption}</caption></table>"
     )
 
@@ -243,10 +248,20 @@ def contact_sheet(result: dict, every: int, max_rows: int = 8) -> bytes | None:
     ref_name = result["reference"]
     models = list(result["models"])
     rows = []
-    for frame in reader.frames(models + ([] if ref_name == "truth" else [ref_name]), every=every):
+    # Rows are ``every`` frames apart among the frames worth showing: every model has depth, the
+    # reference covers the view, and the vehicle is flying (the ground before take-off says little).
+    next_index = 0
+    for frame in reader.frames(models + ([] if ref_name == "truth" else [ref_name])):
+        if frame.index < next_index:
+            continue
         ref = frame.truth_depth if ref_name == "truth" else frame.depths.get(ref_name)
         if ref is None or not all(m in frame.depths for m in models):
             continue
+        if np.mean(np.isfinite(ref) & (ref > 0) & (ref <= result["cap_m"])) < 0.3:
+            continue
+        if (frame.pose is None and reader.topics.get("/pose")) or (frame.pose is not None and -frame.pose[0][2] < 2.0):
+            continue
+        next_index = frame.index + every
         h, w = ref.shape
         image = cv2.resize(frame.image, (w, h)) if frame.image.shape[:2] != (h, w) else frame.image
         preds = []
@@ -288,7 +303,7 @@ def write_report(result: dict, out_dir: Path, contact_every: int | None = None) 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     if contact_every is None:  # about 6 rows over the whole record
-        contact_every = max(1, result["frames"] // 6)
+        contact_every = max(1, result["frames"] // 7)
     pngs: dict[str, bytes] = {}
     pngs["accuracy_vs_fps.png"], pngs["rmse_vs_fps.png"] = scatter_plots(result)
     route = route_plots(result)

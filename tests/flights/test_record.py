@@ -60,12 +60,12 @@ def test_every_channel_round_trips(tmp_path):
     frames = list(r.frames())
     assert [f.t_ns for f in frames] == [t for t, _ in truth]
     for f, (_, depth) in zip(frames, truth):
-        np.testing.assert_array_equal(f.truth_depth, depth)  # float32 stored losslessly
+        np.testing.assert_allclose(f.truth_depth, depth, rtol=2.0**-13, atol=0)  # 12 mantissa bits kept
         assert f.image.shape == (48, 64, 3)
         assert f.pose is not None and f.truth_pose is not None
         assert f.truth_pose[0][2] == pytest.approx(-30.5)
         if f.index % 3 != 2:
-            np.testing.assert_array_equal(f.depths["m"], depth * 2)
+            np.testing.assert_allclose(f.depths["m"], depth * 2, rtol=2.0**-13, atol=0)
             assert f.stats["m"]["latency_ms"]["total"] == 5.0
         else:
             assert "m" not in f.depths
@@ -166,3 +166,19 @@ def test_sigkilled_recorder_leaves_a_record_readable_to_two_seconds_before_the_k
     last = frames[-1].t_ns
     assert t_kill - last <= 2_000_000_000, f"lost {(t_kill - last) / 1e9:.2f} s"
     assert all("m" in f.depths and f.pose is not None for f in frames)
+
+
+def test_depth_rounding_keeps_inf_nan_and_can_be_lossless(tmp_path):
+    from flights.record import round_mantissa
+
+    d = np.array([[1.0, 1.2345678, np.inf, np.nan, 79.99, 1e-3]], np.float32)
+    r = round_mantissa(d, 12)
+    assert np.isinf(r[0, 2]) and np.isnan(r[0, 3])
+    fin = np.isfinite(d)
+    assert np.all(np.abs(r[fin] - d[fin]) <= d[fin] * 2.0**-13)
+    with RecordWriter(tmp_path / "l.mcap", depth_mantissa_bits=None) as w:
+        w.log_truth_depth(1, d)
+    got = next(RecordReader(tmp_path / "l.mcap").messages(["/truth/depth"]))
+    from flights.record import depth_from_msg
+
+    np.testing.assert_array_equal(depth_from_msg(got.decoded), d)
