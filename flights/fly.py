@@ -88,6 +88,16 @@ def free_port(kind: int = socket.SOCK_DGRAM) -> int:
         return s.getsockname()[1]
 
 
+def _die_with_parent() -> None:
+    """In the sim child: get SIGTERM if ``uavdepth fly`` dies (even by SIGKILL), so no sim is left behind."""
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass  # not Linux: fly's own cleanup still stops the child on every normal exit
+
+
 class SimProcess:
     """``uavdepth sim --camera`` in a child process on free loopback ports; stopped on exit."""
 
@@ -119,7 +129,7 @@ class SimProcess:
         self._stderr_path = Path(os.environ.get("TMPDIR", "/tmp")) / f"uavdepth-sim-{os.getpid()}-{self.api_port}.log"
         self._stderr = open(self._stderr_path, "w+")
         self.proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=self._stderr, text=True,
-                                     env={**os.environ, "PYTHONUNBUFFERED": "1"})  # fmt: skip
+                                     env={**os.environ, "PYTHONUNBUFFERED": "1"}, preexec_fn=_die_with_parent)  # fmt: skip
         self.ready_line = self._wait_ready(ready_timeout_s)
 
     @property
@@ -161,6 +171,7 @@ class SimProcess:
 
     def stop(self) -> None:
         if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGCONT)  # in case it was stopped (a frozen sim is a lost link)
             self.proc.send_signal(signal.SIGINT)
             try:
                 self.proc.wait(10)

@@ -132,3 +132,129 @@ def test_end_to_end_simulated_flight(cli, tmp_path):
     assert rec.topics["/depth/rtsmono-xs"] == n_inf
     last = [f.stats["rtsmono-xs"] for f in frames if "rtsmono-xs" in f.stats][-1]
     assert last["frames_inferred"] == n_inf and last["frames_in"] == n_frames
+
+
+def _start_fly(tmp_path, *extra):
+    import os
+
+    spec = tmp_path / "s.yaml"
+    spec.write_text(SHORT_SPEC.format(connect="udpin://127.0.0.1:14540", timeout=30, sim="{speed: 2, seed: 5}", camera="sim"))  # fmt: skip
+    out = tmp_path / "o"
+    proc = subprocess.Popen([sys.executable, "-m", "flights", "fly", str(spec), "--sim", "--out", str(out), "--models", "none", *extra],  # fmt: skip
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})  # fmt: skip
+    return proc, out / "record.mcap"
+
+
+def _wait_for_frames(proc, path, n=20, timeout=60.0):
+    """Read the record while it is being written (an unfinished file) until it holds ``n`` posed frames."""
+    import time
+
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        assert proc.poll() is None, proc.communicate()
+        if path.exists():
+            try:
+                r = RecordReader(path)
+                if r.topics.get("/pose", 0) >= n:
+                    return r
+            except Exception:
+                pass
+        time.sleep(0.5)
+    raise AssertionError("the flight recorded no posed frames in time")
+
+
+def _children(pid):
+    try:
+        with open(f"/proc/{pid}/task/{pid}/children") as f:
+            return [int(c) for c in f.read().split()]
+    except OSError:
+        return []
+
+
+def _gone(pid):
+    import os
+
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    with open(f"/proc/{pid}/stat") as f:
+        return f.read().split()[2] == "Z"
+
+
+@pytest.mark.slow
+def test_ctrl_c_ends_the_flight_cleanly(tmp_path):
+    import signal
+
+    reason = _sim_available()
+    if reason:
+        pytest.skip(reason)
+    proc, path = _start_fly(tmp_path)
+    try:
+        _wait_for_frames(proc, path)
+        sims = _children(proc.pid)
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, err
+    assert "interrupted" in out and "Traceback" not in err
+    rec = RecordReader(path)
+    assert rec.complete and rec.frame_count > 0
+    assert rec.metadata["summary"]["end_reason"].startswith("interrupted")
+    assert "/depth/rtsmono-xs" not in rec.topics  # --models none: frames only
+    assert all(_gone(p) for p in sims)
+
+
+@pytest.mark.slow
+def test_lost_link_ends_the_flight_with_the_record_closed(tmp_path):
+    import os
+    import signal
+
+    reason = _sim_available()
+    if reason:
+        pytest.skip(reason)
+    proc, path = _start_fly(tmp_path)
+    try:
+        _wait_for_frames(proc, path)
+        sims = _children(proc.pid)
+        assert sims
+        for pid in sims:
+            os.kill(pid, signal.SIGSTOP)  # the vehicle goes silent
+        out, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 1, err
+    assert "link lost" in out and "Traceback" not in err
+    rec = RecordReader(path)
+    assert rec.complete
+    kinds = [m.decoded["kind"] for m in rec.messages(["/mission/events"])]
+    assert "end" in kinds
+    assert all(_gone(p) for p in sims)
+
+
+@pytest.mark.slow
+def test_sigkilled_flight_leaves_a_readable_record_and_no_sim(tmp_path):
+    import signal
+    import time
+
+    reason = _sim_available()
+    if reason:
+        pytest.skip(reason)
+    proc, path = _start_fly(tmp_path)
+    try:
+        seen = _wait_for_frames(proc, path).frame_count
+        sims = _children(proc.pid)
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGKILL)
+        proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    rec = RecordReader(path)
+    assert not rec.complete
+    assert rec.frame_count >= seen  # everything already flushed is still there, and readable
+    assert rec.metadata["uavdepth"]["kind"] == "fly"
+    deadline = time.time() + 10
+    while not all(_gone(p) for p in sims) and time.time() < deadline:
+        time.sleep(0.2)
+    assert all(_gone(p) for p in sims), "the sim child outlived a SIGKILLed fly"
