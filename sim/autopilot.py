@@ -654,7 +654,9 @@ class Autopilot:
                 self._hold_yaw = math.radians(it.param1)
             return self._item_done(sp)
         if cmd == NAV_RTL:
-            self._item_done(sp)
+            self._item_done(sp, reached=False)  # PX4 sends no MISSION_ITEM_REACHED for it (MAVSDK counts on that)
+            if self.exec.seq >= len(self.missions[0]):
+                self.mission_done = True
             self._enter("RTL")
             return False
         if ex.target is None:

@@ -142,17 +142,32 @@ class AttitudeController:
         self.prev_rate = None
 
     def update(self, q, q_sp, rates, dt: float, integrate: bool = True):
-        """Attitude q and setpoint (w,x,y,z, NED<-body), gyro rates (rad/s) -> body torques (N m)."""
+        """Attitude q and setpoint (w,x,y,z, NED<-body), gyro rates (rad/s) -> body torques (N m).
+
+        Tilt first, yaw second (PX4's reduced-attitude idea): the roll/pitch rates turn the body z axis
+        straight onto the desired one, whatever the heading error, and the yaw rate follows the heading
+        error on its own.  A single error quaternion would couple a large heading change into the tilt
+        and bend the path at every waypoint turn.
+        """
         g = self.g
-        # error quaternion q_e = q^-1 (x) q_sp, in body axes
         w, x, y, z = q
         a, b, c, d = q_sp
-        ew = w * a + x * b + y * c + z * d
-        ex = w * b - x * a - y * d + z * c
-        ey = w * c + x * d - y * a - z * b
-        ez = w * d - x * c + y * b - z * a
-        s = 2.0 if ew >= 0 else -2.0
-        rsp = [s * ex * g.k_att[0], s * ey * g.k_att[1], s * ez * g.k_att[2]]
+        # body z axes in NED (third columns of the rotation matrices)
+        zx, zy, zz = 2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)
+        dx, dy, dz = 2 * (b * d + a * c), 2 * (c * d - a * b), 1 - 2 * (b * b + c * c)
+        # rotation axis z x z_d (NED), scaled from sin(angle) to the angle itself
+        ex, ey, ez = zy * dz - zz * dy, zz * dx - zx * dz, zx * dy - zy * dx
+        sin_a = math.sqrt(ex * ex + ey * ey + ez * ez)
+        cos_a = zx * dx + zy * dy + zz * dz
+        k = math.atan2(sin_a, cos_a) / sin_a if sin_a > 1e-9 else 1.0
+        ex, ey, ez = ex * k, ey * k, ez * k
+        # into body axes: R^T e
+        bx = (1 - 2 * (y * y + z * z)) * ex + 2 * (x * y + w * z) * ey + 2 * (x * z - w * y) * ez
+        by = 2 * (x * y - w * z) * ex + (1 - 2 * (x * x + z * z)) * ey + 2 * (y * z + w * x) * ez
+        yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+        yaw_sp = math.atan2(2 * (a * d + b * c), 1 - 2 * (c * c + d * d))
+        yaw_err = (yaw_sp - yaw + math.pi) % (2 * math.pi) - math.pi
+        rsp = [g.k_att[0] * bx, g.k_att[1] * by, g.k_att[2] * yaw_err]
         for i in range(3):
             m = g.rate_max[i]
             rsp[i] = m if rsp[i] > m else (-m if rsp[i] < -m else rsp[i])

@@ -352,6 +352,8 @@ class Simulator:
         # link loss (the fault) is handled by the endpoint dropping traffic; the autopilot sees its verdict
         if self.endpoint is not None:
             ap.gcs_lost = self.endpoint.gcs_link_lost()
+        else:  # nobody drains the outgoing queues: keep only the latest (tests read them in-process)
+            del ap.statustext[:-200], ap.reached[:-200]
         hover = af.mass * 9.80665
         ap._thrust_ratio = self.controller.thrust / hover if ap.motors == "fly" else 0.0
         was_flying = ap.motors == "fly"

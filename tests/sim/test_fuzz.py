@@ -174,13 +174,19 @@ def test_random_and_malformed_traffic_does_not_move_or_stall_the_hovering_vehicl
         sock.close()
         stop.set()
         listener.join(timeout=2)
-        # still answering: a good command gets its ACK (after the thousands of NACKs queued for the fuzz)
-        conn.mav.command_long_send(1, 1, M.MAV_CMD_GET_HOME_POSITION, 0, 0, 0, 0, 0, 0, 0, 0)
-        ack, end = None, time.monotonic() + 5
-        while ack is None and time.monotonic() < end:
-            msg = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.5)
-            if msg is not None and msg.command == M.MAV_CMD_GET_HOME_POSITION:
-                ack = msg
+        # still answering: a good command gets its ACK.  Drain the thousands of NACKs the fuzz earned first,
+        # or the kernel drops the ACK on a full receive buffer
+        end = time.monotonic() + 5
+        while conn.recv_match(blocking=True, timeout=0.3) is not None and time.monotonic() < end:
+            pass
+        ack, end = None, time.monotonic() + 8
+        while ack is None and time.monotonic() < end:  # UDP: retry like any GCS would
+            conn.mav.command_long_send(1, 1, M.MAV_CMD_GET_HOME_POSITION, 0, 0, 0, 0, 0, 0, 0, 0)
+            retry = time.monotonic() + 1.0
+            while ack is None and time.monotonic() < retry:
+                msg = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.2)
+                if msg is not None and msg.command == M.MAV_CMD_GET_HOME_POSITION:
+                    ack = msg
         conn.close()
 
         assert sent > 5000
@@ -191,4 +197,9 @@ def test_random_and_malformed_traffic_does_not_move_or_stall_the_hovering_vehicl
         assert len(beats) >= int(fuzz_s) - 1, f"{len(beats)} heartbeats in {fuzz_s:.1f} s"
         assert np.diff(heartbeats).max() < 2.0
         assert sim.autopilot.armed and sim.autopilot.in_air and sim.autopilot.mode == "HOLD"
-        assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
+        assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED, (
+            sim._thread.is_alive(),
+            sim._error,
+            sim.endpoint.errors,
+            sim.endpoint.received,
+        )

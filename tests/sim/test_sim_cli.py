@@ -37,21 +37,21 @@ def _start(*args: str):
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_runs_like_px4_sitl_and_exits_cleanly_on_a_signal(sig):
-    proc, line, api, gcs = _start("--speed", "5", "--fault", "gps-loss@2")
+    proc, line, api, gcs = _start("--speed", "5", "--fault", "gps-loss@10")
     try:
         assert line.startswith(f"uavdepth sim: MAVLink udp 127.0.0.1:{api} (API) / :{gcs} (GCS)"), line
         conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs}", source_system=255)
-        hb = conn.wait_heartbeat(timeout=10)
-        assert hb.type == M.MAV_TYPE_OCTOROTOR and hb.autopilot == M.MAV_AUTOPILOT_PX4
-        fix = conn.recv_match(type="GPS_RAW_INT", blocking=True, timeout=5)
-        assert fix.fix_type == M.GPS_FIX_TYPE_3D_FIX
-        # the injected gps-loss@2 (2 s of sim time = 0.4 s of wall time at --speed 5)
-        end = time.monotonic() + 10
-        while time.monotonic() < end:
+        hb = conn.wait_heartbeat(timeout=15)
+        assert hb is not None and hb.type == M.MAV_TYPE_OCTOROTOR and hb.autopilot == M.MAV_AUTOPILOT_PX4
+        fixes = []
+        end = time.monotonic() + 20
+        while time.monotonic() < end:  # a 3D fix, then the injected gps-loss@10 (10 s of sim time, 2 s of wall)
             fix = conn.recv_match(type="GPS_RAW_INT", blocking=True, timeout=1)
-            if fix is not None and fix.fix_type < M.GPS_FIX_TYPE_2D_FIX:
-                break
-        assert fix is not None and fix.fix_type < M.GPS_FIX_TYPE_2D_FIX
+            if fix is not None:
+                fixes.append(fix.fix_type)
+                if M.GPS_FIX_TYPE_3D_FIX in fixes and fix.fix_type < M.GPS_FIX_TYPE_2D_FIX:
+                    break
+        assert M.GPS_FIX_TYPE_3D_FIX in fixes and fixes[-1] < M.GPS_FIX_TYPE_2D_FIX, fixes[-5:]
         conn.close()
     finally:
         proc.send_signal(sig)
