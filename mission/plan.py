@@ -139,6 +139,37 @@ def survey_lines(poly: Polygon, spacing: float, angle_deg: float) -> list[np.nda
     return lines
 
 
+def coverage_extension(poly: Polygon, a: np.ndarray, b: np.ndarray, width: float, length: float) -> tuple[float, float]:
+    """How far beyond its ends (a, b) a line must keep taking photos for its swath to cover the polygon.
+
+    Where the polygon's edge is slanted to the line, the swath (``width`` across)
+    reaches the polygon further along than the line's centre does; photos
+    (``length`` along track) taken up to half a footprint short of that cover it.
+    """
+    u = (b - a) / max(np.linalg.norm(b - a), 1e-9)
+    n = np.array([-u[1], u[0]])
+    s_a, s_b = float(a @ u), float(b @ u)
+    reach = poly.length + width + length
+    c = (a + b) / 2
+    strip = Polygon(
+        [
+            c + n * width / 2 - u * reach,
+            c + n * width / 2 + u * reach,
+            c - n * width / 2 + u * reach,
+            c - n * width / 2 - u * reach,
+        ]
+    )
+    pieces = poly.intersection(strip)
+    seg = LineString([a, b])
+    along = []
+    for piece in getattr(pieces, "geoms", [pieces]):
+        if piece.geom_type == "Polygon" and piece.buffer(1e-6).intersects(seg):
+            along.extend(np.asarray(piece.exterior.coords) @ u)
+    if not along:
+        return 0.0, 0.0
+    return max(0.0, s_a - (min(along) + length / 2)), max(0.0, (max(along) - length / 2) - s_b)
+
+
 def _plan_survey(item: SurveyItem, home: GeoPoint, start_en: np.ndarray) -> tuple[list, np.ndarray]:
     pts = to_local(home, item.polygon) if item.polygon is not None else ne_to_local(item.polygon_ne)
     poly = checked_polygon(pts, "survey")
@@ -162,7 +193,10 @@ def _plan_survey(item: SurveyItem, home: GeoPoint, start_en: np.ndarray) -> tupl
                 a, b = b, a
             flip = not flip
             u = (b - a) / max(np.linalg.norm(b - a), 1e-9)
-            ends = [a - u * item.turnaround, b + u * item.turnaround]
+            ext_a, ext_b = coverage_extension(
+                poly, a, b, footprint(item.alt, item.hfov_deg), footprint(item.alt, item.vfov_deg)
+            )
+            ends = [a - u * (ext_a + item.turnaround), b + u * (ext_b + item.turnaround)]
             for p in to_latlon(home, ends):
                 speed = item.speed if first_wp else None
                 first_wp = False

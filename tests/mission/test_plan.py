@@ -5,13 +5,15 @@ import math
 import numpy as np
 import pytest
 import shapely
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 from shapely.geometry import Polygon
 
 from flights.common.config import parse_yaml
 from flights.common.frames import GeoPoint
 from flights.spec import load_demo_spec
 from mission import Route, route_from_spec
-from mission.plan import PlanError, footprint, line_spacing, to_local, trigger_distance
+from mission.plan import PlanError, footprint, line_spacing, survey_lines, to_local, trigger_distance
 from mission.spec import (
     CameraItem,
     CorridorItem,
@@ -65,11 +67,23 @@ def test_survey_spacing_follows_the_footprint_formula():
 def test_every_survey_line_lies_inside_the_polygon():
     item, route = _survey(turnaround=15.0)
     area = _area()
-    for seg in _lines_en(route):
-        u = (seg[1] - seg[0]) / np.linalg.norm(seg[1] - seg[0])
-        inner = shapely.LineString([seg[0] + u * 15.0, seg[1] - u * 15.0])  # the line without its turnarounds
-        assert area.buffer(1e-6).contains(inner), inner
-        assert not area.buffer(-0.5).contains(shapely.Point(seg[0]))  # turnarounds are outside
+    spacing = line_spacing(item.alt, item.hfov_deg, item.side_overlap)
+    inner = survey_lines(area, spacing, item.angle_deg)
+    assert len(inner) >= 5
+    for seg in inner:
+        assert area.buffer(1e-6).contains(shapely.LineString(seg))
+    # The flown legs are those lines, extended (outside the polygon) by the turnaround and
+    # as far as their swath still needs photos.
+    flown = _lines_en(route)
+    assert len(flown) == len(inner)
+    for leg in flown:
+        u = (leg[1] - leg[0]) / np.linalg.norm(leg[1] - leg[0])
+        # (Where a notch is narrower than the swath, a leg may run on over the next piece of its line.)
+        match = [s for s in inner if shapely.LineString(leg).buffer(1e-3).contains(shapely.LineString(s))]
+        assert match
+        ends = [sorted(m @ u) for m in match]  # its own line has the turnaround on both sides (mm: via lat/lon)
+        assert any(s0 - leg[0] @ u >= 15.0 - 0.01 and leg[1] @ u - s1 >= 15.0 - 0.01 for s0, s1 in ends)
+        assert not area.buffer(-0.5).contains(shapely.Point(leg[0]))
 
 
 @pytest.mark.parametrize("crosshatch", [False, True])
@@ -244,3 +258,40 @@ def test_landing_time_follows_px4_descent_profile():
     expected = 20 / 1.5 + (5 / 0.8) * math.log(1.5 / 0.7) + 5 / 0.7
     assert _landing_time(30.0, 1.5) == pytest.approx(expected)
     assert _landing_time(3.0, 1.5) == pytest.approx(3.0 / 0.7)
+
+
+@settings(max_examples=15, deadline=None)
+@given(
+    corners=st.lists(st.tuples(st.floats(-100, 100), st.floats(-100, 100)), min_size=4, max_size=8),
+    alt=st.floats(20, 60),
+    angle=st.floats(0, 180),
+    side=st.floats(0.5, 0.8),
+    front=st.floats(0.6, 0.85),
+)
+def test_any_convex_area_is_covered_and_lines_stay_inside(corners, alt, angle, side, front):
+    from shapely.geometry import MultiPoint
+
+    hull = MultiPoint(corners).convex_hull
+    assume(hull.geom_type == "Polygon" and hull.area > 2000)
+    ne = tuple((y, x) for x, y in np.asarray(hull.exterior.coords)[:-1])
+    item = SurveyItem(polygon_ne=ne, alt=alt, angle_deg=angle, side_overlap=side, front_overlap=front, turnaround=0.0)
+    route = route_from_spec(MissionSpec(home=HOME, route=(item,), command_cruise=False))
+    spacing = line_spacing(alt, item.hfov_deg, side)
+    for seg in survey_lines(hull, spacing, angle):
+        assert hull.buffer(1e-6).contains(shapely.LineString(seg))
+    lines = _lines_en(route)  # the flown legs: the lines, extended where their swath needs photos
+    w, h = footprint(alt, item.hfov_deg), footprint(alt, item.vfov_deg)
+    step = trigger_distance(alt, item.vfov_deg, front)
+    shots = []
+    for a, b in lines:
+        length = max(np.linalg.norm(b - a), 1e-9)
+        u = (b - a) / length
+        v = np.array([-u[1], u[0]])
+        for s in np.append(np.arange(0.0, length, step), length):
+            c = a + u * s
+            shots.append(Polygon([c + p * u * h / 2 + q * v * w / 2 for p, q in ((-1, -1), (1, -1), (1, 1), (-1, 1))]))
+    covered = shapely.union_all(shots)
+    x0, y0, x1, y1 = hull.bounds
+    xs, ys = np.meshgrid(np.arange(x0, x1, 1.0), np.arange(y0, y1, 1.0))
+    inside = shapely.contains_xy(hull, xs, ys)
+    assert shapely.contains_xy(covered, xs[inside], ys[inside]).mean() >= 0.99
