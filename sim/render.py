@@ -36,23 +36,33 @@ _VERTEX = """
 #version 330
 uniform mat4 u_clip_from_world;
 uniform mat4 u_shadow_from_world;
+uniform vec3 u_cam;            // camera centre, world ENU
+uniform vec3 u_sun;            // towards the sun, world ENU
+uniform vec3 u_sun_colour;
+uniform vec3 u_sky_colour;
+uniform vec3 u_ground_colour;
 in vec3 in_pos;
 in vec3 in_nrm;
 in vec2 in_uv;
 in float in_layer;
 in vec3 in_tint;
-out vec3 v_nrm;
+out vec3 v_sun;                // tint * sun light reaching the surface (before shadowing)
+out vec3 v_ambient;            // tint * sky/ground hemisphere light
 out vec2 v_uv;
 flat out float v_layer;
-out vec3 v_tint;
 out vec3 v_shadow;
 void main() {
     vec4 p = vec4(in_pos, 1.0);
     gl_Position = u_clip_from_world * p;  // clip w = optical z (the projection's last row is 0 0 1 0)
-    v_nrm = in_nrm;
+    // Lighting per vertex: the city's faces are flat, so this equals per-pixel lighting at a fraction
+    // of the cost on a CPU rasteriser; only the shadow test runs per pixel.
+    vec3 n = normalize(in_nrm);
+    if (dot(n, u_cam - in_pos) < 0.0) n = -n;  // two-sided lighting for thin or badly wound meshes
+    float hemi = 0.5 + 0.5 * n.z;
+    v_sun = in_tint * u_sun_colour * max(dot(n, u_sun), 0.0);
+    v_ambient = in_tint * (u_sky_colour * hemi + u_ground_colour * (1.0 - hemi));
     v_uv = in_uv;
     v_layer = in_layer;
-    v_tint = in_tint;
     v_shadow = (u_shadow_from_world * p).xyz * 0.5 + 0.5;
 }
 """
@@ -61,19 +71,15 @@ _FRAGMENT = """
 #version 330
 uniform sampler2DArray u_tex;
 uniform sampler2DShadow u_shadow_map;
-uniform vec3 u_sun;            // towards the sun, world ENU
 uniform vec4 u_k;              // fx, fy, cx, cy
-uniform vec3 u_sun_colour;
-uniform vec3 u_sky_colour;
-uniform vec3 u_ground_colour;
 uniform vec3 u_haze_colour;
 uniform float u_haze;          // 1/m
 uniform float u_exposure;
 uniform float u_shadows;       // 0 or 1
-in vec3 v_nrm;
+in vec3 v_sun;
+in vec3 v_ambient;
 in vec2 v_uv;
 flat in float v_layer;
-in vec3 v_tint;
 in vec3 v_shadow;
 layout(location = 0) out vec4 f_colour;
 layout(location = 1) out float f_depth;
@@ -85,24 +91,17 @@ vec3 tonemap(vec3 x) {  // a filmic curve (Hejl/Burgess-Dawson style), output ro
 
 void main() {
     vec3 albedo = texture(u_tex, vec3(v_uv, v_layer)).rgb;
-    albedo = albedo * albedo * v_tint;  // ~sRGB to linear
+    albedo *= albedo;  // ~sRGB to linear
     // gl_FragCoord.w is the interpolated 1/w_clip = 1/z_optical: exact metric z-depth without another varying
     float z = 1.0 / gl_FragCoord.w;
-    vec2 ray = (gl_FragCoord.xy - 0.5 - u_k.zw) / u_k.xy;
-    float dist = z * sqrt(1.0 + dot(ray, ray));
-    vec3 n = normalize(v_nrm);
-    if (!gl_FrontFacing) n = -n;  // two-sided lighting where culling is off (user meshes)
-    float ndl = max(dot(n, u_sun), 0.0);
     float lit = 1.0;
-    if (u_shadows > 0.5 && ndl > 0.0) {
-        float bias = 0.0015 * (1.0 - ndl) + 0.0004;
-        lit = texture(u_shadow_map, vec3(v_shadow.xy, v_shadow.z - bias));
+    if (u_shadows > 0.5) {
+        lit = texture(u_shadow_map, vec3(v_shadow.xy, v_shadow.z - 0.0008));
     }
-    float hemi = 0.5 + 0.5 * n.z;
-    vec3 light = u_sun_colour * ndl * lit + u_sky_colour * hemi + u_ground_colour * (1.0 - hemi);
-    vec3 c = albedo * light;
-    float fog = 1.0 - exp(-dist * u_haze);
-    c = mix(c, u_haze_colour, fog);
+    vec3 c = albedo * (v_sun * lit + v_ambient);
+    vec2 ray = (gl_FragCoord.xy - 0.5 - u_k.zw) / u_k.xy;
+    float x = z * sqrt(1.0 + dot(ray, ray)) * u_haze;  // distance in haze lengths
+    c = mix(c, u_haze_colour, x / (1.0 + x));  // aerial perspective (a cheap rational stand-in for 1 - exp(-x))
     f_colour = vec4(tonemap(c * u_exposure), 1.0);
     f_depth = z;
 }
@@ -153,6 +152,12 @@ void main() {}
 """
 
 
+# Cars and trees in chunks whose nearest point is further than this are not drawn: a car there is
+# ~5 x 1.6 px at 640 px and 90 deg, and small far triangles dominate a CPU rasteriser's frame time.
+# Depth truth stays exactly that of what is drawn.  None draws everything.
+DETAIL_DISTANCE_M = 300.0
+
+
 @dataclass(frozen=True)
 class Lighting:
     """Sun, sky and haze.  Colours are linear RGB radiance-like gains (the tone curve maps them to 8 bits)."""
@@ -192,6 +197,19 @@ def pose_to_T_enu_optical(pose) -> np.ndarray:
     return T
 
 
+def _set(prog, name: str, value) -> None:
+    """Set a uniform if the shader kept it (GLSL compilers drop unused ones)."""
+    u = prog.get(name, None)
+    if u is not None:
+        u.value = value
+
+
+def _write(prog, name: str, data: bytes) -> None:
+    u = prog.get(name, None)
+    if u is not None:
+        u.write(data)
+
+
 def _mat(m) -> bytes:
     return np.asarray(m, dtype=np.float32).T.tobytes()  # GLSL matrices are column-major
 
@@ -208,6 +226,7 @@ class Renderer:
         near: float = 0.5,
         far: float = 6000.0,
         lighting: Lighting | None = None,
+        detail_distance_m: float | None = DETAIL_DISTANCE_M,
         backend: str = "egl",
     ):
         import moderngl
@@ -216,6 +235,7 @@ class Renderer:
             raise ValueError(f"render size {width}x{height} must be positive")
         self.world, self.width, self.height = world, int(width), int(height)
         self.near, self.far = float(near), float(far)
+        self.detail_distance_m = detail_distance_m
         self.lighting = lighting or Lighting()
         self.ctx = moderngl.create_context(standalone=True, backend=backend)
         ctx = self.ctx
@@ -292,7 +312,7 @@ class Renderer:
         self._shadow_tex = ctx.depth_texture((size, size))
         fbo = ctx.framebuffer(depth_attachment=self._shadow_tex)
         prog = ctx.program(vertex_shader=_SHADOW_VERTEX, fragment_shader=_SHADOW_FRAGMENT)
-        prog["u_shadow_from_world"].write(_mat(self._shadow_from_world))
+        _write(prog, "u_shadow_from_world", _mat(self._shadow_from_world))
         vao = ctx.vertex_array(prog, [(self._vbo, "3f 36x", "in_pos")], self._ibo, index_element_size=4)
         fbo.use()
         fbo.clear(depth=1.0)
@@ -307,20 +327,20 @@ class Renderer:
     def _set_static_uniforms(self) -> None:
         L = self.lighting
         p = self._prog
-        p["u_tex"].value = 0
-        p["u_shadow_map"].value = 1
-        p["u_sun"].value = tuple(self._sun)
-        p["u_sun_colour"].value = L.sun_colour
-        p["u_sky_colour"].value = L.sky_colour
-        p["u_ground_colour"].value = L.ground_colour
-        p["u_haze_colour"].value = L.haze_colour
-        p["u_haze"].value = L.haze_per_m
-        p["u_shadows"].value = 1.0 if L.shadows else 0.0
-        p["u_shadow_from_world"].write(_mat(self._shadow_from_world))
+        _set(p, "u_tex", 0)
+        _set(p, "u_shadow_map", 1)
+        _set(p, "u_sun", tuple(self._sun))  # (vertex shader)
+        _set(p, "u_sun_colour", L.sun_colour)
+        _set(p, "u_sky_colour", L.sky_colour)
+        _set(p, "u_ground_colour", L.ground_colour)
+        _set(p, "u_haze_colour", L.haze_colour)
+        _set(p, "u_haze", L.haze_per_m)
+        _set(p, "u_shadows", 1.0 if L.shadows else 0.0)
+        _write(p, "u_shadow_from_world", _mat(self._shadow_from_world))
         s = self._sky
-        s["u_sun"].value = tuple(self._sun)
-        s["u_zenith_colour"].value = L.zenith_colour
-        s["u_haze_colour"].value = L.haze_colour
+        _set(s, "u_sun", tuple(self._sun))
+        _set(s, "u_zenith_colour", L.zenith_colour)
+        _set(s, "u_haze_colour", L.haze_colour)
 
     # -- rendering ------------------------------------------------------------
 
@@ -344,6 +364,7 @@ class Renderer:
         )
         nearest = np.clip(eye, b[:, 0], b[:, 1])
         dist = np.linalg.norm(nearest - eye, axis=1)
+        out |= self.world.far_detail_chunks(eye, self.detail_distance_m)
         visible = np.flatnonzero(~out)
         visible = visible[np.argsort(dist[visible], kind="stable")]
         return [(int(self.world.chunks[i, 0]), int(self.world.chunks[i, 1])) for i in visible]
@@ -370,15 +391,16 @@ class Renderer:
             ctx.enable(moderngl.CULL_FACE)
         else:
             ctx.disable(moderngl.CULL_FACE)
-        p["u_clip_from_world"].write(_mat(clip_from_world))
-        p["u_k"].value = (K[0, 0], K[1, 1], K[0, 2], K[1, 2])
-        p["u_exposure"].value = float(exposure)
+        _write(p, "u_clip_from_world", _mat(clip_from_world))
+        _set(p, "u_k", (K[0, 0], K[1, 1], K[0, 2], K[1, 2]))
+        _set(p, "u_cam", tuple(t))
+        _set(p, "u_exposure", float(exposure))
         for first, count in self._visible_ranges(clip_from_world, t):
             self._vao.render(moderngl.TRIANGLES, vertices=count, first=first)
         s = self._sky
-        s["u_world_from_optical"].write(_mat(R))
-        s["u_k"].value = (K[0, 0], K[1, 1], K[0, 2], K[1, 2])
-        s["u_exposure"].value = float(exposure)
+        _write(s, "u_world_from_optical", _mat(R))
+        _set(s, "u_k", (K[0, 0], K[1, 1], K[0, 2], K[1, 2]))
+        _set(s, "u_exposure", float(exposure))
         ctx.disable(moderngl.CULL_FACE)
         ctx.depth_mask = False
         self._sky_vao.render(moderngl.TRIANGLES)
@@ -402,9 +424,11 @@ class Renderer:
 def colourize_depth(
     depth: np.ndarray, near_m: float | None = None, far_m: float | None = None
 ) -> tuple[np.ndarray, float, float]:
-    """Depth (m, inf sky) -> (RGB uint8 image, near, far): turbo on inverse depth, near red, far blue, sky black.
+    """Depth (m, inf sky) -> (RGB uint8 image, near, far): turbo on log depth, near red, far blue, sky black.
 
-    Inverse depth spreads the near range, where a UAV's obstacles are, over most of the colours.
+    Log depth gives every octave of distance the same share of colours, so a
+    kerb at 20 m and a tower at 400 m both read.  Without ``near_m``/``far_m``
+    the 1st and 99th percentiles of the finite depths are used.
     """
     from matplotlib import colormaps
 
@@ -415,7 +439,7 @@ def colourize_depth(
     else:
         near, far = near_m or 1.0, far_m or 100.0
     with np.errstate(divide="ignore", invalid="ignore"):
-        t = (1.0 / np.clip(depth, near, far) - 1.0 / far) / (1.0 / near - 1.0 / far)
+        t = 1.0 - (np.log(np.clip(depth, near, far)) - np.log(near)) / (np.log(far) - np.log(near))
     lut = (colormaps["turbo"](np.linspace(0, 1, 256))[:, :3] * 255).astype(np.uint8)
     img = lut[np.clip((np.nan_to_num(t) * 255).astype(int), 0, 255)]
     img[~finite] = 0
@@ -426,10 +450,10 @@ def depth_legend(width: int, near: float, far: float, height: int = 22) -> np.nd
     """A colour bar strip labelled in metres, matching :func:`colourize_depth`."""
     import cv2
 
-    d = 1.0 / np.linspace(1.0 / near, 1.0 / far, width)
+    d = np.geomspace(near, far, width)
     bar, _, _ = colourize_depth(np.repeat(d[None, :], height, axis=0), near, far)
     bar = np.ascontiguousarray(bar)
-    for frac in (0.0, 0.5, 0.85):
+    for frac in (0.0, 0.33, 0.66, 0.88):
         x = int(frac * (width - 1))
         label = f"{d[x]:.0f} m" if d[x] >= 10 else f"{d[x]:.1f} m"
         cv2.putText(bar, label, (x + 3, height - 6), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1, cv2.LINE_AA)

@@ -64,6 +64,7 @@ class World:
     cull_backfaces: bool = True  # our meshes are closed and consistently wound; user meshes may not be
     sun_direction: tuple[float, float, float] = (0.45, -0.35, 0.82)  # ENU, towards the sun
     info: dict = field(default_factory=dict)
+    chunk_detail: np.ndarray | None = None  # (C,) bool: the chunk holds small objects (cars, trees)
 
     @property
     def triangles(self) -> int:
@@ -90,12 +91,35 @@ class World:
             h.update(np.ascontiguousarray(a).tobytes())
         return h.hexdigest()
 
-    def to_trimesh(self):
-        """The geometry as one ``trimesh.Trimesh`` (for ray-cast checks and export)."""
+    def far_detail_chunks(self, eye_enu, detail_distance_m: float | None) -> np.ndarray:
+        """(C,) bool: detail chunks (cars, trees) whose nearest point is beyond ``detail_distance_m`` from the eye.
+
+        The renderer skips these; :meth:`to_trimesh` can leave out the same ones.
+        """
+        if detail_distance_m is None or self.chunk_detail is None:
+            return np.zeros(len(self.chunks), bool)
+        b = self.chunk_bounds.astype(np.float64)
+        eye = np.asarray(eye_enu, dtype=np.float64)
+        dist = np.linalg.norm(np.clip(eye, b[:, 0], b[:, 1]) - eye, axis=1)
+        return self.chunk_detail & (dist > detail_distance_m)
+
+    def to_trimesh(self, eye_enu=None, detail_distance_m: float | None = None):
+        """The geometry as one ``trimesh.Trimesh`` (for ray-cast checks and export).
+
+        With ``eye_enu`` and ``detail_distance_m``: without the far detail
+        chunks, i.e. exactly what a Renderer with that detail distance draws there.
+        """
         import trimesh
 
+        faces = self.indices.reshape(-1, 3).astype(np.int64)
+        if eye_enu is not None and detail_distance_m is not None:
+            keep = np.ones(len(faces), bool)
+            for (first, count), far in zip(self.chunks, self.far_detail_chunks(eye_enu, detail_distance_m)):
+                if far:
+                    keep[first // 3 : (first + count) // 3] = False
+            faces = faces[keep]
         p = self.vertices[:, 0:3].astype(np.float64)
-        return trimesh.Trimesh(vertices=p, faces=self.indices.reshape(-1, 3).astype(np.int64), process=False)
+        return trimesh.Trimesh(vertices=p, faces=faces, process=False)
 
 
 # ---------------------------------------------------------------------------
@@ -108,9 +132,10 @@ class WorldBuilder:
 
     def __init__(self) -> None:
         self._parts: list[np.ndarray] = []
+        self._detail: list[bool] = []  # per part: small objects (cars, trees) a renderer may skip far away
         self._quads: list[tuple] = []
 
-    def add_triangles(self, pos, uv, layer, tint=(1.0, 1.0, 1.0), normals=None) -> None:
+    def add_triangles(self, pos, uv, layer, tint=(1.0, 1.0, 1.0), normals=None, detail: bool = False) -> None:
         """Triangles ``pos`` (T, 3, 3) with ``uv`` (T, 3, 2); ``layer``/``tint`` per triangle or scalar.
 
         Without ``normals`` each triangle gets its face normal from its winding
@@ -136,6 +161,7 @@ class WorldBuilder:
             tint = tint.reshape(t, 3, 3)
         out[..., 9:12] = np.broadcast_to(tint, (t, 3, 3))
         self._parts.append(out)
+        self._detail.append(bool(detail))
 
     def add_quad(self, corners, uvs, layer, tint=(1.0, 1.0, 1.0), facing=None) -> None:
         """A planar quad from 4 corners in order around it; ``facing`` (a vector) picks the front side.
@@ -233,6 +259,7 @@ class WorldBuilder:
             layer.reshape(-1),
             tri_tint.reshape(-1, 3),
             nrm.reshape(-1, 3, 3),
+            detail=True,
         )
 
     def build(
@@ -249,16 +276,18 @@ class WorldBuilder:
         if not self._parts:
             raise ValueError("a world needs at least one triangle")
         tris = np.concatenate(self._parts).reshape(-1, 3, VERTEX_FLOATS)
-        # Sort triangles into CHUNK_M squares by centroid (stable: deterministic order).
+        detail = np.concatenate([np.full(len(p), d) for p, d in zip(self._parts, self._detail)])
+        # Sort triangles into CHUNK_M squares by centroid, structure before detail (stable: deterministic order).
         cen = tris[:, :, 0:2].mean(axis=1)
         cell = np.floor(cen / CHUNK_M).astype(np.int64)
         cell -= cell.min(axis=0)
-        key = cell[:, 0] * (cell[:, 1].max() + 1) + cell[:, 1]
+        key = (cell[:, 0] * (cell[:, 1].max() + 1) + cell[:, 1]) * 2 + detail
         order = np.argsort(key, kind="stable")
         tris, key = tris[order], key[order]
         starts = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
         counts = np.diff(np.r_[starts, len(key)])
         chunks = np.stack([starts * 3, counts * 3], axis=1).astype(np.int64)
+        chunk_detail = (key[starts] % 2).astype(bool)
         bounds = np.stack(
             [
                 np.stack([tris[s : s + c, :, 0:3].reshape(-1, 3).min(0), tris[s : s + c, :, 0:3].reshape(-1, 3).max(0)])
@@ -287,6 +316,7 @@ class WorldBuilder:
             layer_names,
             cull_backfaces,
             info=info or {},
+            chunk_detail=chunk_detail,
         )
 
 
@@ -539,7 +569,7 @@ class _City:
             off = a + 1.1 if side == 0 else c - 1.1
             s = s0 + 7 + r.uniform(0, 3)
             while s < s1 - 7:
-                if r.random() < 0.55:
+                if r.random() < 0.45:
                     yaw = (np.pi / 2 if along_y else 0.0) + (np.pi if side == 0 else 0.0) * (1 if along_y else -1)
                     yaw += r.normal(0, 0.03)
                     x, y = (off, s) if along_y else (s, off)
@@ -710,7 +740,7 @@ class _City:
             b.add_wall(a, c, z1, z1 + h, LAYER["curb"], length / 2, h / 2, tint)
             ia, ic = inner[i], inner[(i + 1) % 4]
             b.add_wall(ic, ia, z1, z1 + h, LAYER["curb"], length / 2, h / 2, tint)
-            # the parapet's top, between the outer and inner edge
+            # the top closes the parapet: without it a ray could fall between the walls onto a culled back face
             b.add_quad(
                 [(a[0], a[1], z1 + h), (c[0], c[1], z1 + h), (ic[0], ic[1], z1 + h), (ia[0], ia[1], z1 + h)],
                 [(0, 0), (length / 2, 0), (length / 2, 0.15), (0, 0.15)],
@@ -845,7 +875,7 @@ def build_city(seed: int, size_m: float = 1000.0, home: GeoPoint = DEFAULT_HOME)
     key = (int(seed), float(size_m), home)
     if key not in _CITY_CACHE:
         world = _build_city(int(seed), float(size_m), home)
-        for a in (world.vertices, world.indices, world.chunks, world.chunk_bounds):
+        for a in (world.vertices, world.indices, world.chunks, world.chunk_bounds, world.chunk_detail):
             a.setflags(write=False)
         while len(_CITY_CACHE) >= 3:
             _CITY_CACHE.pop(next(iter(_CITY_CACHE)))
