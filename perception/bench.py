@@ -9,6 +9,10 @@ For each model, in one process and one after the other on the same input:
 * PyTorch eager (``torch.inference_mode``, same thread count) when torch is
   installed.
 
+All of them are opened first and then timed in alternating bursts
+(:func:`time_round_robin`), so load from other processes on a shared machine
+falls on every backend alike and the ratios stay comparable within a run.
+
 Each backend's accuracy change is recorded next to its speed: the mean
 relative depth difference from ONNX Runtime fp32 (``abs_rel_vs_fp32``, the
 Eigen abs-rel with fp32 as truth, no median scaling) over a few synthetic
@@ -91,25 +95,50 @@ def _spread_error(outs: list[np.ndarray], refs: list[np.ndarray]) -> float:
 
 def _row(times: list[float]) -> dict:
     p50 = float(np.median(times))
-    return {"fps": round(1000.0 / p50, 2), "p50_ms": round(p50, 2), "p95_ms": round(float(np.percentile(times, 95)), 2)}
+    return {
+        "fps": round(1000.0 / p50, 2),
+        "p50_ms": round(p50, 2),
+        "p95_ms": round(float(np.percentile(times, 95)), 2),
+        "min_ms": round(float(np.min(times)), 2),
+        "runs": len(times),
+    }
 
 
-def _torch_times(card: ModelCard, x: np.ndarray, threads: int, seconds: float) -> tuple[list[float], np.ndarray]:
-    import torch
+class TorchRunner:
+    """PyTorch eager on the deploy module (same input, same thread count), with the backends' ``run``."""
 
-    from perception.export import deploy_module
+    name = "pytorch"
 
-    torch.set_num_threads(threads)
-    module = deploy_module(card)
-    xt = torch.from_numpy(x)
-    with torch.inference_mode():
+    def __init__(self, card: ModelCard, threads: int):
+        import torch
 
-        class Runner:
-            def run(self, arr):
-                return module(xt).numpy()
+        from perception.export import deploy_module
 
-        out = Runner().run(x)
-        return time_backend(Runner(), x, seconds=seconds, warmup=2, min_runs=5), out
+        torch.set_num_threads(threads)
+        self.torch = torch
+        self.module = deploy_module(card)
+
+    def run(self, x: np.ndarray) -> np.ndarray:
+        with self.torch.inference_mode():
+            return self.module(self.torch.from_numpy(x)).numpy()
+
+
+def time_round_robin(runners: dict, x: np.ndarray, seconds: float, rounds: int = 4, warmup: int = 2) -> dict:
+    """Latencies (ms) per runner, timed in ``rounds`` alternating bursts of ``seconds / rounds`` each.
+
+    Alternating spreads any load from other processes over every backend
+    instead of penalising whichever ran while the machine was busy.
+    """
+    for r in runners.values():
+        for _ in range(warmup):
+            r.run(x)
+    times: dict[str, list[float]] = {k: [] for k in runners}
+    burst = seconds / rounds
+    for _ in range(rounds):
+        for label, r in runners.items():
+            time.sleep(0.05)  # let the previous backend's spinning worker threads park
+            times[label] += time_backend(r, x, seconds=burst, warmup=0, min_runs=2)
+    return times
 
 
 def _int8_file(card: ModelCard, workdir: Path) -> Path:
@@ -154,43 +183,53 @@ def bench_model(
     rows: dict[str, dict] = {}
 
     errors: dict[str, str] = {}
+    runners: dict[str, object] = {}
 
-    def measure(label, open_backend, file_path=path):
-        say(f"{name}: {label}")
+    def add(label, open_runner):
+        say(f"{name}: opening {label}")
         try:
-            backend = open_backend()
-            times = time_backend(backend, x, seconds=seconds)
-            outs = [backend.run(xi) for xi in xs]
+            runners[label] = open_runner()
         except Exception as exc:  # one backend failing on one model must not end the benchmark
             errors[label] = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:200]
-            return
-        rows[label] = {**_row(times), "outs": outs, "file": str(file_path)}
 
     ort_be = OrtBackend(path, threads, providers)
     ref_label = "onnxruntime-fp32" if ort_be.device == "CPU" else f"onnxruntime-{ort_be.device.lower()}-fp32"
-    measure(ref_label, lambda: ort_be)
-    refs = rows[ref_label]["outs"]
+    runners[ref_label] = ort_be
     if "openvino" in backends and openvino_installed():
-        measure("openvino-fp32", lambda: OpenVinoBackend(path, threads, "fp32"))
+        add("openvino-fp32", lambda: OpenVinoBackend(path, threads, "fp32"))
         if cpu_has_bf16():
-            measure("openvino-bf16", lambda: OpenVinoBackend(path, threads, "bf16"))
+            add("openvino-bf16", lambda: OpenVinoBackend(path, threads, "bf16"))
     tmp = None
     if int8 and torch_available():
         tmp = tempfile.TemporaryDirectory()
-        q = _int8_file(card, Path(tmp.name))
-        measure("onnxruntime-int8", lambda: OrtBackend(q, threads, ["cpu"]), q)
-        if "openvino" in backends and openvino_installed():
-            measure("openvino-int8", lambda: OpenVinoBackend(q, threads, "fp32"), q)
-    torch_row = None
+        say(f"{name}: int8 export")
+        try:
+            q = _int8_file(card, Path(tmp.name))
+        except Exception as exc:  # record it and go on with the other backends
+            errors["int8-export"] = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:200]
+            q = None
+        if q is not None:
+            add("onnxruntime-int8", lambda: OrtBackend(q, threads, ["cpu"]))
+            if "openvino" in backends and openvino_installed():
+                add("openvino-int8", lambda: OpenVinoBackend(q, threads, "fp32"))
     if with_torch and torch_available():
-        say(f"{name}: pytorch eager")
-        times, out = _torch_times(card, x, threads, seconds)
-        torch_row = _row(times)
-        torch_row["max_abs_diff_vs_onnx"] = float(np.max(np.abs(out - refs[0])))
-    for row in rows.values():
-        outs = row.pop("outs")
-        row["abs_rel_vs_fp32"] = _accuracy(card, outs, refs)
-        row["err_over_spread"] = round(_spread_error(outs, refs), 6)
+        add("pytorch-eager", lambda: TorchRunner(card, threads))
+    say(f"{name}: timing {', '.join(runners)}")
+    times = time_round_robin(runners, x, seconds * len(runners))
+    refs = [ort_be.run(xi) for xi in xs]
+    rows: dict[str, dict] = {}
+    torch_row = None
+    for label, runner in runners.items():
+        outs = refs if label == ref_label else [runner.run(xi) for xi in xs]
+        row = {
+            **_row(times[label]),
+            "abs_rel_vs_fp32": _accuracy(card, outs, refs),
+            "err_over_spread": round(_spread_error(outs, refs), 6),
+        }
+        if label == "pytorch-eager":
+            torch_row = {**row, "max_abs_diff_vs_onnx": float(max(np.max(np.abs(o - r)) for o, r in zip(outs, refs)))}
+        else:
+            rows[label] = row
     if tmp is not None:
         tmp.cleanup()
     ok = {k: r for k, r in rows.items() if r["abs_rel_vs_fp32"] <= max_abs_rel}
@@ -208,7 +247,7 @@ def bench_model(
         "best_fps": rows[best]["fps"],
         "best_backend": best,
         "best_abs_rel_vs_fp32": rows[best]["abs_rel_vs_fp32"],
-        "backends": {k: {kk: vv for kk, vv in r.items() if kk != "file"} for k, r in rows.items()},
+        "backends": rows,
         "errors": errors,
     }
 

@@ -244,7 +244,12 @@ def _to_int8(src: Path, dst: Path, card: ModelCard, calibrate) -> Path:
 
         def get_next(self):
             img = next(self._it, None)
-            return None if img is None else {name: pre(img)[0][None]}
+            if img is None:
+                return None
+            x = pre(img)[0][None]
+            if card.task == "pose":  # a frame pair: the image and a slightly shifted copy (a small camera motion)
+                x = np.concatenate([x, np.roll(x, 4, axis=3)], axis=1)
+            return {name: x}
 
     import logging
 
