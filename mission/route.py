@@ -131,6 +131,15 @@ class Route:
         for r in self.rally:
             lats.append(r.lat)
             lons.append(r.lon)
+        for c in self.geofence.circles:
+            ring = enu_to_geodetic(
+                np.array([0.0, c.radius, 0.0, -c.radius]),
+                np.array([c.radius, 0.0, -c.radius, 0.0]),
+                0.0,
+                GeoPoint(c.lat, c.lon),
+            )
+            lats += list(ring[:, 0])
+            lons += list(ring[:, 1])
         return BBox(min(lats), min(lons), max(lats), max(lons))
 
     def max_alt(self) -> float:

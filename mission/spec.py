@@ -204,7 +204,11 @@ class SurveyItem:
     footprint * (1 - front_overlap)`` metres on the lines.  ``angle_deg`` is
     the line direction (clockwise from north); ``turnaround`` extends each
     line beyond the polygon so the vehicle is straight and at speed over it;
-    ``crosshatch`` flies a second pattern at ``angle_deg + 90``.
+    ``crosshatch`` flies a second pattern at ``angle_deg + 90``.  Lines are
+    clipped to the polygon; the legs run on beyond it (turnaround, plus as far
+    as the swath still needs photos where an edge is slanted to the lines).
+    ``speed`` is flown from the first line on (it stays in force afterwards,
+    as any DO_CHANGE_SPEED does).
     """
 
     TYPE: ClassVar[str] = "survey"

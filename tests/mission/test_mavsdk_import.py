@@ -25,9 +25,11 @@ from mission.spec import (  # noqa: E402
     Home,
     LandItem,
     LoiterItem,
+    MavlinkItem,
     MissionSpec,
     OrbitItem,
     RallyPoint,
+    RtlItem,
     SpeedItem,
     SurveyItem,
     TakeoffItem,
@@ -83,7 +85,9 @@ def _every_item_route():
             SurveyItem(polygon_ne=((80, 0), (80, 60), (130, 60), (130, 0)), alt=40.0),
             OrbitItem(north=100.0, east=-40.0, radius=20.0, alt=35.0),
             WaypointItem(north=10.0, east=0.0, alt=20.0),
+            MavlinkItem(command=183, params=(9.0, 1500.0, None, None)),  # DO_SET_SERVO, passed through as is
             LandItem(north=0.0, east=0.0),
+            RtlItem(),
         ),
         geofence=Geofence(
             polygons=(FencePolygon(((47.3960, 8.5430), (47.4000, 8.5430), (47.4000, 8.5480), (47.3960, 8.5480))),),
