@@ -24,7 +24,8 @@ depth only up to an unknown scale):
   that makes the predicted depth of the pixels that look at the ground agree
   with a flat ground plane ``height_m`` below the camera (height above ground
   from telemetry: the rangefinder if present, else altitude above home), given
-  the camera's attitude.  :func:`apply_scale` multiplies a depth map by a scale.
+  the camera's attitude.  :func:`apply_scale` multiplies a depth map by a scale;
+  :func:`choose_scale` applies this policy given what is at hand.
 
 Metric models (card ``relative: false``) are used as they are (scale 1).
 """
@@ -146,6 +147,31 @@ def ground_plane_scale(
     return float(np.median(expected[use] / depth[use]))
 
 
+def choose_scale(
+    depth: np.ndarray,
+    relative: bool,
+    truth: np.ndarray | None = None,
+    K: np.ndarray | None = None,
+    R_level_from_cam: np.ndarray | None = None,
+    height_m: float | None = None,
+    cap: float = 80.0,
+) -> tuple[float, str]:
+    """The scale policy in one call: ``(scale, how)``.
+
+    ``how`` is ``"metric"`` (relative is False: scale 1), ``"median-vs-truth"``
+    (truth given: sim), ``"ground-plane"`` (intrinsics, attitude and height
+    above ground given: real flights) or ``"none"`` (nothing to scale with:
+    scale nan, so a relative map is never shown as if it were metric).
+    """
+    if not relative:
+        return 1.0, "metric"
+    if truth is not None:
+        return median_scale(depth, truth, cap=cap), "median-vs-truth"
+    if K is not None and R_level_from_cam is not None and height_m is not None:
+        return ground_plane_scale(depth, K, R_level_from_cam, height_m, max_range_m=cap), "ground-plane"
+    return float("nan"), "none"
+
+
 def apply_scale(depth: np.ndarray, scale: float) -> np.ndarray:
     """``depth * scale`` as float32 (nan stays nan); a non-finite scale gives an all-nan map."""
     if not np.isfinite(scale):
@@ -156,6 +182,7 @@ def apply_scale(depth: np.ndarray, scale: float) -> np.ndarray:
 __all__ = [
     "METRIC_NAMES",
     "apply_scale",
+    "choose_scale",
     "eigen_metrics",
     "ground_plane_scale",
     "mean_metrics",

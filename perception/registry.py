@@ -21,8 +21,10 @@ ONNX of a model comes from:
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import difflib
 import fcntl
+import hashlib
 import importlib.util
 import os
 import re
@@ -110,8 +112,14 @@ def is_user_model(card: ModelCard) -> bool:
 
 
 def cached_onnx_path(card: ModelCard) -> Path:
+    """``NAME-VERSION-WxH-seedS.onnx``; a card with a checkpoint gets a tag of the checkpoint's path and mtime."""
     w, h = card.input.size
-    return model_cache() / f"{card.name}-{card.version}-{w}x{h}-seed{card.weights.seed}.onnx"
+    tag = f"seed{card.weights.seed}"
+    if card.weights.checkpoint:
+        ckpt = Path(card.weights.checkpoint).expanduser().resolve()
+        stamp = f"{ckpt}:{ckpt.stat().st_mtime_ns if ckpt.exists() else 0}"
+        tag = "ckpt-" + hashlib.sha1(stamp.encode()).hexdigest()[:10]
+    return model_cache() / f"{card.name}-{card.version}-{w}x{h}-{tag}.onnx"
 
 
 def onnx_present(card: ModelCard) -> bool:
@@ -189,17 +197,12 @@ def import_model(onnx_path: str | Path, card_path: str | Path | None = None, nam
         if card is None:
             raise UserError(f"{src}: has no embedded uavdepth card; pass --card CARD.yaml")
     if name:
-        import dataclasses
-
         card = dataclasses.replace(card, name=name)
     if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*", card.name):
         raise UserError(f"model name {card.name!r}: use letters, digits, '.', '_' and '-' only")
     if card.name in BUILTIN_NAMES:
         raise UserError(f"model name {card.name!r} is a built-in; give the import another name with --name")
-    card = card.with_weights("user", None)
-    import dataclasses
-
-    card = dataclasses.replace(card, architecture=None)
+    card = dataclasses.replace(card.with_weights("user", None), architecture=None)
     check_contract(src, card)
     dest = user_models_dir() / card.name
     dest.mkdir(parents=True, exist_ok=True)

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from perception.metrics import apply_scale, eigen_metrics, ground_plane_scale, mean_metrics, median_scale
+from perception.metrics import apply_scale, choose_scale, eigen_metrics, ground_plane_scale, mean_metrics, median_scale
 
 
 def test_perfect_prediction_up_to_scale():
@@ -67,3 +67,12 @@ def test_ground_plane_scale_recovers_scale_of_a_flat_ground():
     assert np.isnan(ground_plane_scale(depth, K, R, -1.0))
     out = apply_scale(depth / 4.0, s)
     assert out.dtype == np.float32 and np.allclose(out[down > 0.2], depth[down > 0.2], rtol=1e-5)
+
+
+def test_choose_scale_follows_the_policy():
+    gt = np.linspace(5, 50, 100).reshape(10, 10)
+    assert choose_scale(gt, relative=False, truth=gt * 2) == (1.0, "metric")
+    s, how = choose_scale(gt / 2, relative=True, truth=gt)
+    assert how == "median-vs-truth" and s == pytest.approx(2.0)
+    s, how = choose_scale(gt, relative=True)
+    assert how == "none" and np.isnan(s)
