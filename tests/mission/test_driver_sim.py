@@ -202,3 +202,52 @@ def test_no_gps_ends_in_clear_messages_not_hangs():
                 await ap.close()
 
         asyncio.run(asyncio.wait_for(run(), 60))
+
+
+def test_fence_and_rally_points_go_up_and_come_back():
+    from mission.autopilot import Autopilot
+    from mission.spec import FenceCircle, FencePolygon, Geofence, RallyPoint
+    from sim import SimConfig, Simulator
+
+    d = 0.003
+    fence = Geofence(
+        polygons=(
+            FencePolygon(
+                (
+                    (HOME.lat - d, HOME.lon - d),
+                    (HOME.lat - d, HOME.lon + d),
+                    (HOME.lat + d, HOME.lon + d),
+                    (HOME.lat + d, HOME.lon - d),
+                )
+            ),
+        ),
+        circles=(FenceCircle(HOME.lat + 0.001, HOME.lon, 15.0, inclusion=False),),
+    )
+    spec = MissionSpec(
+        home=HOME,
+        route=(TakeoffItem(alt=10.0), WaypointItem(north=30.0, east=30.0, alt=10.0)),
+        geofence=fence,
+        rally=(RallyPoint(north=-30.0, east=10.0, alt=15.0),),
+        finish="rtl",
+    )
+    route = route_from_spec(spec)
+    port = free_udp_port()
+    cfg = SimConfig(home=GeoPoint(HOME.lat, HOME.lon, HOME.alt), speed=SPEED, api_port=port, gcs_port=None)
+    with Simulator(cfg):
+
+        async def run():
+            ap = await Autopilot.connect(f"udpin://127.0.0.1:{port}", timeout_s=20)
+            try:
+                await ap.upload(route)
+                return await ap.download()
+            finally:
+                await ap.close()
+
+        got = asyncio.run(asyncio.wait_for(run(), 60))
+    assert [i.TYPE for i in got.items] == [i.TYPE for i in route.items]
+    (poly,) = got.geofence.polygons
+    assert poly.inclusion and np.allclose(poly.points, fence.polygons[0].points, atol=1e-7)
+    (circle,) = got.geofence.circles
+    assert not circle.inclusion and circle.radius == 15.0 and abs(circle.lat - fence.circles[0].lat) < 1e-7
+    (rally,) = got.rally
+    assert abs(rally.lat - route.rally[0].lat) < 1e-7 and rally.alt == 15.0
