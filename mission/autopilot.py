@@ -328,6 +328,9 @@ def _from_raw(raw) -> list[MavItem]:
     return out
 
 
+HOME_MISMATCH_WARN_M = 100.0
+
+
 class Autopilot:
     """One connected MAVLink autopilot (see the module docstring)."""
 
@@ -464,7 +467,23 @@ class Autopilot:
     # -- mission transfer --------------------------------------------------
 
     async def upload(self, route: Route, fence: bool = True, rally: bool = True, timeout_s: float = 60.0) -> None:
-        """Upload the route's MAVLink items, then its geofence and rally points (when it has any)."""
+        """Upload the route's MAVLink items, then its geofence and rally points (when it has any).
+
+        Altitudes go up relative to the *vehicle's* home; a route planned for a
+        home far from it is logged as a warning (logger ``mission``).
+        """
+        if self._home is not None:
+            off = geodetic_to_ned(route.home.lat, route.home.lon, route.home.alt, self._home)
+            if np.hypot(off[0], off[1]) > HOME_MISMATCH_WARN_M or abs(off[2]) > HOME_MISMATCH_WARN_M:
+                import logging
+
+                logging.getLogger("mission").warning(
+                    "%s: the route was planned for a home %.0f m from the vehicle's (%.0f m higher or lower); "
+                    "relative altitudes are flown above the vehicle's home",
+                    self.url,
+                    float(np.hypot(off[0], off[1])),
+                    abs(float(off[2])),
+                )
         self._index = to_mavlink_indexed(route.items, route.home)
         items = _to_raw([m for _, m in self._index], 0)
         await self._call(

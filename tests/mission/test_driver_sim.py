@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import os
 import subprocess
 import sys
@@ -204,7 +205,7 @@ def test_no_gps_ends_in_clear_messages_not_hangs():
         asyncio.run(asyncio.wait_for(run(), 60))
 
 
-def test_fence_and_rally_points_go_up_and_come_back():
+def test_fence_and_rally_points_go_up_and_come_back(caplog):
     from mission.autopilot import Autopilot
     from mission.spec import FenceCircle, FencePolygon, Geofence, RallyPoint
     from sim import SimConfig, Simulator
@@ -238,8 +239,14 @@ def test_fence_and_rally_points_go_up_and_come_back():
         async def run():
             ap = await Autopilot.connect(f"udpin://127.0.0.1:{port}", timeout_s=20)
             try:
+                await ap.home()
                 await ap.upload(route)
-                return await ap.download()
+                got = await ap.download()
+                assert "planned for a home" not in caplog.text
+                far = route_from_spec(dataclasses.replace(spec, home=Home(HOME.lat + 0.01, HOME.lon, HOME.alt)))
+                await ap.upload(far)
+                assert "the route was planned for a home 11" in caplog.text  # ~1.1 km north
+                return got
             finally:
                 await ap.close()
 
