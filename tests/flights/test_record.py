@@ -182,3 +182,31 @@ def test_depth_rounding_keeps_inf_nan_and_can_be_lossless(tmp_path):
     from flights.record import depth_from_msg
 
     np.testing.assert_array_equal(depth_from_msg(got.decoded), d)
+
+
+def test_live_streams_over_foxglove_websocket_on_loopback(tmp_path):
+    """--live: the same channels go to a Foxglove WebSocket server bound to 127.0.0.1."""
+    import base64
+    import socket
+
+    from flights.fly import free_port
+
+    port = free_port(socket.SOCK_STREAM)
+    w = RecordWriter(tmp_path / "live.mcap", live=True, live_port=port)
+    try:
+        assert w.live_port == port
+        with socket.create_connection(("127.0.0.1", port), timeout=5) as s:
+            key = base64.b64encode(os.urandom(16)).decode()
+            s.sendall((f"GET / HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+                       f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n"
+                       "Sec-WebSocket-Protocol: foxglove.sdk.v1\r\n\r\n").encode())  # fmt: skip
+            data = s.recv(65536)
+            assert data.startswith(b"HTTP/1.1 101"), data
+            w.log_pose(1, [1, 2, 3], [1, 0, 0, 0])
+            deadline = time.time() + 5
+            while b"serverInfo" not in data and time.time() < deadline:
+                data += s.recv(65536)
+            assert b"serverInfo" in data  # Foxglove's first message after the handshake
+    finally:
+        w.close()
+    assert RecordReader(tmp_path / "live.mcap").topics["/pose"] == 1
