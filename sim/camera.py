@@ -78,6 +78,7 @@ class SimCamera:
         noise: float | None = None,
         seed: int = 0,
         effects: CameraEffects | None = None,
+        lighting=None,
     ):
         if not 0.0 < rate_hz <= 240.0:
             raise ValueError(f"camera rate {rate_hz} Hz is outside (0, 240]")
@@ -96,6 +97,7 @@ class SimCamera:
         self._renderer = None
         self._gain = effects.exposure
         self._distortion = None  # (render intrinsics, map_x, map_y) when the lens distorts
+        self.lighting = lighting  # sim.render.Lighting, or None for the default sun and sky
 
     # -- schedule ---------------------------------------------------------------
 
@@ -123,7 +125,7 @@ class SimCamera:
             from sim.render import Renderer
 
             r = self._render_intrinsics()
-            self._renderer = Renderer(self.world, r.width, r.height)
+            self._renderer = Renderer(self.world, r.width, r.height, lighting=self.lighting)
         return self._renderer
 
     def capture(self, t_ns: int, position_ned, q_ned_body, *, velocity_ned=None, omega_body=None) -> Frame:

@@ -37,7 +37,7 @@ import struct
 import threading
 import time
 import zlib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from urllib.parse import urlparse
 
 import numpy as np
@@ -581,6 +581,12 @@ class CameraAttachment:
     rendered: int = 0
     skipped: int = 0  # poses the render thread was too busy for (never in lockstep)
     error: BaseException | None = None
+    last_frame: Frame | None = None  # the newest frame, for in-process users
+    frame_listeners: list = field(default_factory=list)  # fn(Frame), called on the render thread
+
+    def add_frame_listener(self, fn) -> None:
+        """Get every frame in-process too: ``fn(frame)`` runs on the render thread (keep it short)."""
+        self.frame_listeners.append(fn)
 
     def close(self) -> None:
         remove = getattr(self.simulator, "remove_step_listener", None)
@@ -690,6 +696,9 @@ def attach_camera(simulator, args) -> CameraAttachment | None:
                         omega_body=getattr(state, "angular_velocity_body", None),
                     )
                     server.publish(frame)
+                    att.last_frame = frame
+                    for fn in list(att.frame_listeners):
+                        fn(frame)
                     att.rendered += 1
                 finally:
                     handoff.done()

@@ -116,3 +116,26 @@ def test_mount_is_applied(city):
     finally:
         cam.close()
     assert f.truth_depth[27, 48] == pytest.approx(35.0 - 0.15, abs=0.2)
+
+
+def test_auto_exposure_steers_a_dark_image_up(city):
+    cam = SimCamera(city, SMALL, effects=CameraEffects(exposure=0.15, auto_exposure=True))
+    try:
+        levels = [cam.capture(k * 100_000_000, *POSE).image.mean() / 255 for k in range(6)]
+    finally:
+        cam.close()
+    assert levels[0] < 0.3 and abs(levels[-1] - 0.45) < abs(levels[0] - 0.45) / 2
+
+
+def test_lighting_is_configurable(city):
+    from sim.render import Lighting
+
+    dim = Lighting(sun_colour=(0.3, 0.3, 0.3), sky_colour=(0.1, 0.1, 0.12), shadows=False)
+    a, b = SimCamera(city, SMALL), SimCamera(city, SMALL, lighting=dim)
+    try:
+        fa, fb = a.capture(0, *POSE), b.capture(0, *POSE)
+    finally:
+        a.close(), b.close()
+    ground = np.isfinite(fa.truth_depth)
+    assert fb.image[ground].mean() < 0.7 * fa.image[ground].mean()
+    np.testing.assert_array_equal(fa.truth_depth, fb.truth_depth)

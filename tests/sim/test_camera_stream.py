@@ -178,6 +178,8 @@ class FakeSim:
 def test_attach_camera_streams_truth_poses_in_lockstep():
     sim = FakeSim(lockstep=True)
     att = attach_camera(sim, _camera_args("--camera-rate", "20"))
+    in_process = []
+    att.add_frame_listener(lambda f: in_process.append(f.seq))
     try:
         ((fn, rate),) = sim.listeners
         assert rate == 20.0
@@ -194,6 +196,7 @@ def test_attach_camera_streams_truth_poses_in_lockstep():
         att.close()
     assert [f.t_capture_ns for f in got] == [k * 50_000_000 for k in range(8)]
     assert [f.truth_pose[0][0] for f in got] == list(range(8))
+    assert in_process == [f.seq for f in got] and att.last_frame.seq == 7  # the same frames in-process
     assert att.stats()["rendered"] == 8 and att.skipped == 0 and att.error is None
     assert sim.listeners == []
 

@@ -1,0 +1,69 @@
+"""`uavdepth sim --camera` end to end: the real command serves frames a CameraStreamClient reads."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from sim.camera_stream import CameraStreamClient, CameraStreamError
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+def _free_port(kind=socket.SOCK_STREAM) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_sim_camera_serves_frames_until_stopped():
+    port = _free_port()
+    api, gcs = _free_port(socket.SOCK_DGRAM), _free_port(socket.SOCK_DGRAM)
+    cmd = [sys.executable, "-m", "flights", "sim", "--api-port", str(api), "--gcs-port", str(gcs)]
+    cmd += [
+        "--lockstep",
+        "--camera",
+        "--camera-port",
+        str(port),
+        "--camera-size",
+        "96x54",
+        "--camera-rate",
+        "5",
+        "--world",
+        "4",
+    ]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        client = None
+        deadline = time.monotonic() + 60
+        while client is None:
+            try:
+                client = CameraStreamClient(f"tcp://127.0.0.1:{port}", connect_timeout=2.0)
+            except CameraStreamError:
+                assert proc.poll() is None, proc.stderr.read()
+                assert time.monotonic() < deadline, "the camera stream never came up"
+                time.sleep(0.5)
+        with client:
+            assert client.hello["world_seed"] == 4 and client.intrinsics.width == 96
+            frames = [client.read(timeout=20.0) for _ in range(3)]
+            assert all(f is not None for f in frames)
+            t = [f.t_capture_ns for f in frames]
+            # lockstep: every frame at 5 Hz of sim time, none skipped (a client reading keeps up with 5 Hz)
+            assert all(b - a == 200_000_000 for a, b in zip(t, t[1:])), t
+            f = frames[-1]
+            assert f.image.shape == (54, 96, 3) and f.truth_depth.shape == (54, 96)
+            assert np.isfinite(f.truth_depth).any() and f.truth_pose is not None
+            proc.send_signal(signal.SIGINT)
+            end = [x for x in client]  # the sim says goodbye: iteration ends, no error
+            assert len(end) <= 8
+        assert proc.wait(timeout=30) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
