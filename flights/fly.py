@@ -251,6 +251,7 @@ class Flight:
 
         every = self.spec.record.every_n
         seen = 0
+        last_static_tf = -(10**18)
         first = True
         try:
             while not self.stop.is_set():
@@ -278,6 +279,10 @@ class Flight:
                 if pose is not None:
                     self.rec.log_pose(t, pose.position_ned, pose.q_ned_body)
                     self.pose_status[pose.status] = self.pose_status.get(pose.status, 0) + 1
+                    frame.meta["pose"] = pose  # for the depth scale on the worker
+                if t - last_static_tf >= 1_000_000_000:  # the static mount again each second, for players that seek
+                    self.rec.log_tf(t, FRAME_BODY, FRAME_CAMERA, self.mount.position, self.mount.quat_body_optical())
+                    last_static_tf = t
                 else:
                     self.pose_status["none"] = self.pose_status.get("none", 0) + 1
                 if frame.truth_depth is not None:
@@ -313,7 +318,27 @@ class Flight:
             self.rec.log_depth_stats(name, t, {
                 "latency_ms": res.latency_ms, "relative": bool(res.relative), "age_ms": inf.age_ms,
                 "frames_in": c.frames_in, "frames_inferred": c.frames_inferred, "frames_dropped": c.frames_dropped,
+                "scale": self._scale(res, inf.frame),
             })  # fmt: skip
+
+    def _scale(self, res, frame) -> float | None:
+        """Metric scale of a relative model's depth from a flat ground below (height above home), or 1 if metric.
+
+        Recorded, not applied: /depth/<model> holds what the model said; multiply by ``scale`` for metres.
+        """
+        if not res.relative:
+            return 1.0
+        pose = frame.meta.get("pose")
+        if pose is None or -pose.position_ned[2] < 2.0:
+            return None
+        from flights.common import frames as fr
+        from perception.metrics import ground_plane_scale
+
+        d = res.depth_m
+        K = frame.intrinsics.scaled(d.shape[1], d.shape[0]).K
+        R = fr.quat_to_rotmat(pose.q_ned_body) @ self.mount.rotation_body_optical()
+        s = ground_plane_scale(d, K, R, float(-pose.position_ned[2]))
+        return float(s) if np.isfinite(s) else None
 
     # -- telemetry tasks ---------------------------------------------------------
 
