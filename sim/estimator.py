@@ -46,6 +46,10 @@ class Estimator:
         self.t = 0.0
         self.last_gps_t = -1e9
         self.innovation_gps = 0.0
+        self._F = np.eye(15)
+        self._I3 = np.eye(3)
+        # process noise densities: accel white noise, gyro white noise, accel / gyro bias random walks
+        self._q_density = np.array([0.0] * 3 + [0.05**2] * 3 + [0.0005**2] * 3 + [1e-3**2] * 3 + [1e-4**2] * 3)
 
     # --- state access ---------------------------------------------------------
 
@@ -146,18 +150,14 @@ class Estimator:
         self._n_acc = 0
         self._dt_acc = 0.0
         R = _rotmat(self.q)
-        F = np.eye(15)
-        F[0:3, 3:6] = np.eye(3) * dt
+        F = self._F  # identity plus the blocks that change: written in place, no allocation per call
+        F[0:3, 3:6] = self._I3 * dt
         F[3:6, 6:9] = -_skew(R @ f) * dt
         F[3:6, 9:12] = -R * dt
         F[6:9, 12:15] = -R * dt
-        # process noise: accel / gyro white noise (per-second densities) and bias random walks
-        q = np.zeros(15)
-        q[3:6] = 0.05**2 * dt
-        q[6:9] = 0.0005**2 * dt
-        q[9:12] = (1e-3) ** 2 * dt
-        q[12:15] = (1e-4) ** 2 * dt
-        self.P = F @ self.P @ F.T + np.diag(q)
+        P = F @ self.P @ F.T
+        P.flat[::16] += self._q_density * dt  # process noise on the diagonal
+        self.P = P
 
     # --- fusion ---------------------------------------------------------------
 
@@ -171,9 +171,13 @@ class Estimator:
         self._update(z, H, Rm)
 
     def fuse_baro(self, height_m: float) -> None:
-        h = np.zeros(15)
-        h[2] = 1.0
-        self._update_scalar(-height_m - self.p[2], h, 0.3**2)
+        # H picks the down position alone: the scalar update reduces to a column of P
+        P = self.P
+        Ph = P[:, 2].copy()
+        s = Ph[2] + 0.3**2
+        K = Ph / s
+        P -= np.outer(K, Ph)
+        self._inject(K * (-height_m - self.p[2]))
 
     def fuse_heading(self, yaw_meas: float) -> None:
         R = _rotmat(self.q)

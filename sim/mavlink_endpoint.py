@@ -34,11 +34,13 @@ import socket
 import struct
 import time
 
+import numpy as np
+
 os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from flights.common.frames import ned_to_geodetic  # noqa: E402
+from flights.common.frames import geodetic_to_ned, ned_to_geodetic  # noqa: E402
 from sim.autopilot import (  # noqa: E402
     FENCE_COMMANDS,
     GLOBAL_FRAMES,
@@ -89,6 +91,41 @@ GCS_RATES = {
     M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: 2.0,
 }
 ON_REQUEST = {M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, M.MAVLINK_MSG_ID_HEARTBEAT}
+
+
+class GeodeticOfNed:
+    """NED -> WGS84 as the exact inverse of ``frames.geodetic_to_ned``, by Newton steps from the last answer.
+
+    pymap3d's direct ned2geodetic iterates on the ellipsoid and costs ~250 us a call; the forward
+    conversion costs ~40 us.  Telemetry asks 10-15 times a sim second for a point near the last one, so
+    one or two forward evaluations (with the Jacobian taken once at the origin) reach the same answer to
+    0.1 mm; if they do not, it falls back to ``frames.ned_to_geodetic``.
+    """
+
+    def __init__(self, origin):
+        self.origin = origin
+        d = 1e-6
+        base = geodetic_to_ned(origin.lat, origin.lon, origin.alt, origin)
+        cols = [
+            (geodetic_to_ned(origin.lat + d, origin.lon, origin.alt, origin) - base) / d,
+            (geodetic_to_ned(origin.lat, origin.lon + d, origin.alt, origin) - base) / d,
+            geodetic_to_ned(origin.lat, origin.lon, origin.alt + 1.0, origin) - base,
+        ]
+        self.j_inv = np.linalg.inv(np.array(cols).T)
+        self.last = np.array([origin.lat, origin.lon, origin.alt])
+
+    def __call__(self, north: float, east: float, down: float) -> tuple[float, float, float]:
+        target = np.array([north, east, down])
+        x = self.last
+        for _ in range(4):
+            r = target - geodetic_to_ned(x[0], x[1], x[2], self.origin)
+            if abs(r).max() < 1e-4:
+                self.last = x
+                return float(x[0]), float(x[1]), float(x[2])
+            x = x + self.j_inv @ r
+        x = ned_to_geodetic(north, east, down, self.origin)
+        self.last = np.asarray(x, dtype=float)
+        return float(x[0]), float(x[1]), float(x[2])
 
 
 class _Link:
@@ -150,6 +187,7 @@ class MavlinkEndpoint:
         self.last_gcs_heartbeat: float | None = None
         self._next_heartbeat = 0.0
         self._last_mission_current = None
+        self._geodetic = GeodeticOfNed(self.ap.origin)
         self.received = 0
         self.errors = 0
 
@@ -606,7 +644,7 @@ class MavlinkEndpoint:
         if mid == M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
             return M.MAVLink_attitude_quaternion_message(t_ms, *est.q, *est.rates, [0.0, 0.0, 0.0, 0.0])
         if mid == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
-            lat, lon, alt = ned_to_geodetic(est.p[0], est.p[1], est.p[2], ap.origin)
+            lat, lon, alt = self._geodetic(est.p[0], est.p[1], est.p[2])
             v = est.v
             hdg = int(round(math.degrees(est.yaw()) % 360 * 100)) % 36000
             return M.MAVLink_global_position_int_message(

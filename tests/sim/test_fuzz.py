@@ -176,9 +176,9 @@ def test_random_and_malformed_traffic_does_not_move_or_stall_the_hovering_vehicl
         listener.join(timeout=2)
         # still answering: a good command gets its ACK.  Drain the thousands of NACKs the fuzz earned first,
         # or the kernel drops the ACK on a full receive buffer
-        end = time.monotonic() + 5
-        while conn.recv_match(blocking=True, timeout=0.3) is not None and time.monotonic() < end:
-            pass
+        end = time.monotonic() + 1.5
+        while time.monotonic() < end:
+            conn.recv_match(blocking=True, timeout=0.1)
         ack, end = None, time.monotonic() + 8
         while ack is None and time.monotonic() < end:  # UDP: retry like any GCS would
             conn.mav.command_long_send(1, 1, M.MAV_CMD_GET_HOME_POSITION, 0, 0, 0, 0, 0, 0, 0, 0)

@@ -175,3 +175,18 @@ def test_the_estimators_scalar_conversions_agree_with_frames():
         est.v = list(rng.normal(0, 5, 3))
         assert np.allclose(est.euler(), euler_from_quat(est.q), atol=1e-12)
         assert np.allclose(est.velocity_body(), ned_to_body(est.q, est.v), atol=1e-12)
+
+
+def test_telemetry_geodetic_inverse_matches_frames():
+    from flights.common.frames import ned_to_geodetic
+    from sim.mavlink_endpoint import GeodeticOfNed
+
+    inv = GeodeticOfNed(HOME)
+    rng = np.random.default_rng(1)
+    point = np.zeros(3)
+    for _ in range(200):  # a wandering flight, with a few long jumps
+        point = point + (rng.normal(0, 2, 3) if rng.random() < 0.95 else rng.normal(0, 800, 3))
+        exact = ned_to_geodetic(*point, HOME)
+        got = inv(*point)
+        # 0.1 mm, far below the 1e-7 degree (1 cm) resolution of MAVLink positions
+        assert abs(got[0] - exact[0]) < 3e-9 and abs(got[1] - exact[1]) < 3e-9 and abs(got[2] - exact[2]) < 2e-4
