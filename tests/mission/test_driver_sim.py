@@ -68,6 +68,7 @@ def test_pause_resume_rtl_land_and_typed_telemetry():
         GpsSample,
         ModeSample,
         PositionSample,
+        VelocitySample,
     )
     from sim import SimConfig, Simulator
 
@@ -111,6 +112,12 @@ def test_pause_resume_rtl_land_and_typed_telemetry():
                 await _first(tel.flight_mode(), lambda m: m.mode == "MISSION")
                 await sim_sleep(sim, 3.0)
                 assert np.linalg.norm(sim.truth().velocity_ned[:2]) > 1.0  # moving again
+                vel = await _first(tel.velocity())
+                assert isinstance(vel, VelocitySample) and np.hypot(*vel.velocity_ned[:2]) > 1.0
+                await ap.abort()  # brake to a hover
+                await _first(tel.flight_mode(), lambda m: m.mode == "HOLD")
+                await sim_sleep(sim, 4.0)
+                assert np.linalg.norm(sim.truth().velocity_ned[:2]) < 0.5
                 await ap.rtl()
                 await _first(tel.flight_mode(), lambda m: m.mode == "RETURN_TO_LAUNCH")
                 await sim_sleep(sim, 2.0)
@@ -171,6 +178,19 @@ def test_cli_upload_download_start_against_uavdepth_sim(cli, tmp_path):
         assert start.returncode == 0, start.stderr
         assert "mission started" in start.stdout and "mission finished" in start.stdout and "landed" in start.stdout
         assert time.monotonic() - t0 > 5
+        # The other verbs, each its own connection, as a user would type them.
+        assert cli("mission", "upload", str(plan), "--connect", url, "--timeout", "20").returncode == 0
+        for verb, words in (
+            ("start", "mission started"),
+            ("pause", "paused"),
+            ("resume", "resumed"),
+            ("rtl", "returning to launch"),
+            ("land", "landing"),
+        ):
+            extra = ["--no-wait"] if verb == "start" else []
+            out = cli("mission", verb, *extra, "--connect", url, "--timeout", "30")
+            assert out.returncode == 0, (verb, out.stderr)
+            assert words in out.stdout
     finally:
         sim.terminate()
         try:
