@@ -114,6 +114,7 @@ def replay(
     bar = _progress(progress, reader.frame_count, f"replay {', '.join(models)}")
     w = RecordWriter(partial, block_when_full=True, queue_size=64)
     done = 0
+    interrupted = False
     try:
         for name, values in reader.metadata.items():
             if not any(name == f"model/{m}" for m in models):
@@ -186,11 +187,19 @@ def replay(
                 pending.append(("slot", open_slot))
             flush()
             stop_after = None
+    except KeyboardInterrupt:
+        interrupted = True
     finally:
         bar.close()
         w.close()  # even on Ctrl-C: the partial file is finalized and resumable
         if previous is not None:
             previous.unlink(missing_ok=True)
+    if interrupted:
+        raise UserError(
+            f"interrupted after {done} of {reader.frame_count} frames; run the same command again to resume "
+            f"from {partial}",
+            exit_code=130,
+        )
     if stop_after is not None:
         return partial
     os.replace(partial, out)
