@@ -7,12 +7,16 @@ camera items), so a planned route is just a list of MAVLink-ready items.
 
 Choices where the request was silent:
 
-* survey lines are clipped to the polygon, then extended by ``turnaround``
-  metres on both ends (outside the polygon, where the vehicle turns), and
-  flown boustrophedon, starting at the line end nearest to where the vehicle
-  is;  the first line is half a spacing inside the polygon's edge, so the
-  footprints of the outer lines reach the edges;
-* camera triggering (distance) starts at the first line and stops after the last;
+* survey lines are ``ceil(width / spacing)`` parallel lines centred on the
+  polygon (so the outer ones are at most half a spacing inside its edges and
+  their footprints reach them), clipped to the polygon; each leg then runs
+  on beyond the polygon as far as its swath still needs photos (slanted
+  edges, acute corners) plus ``turnaround`` metres, where the vehicle turns;
+  lines are flown boustrophedon from the pattern end nearest the vehicle;
+* camera triggering (distance) starts before the first line and stops after
+  the last one, so photos are also taken on the run-ons and turns;
+* with ``command_cruise`` the route gets a ``speed`` item with the cruise
+  speed after its take-off, so the vehicle flies what the estimate assumes;
 * an orbit's waypoints face the centre through DO_SET_ROI_LOCATION; the
   polygon has the fewest vertices whose chords stay within
   ``max_chord_error`` of the circle (and at least 8 per lap);
