@@ -174,10 +174,14 @@ def test_orbit_flies_to_completion_within_3_m_and_telemetry_matches_truth():
     assert len(poses) > 50
     t_truth = np.array([s.t_ns for _, s in flight.samples])
     p_truth = np.array([s.position_ned for _, s in flight.samples])
-    errs = []
+    v_truth = np.array([s.velocity_ned for _, s in flight.samples])
+    errs, v_errs = [], []
     for p in poses[:: max(1, len(poses) // 200)]:
         if t_truth[0] <= p.t_vehicle_ns <= t_truth[-1]:
             ref = np.array([np.interp(p.t_vehicle_ns, t_truth, p_truth[:, k]) for k in range(3)])
             errs.append(np.linalg.norm(np.array(p.position_ned) - ref))
+            v_ref = np.array([np.interp(p.t_vehicle_ns, t_truth, v_truth[:, k]) for k in range(3)])
+            v_errs.append(np.linalg.norm(np.array(p.velocity_ned) - v_ref))
     assert errs and np.median(errs) < 1.5, np.median(errs)
+    assert np.median(v_errs) < 0.3, np.median(v_errs)  # velocity rotated from body axes into NED
     assert all(p.t_host_ns > 0 for p in poses)
