@@ -1,4 +1,4 @@
-"""MAVSDK's own QGC importer reads our exported .plan and yields exactly the items our driver uploads.
+"""MAVSDK's own importers read our exported .plan (and WPL) and yield exactly the items our driver uploads.
 
 ``MissionRaw.import_qgroundcontrol_mission`` is a plugin method, so it needs a
 connected system: a pymavlink heartbeat over UDP loopback stands in for the
@@ -117,17 +117,21 @@ def test_mavsdk_importer_reads_our_plan_as_the_items_we_upload(tmp_path):
     route = _every_item_route()
     path = tmp_path / "every.plan"
     save_route(route, path)
+    wpl_path = tmp_path / "every.waypoints"
+    save_route(route, wpl_path)
     port = free_udp_port()
 
     async def run():
         with Heartbeat(port):
             ap = await Autopilot.connect(f"udpin://127.0.0.1:{port}", timeout_s=10)
             try:
-                return await ap._mission.import_qgroundcontrol_mission(str(path))
+                plan = await ap._mission.import_qgroundcontrol_mission(str(path))
+                wpl = await ap._mission.import_mission_planner_mission(str(wpl_path))
+                return plan, wpl
             finally:
                 await ap.close()
 
-    imported = asyncio.run(run())
+    imported, from_wpl = asyncio.run(run())
     ours = raw_mission_items(route)
     assert len(imported.mission_items) == len(ours) > 30
     for got, want in zip(imported.mission_items, ours):
@@ -139,3 +143,16 @@ def test_mavsdk_importer_reads_our_plan_as_the_items_we_upload(tmp_path):
     ]
     rally = _to_raw(rally_to_mavlink(route.rally), 2)
     assert [_fields(a) for a in imported.rally_items] == [_fields(b) for b in rally]
+    # Its Mission Planner importer reads our WPL as ArduPilot numbers it: home at 0, then the same items.
+    home, *rest = from_wpl.mission_items
+    assert (home.command, home.frame, home.x, home.y) == (
+        16,
+        0,
+        round(route.home.lat * 1e7),
+        round(route.home.lon * 1e7),
+    )
+    assert home.z == pytest.approx(route.home.alt)
+    assert len(rest) == len(ours)
+    for got, want in zip(rest, ours):
+        assert _fields(got)[1:3] + _fields(got)[4:] == _fields(want)[1:3] + _fields(want)[4:], (got, want)
+        assert _floats_equal(got, want), (got, want)
