@@ -10,6 +10,11 @@ Public API (imports stay lazy so ``import sim`` is cheap)::
         sim.truth()                                 # TruthState on the sim clock
         sim.add_step_listener(fn, rate_hz)          # fn(TruthState) on the sim thread
         sim.inject_fault("gps-loss")
+
+    from sim import build_city, Renderer, SimCamera, CameraStreamClient   # the world and the camera
+    world = build_city(7)                                # procedural city, ENU metres around home
+    cam = SimCamera(world)                               # 480x270, 90 deg, pitched down 15 deg, 10 Hz
+    frame = cam.capture(t_ns, position_ned, q_ned_body)  # Frame with truth_depth and truth_pose
 """
 
 from __future__ import annotations
@@ -17,7 +22,24 @@ from __future__ import annotations
 __all__ = ["Simulator", "SimConfig", "TruthState", "parse_fault"]
 
 
+# the world and camera (issue 5), also lazy: name -> module
+_CAMERA_API = {
+    "World": "sim.world",
+    "build_city": "sim.world",
+    "load_mesh_world": "sim.world",
+    "Renderer": "sim.render",
+    "SimCamera": "sim.camera",
+    "CameraStreamServer": "sim.camera_stream",
+    "CameraStreamClient": "sim.camera_stream",
+}
+__all__ += list(_CAMERA_API)
+
+
 def __getattr__(name):
+    if name in _CAMERA_API:
+        import importlib
+
+        return getattr(importlib.import_module(_CAMERA_API[name]), name)
     if name in __all__:
         from sim import simulator
 

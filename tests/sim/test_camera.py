@@ -49,7 +49,10 @@ def test_capture_fills_truth_and_follows_the_sim_clock(city):
 
 def test_same_seed_gives_identical_frames_with_noise(city):
     fx = CameraEffects(noise_std=3.0, shot_noise=0.5)
-    a, b = SimCamera(city, SMALL, effects=fx, seed=5), SimCamera(build_city(3), SMALL, effects=fx, seed=5)
+    from sim.world import _build_city
+
+    fresh = _build_city(3, 1000.0, city.home)  # built again from the seed, not the cached World
+    a, b = SimCamera(city, SMALL, effects=fx, seed=5), SimCamera(fresh, SMALL, effects=fx, seed=5)
     clean = SimCamera(city, SMALL)
     try:
         fa, fb, fc = a.capture(0, *POSE), b.capture(0, *POSE), clean.capture(0, *POSE)
