@@ -25,6 +25,9 @@ heartbeat, wall clock, because heartbeats are on wall time); battery
 (COM_LOW_BAT_ACT at BAT_LOW_THR / BAT_CRIT_THR); geofence (GF_ACTION on an
 uploaded fence or GF_MAX_HOR/VER_DIST); GPS loss (descend and land);
 motor failure (COM_ACT_FAIL_ACT, the mixer re-allocates around the motor).
+RTL climbs to RTL_RETURN_ALT (unless within 5 m of its destination), flies to
+home or the nearest uploaded rally point, descends to RTL_DESCEND_ALT, waits
+RTL_LAND_DELAY and lands.
 """
 
 from __future__ import annotations
@@ -159,6 +162,7 @@ class Autopilot:
             self._hold_yaw = self.est.yaw()
         if mode == "RTL":
             self._rtl_phase = "climb"
+            self._rtl_dest = self._closest_safe_point()
         if mode == "LAND":
             self._hold_pos = (p[0], p[1], p[2])
             self._hold_yaw = self.est.yaw()
@@ -520,10 +524,21 @@ class Autopilot:
         sp.yaw = self._hold_yaw
         self.landed_state = 4
 
+    def _closest_safe_point(self) -> tuple[float, float]:
+        """Home or the nearest uploaded rally point (north, east), as PX4's RTL picks its destination."""
+        p = self.est.p
+        best = (self.home_ned[0], self.home_ned[1])
+        for it in self.missions[2]:
+            n, e, _ = geodetic_to_ned(it.x * 1e-7, it.y * 1e-7, self.origin.alt, self.origin)
+            if math.hypot(n - p[0], e - p[1]) < math.hypot(best[0] - p[0], best[1] - p[1]):
+                best = (float(n), float(e))
+        return best
+
     def _rtl(self, sp: Setpoint) -> None:
         P = self.params
         p = self.est.p
-        hn, he, hd = self.home_ned
+        hn, he = getattr(self, "_rtl_dest", self.home_ned[:2])
+        hd = self.home_ned[2]
         dist = math.hypot(p[0] - hn, p[1] - he)
         ret_d = hd - max(P["RTL_RETURN_ALT"], self.height())
         if self._rtl_phase == "climb":

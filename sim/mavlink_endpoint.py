@@ -677,16 +677,18 @@ class MavlinkEndpoint:
                 _i16(fx / 9.80665 * 1000), _i16(fy / 9.80665 * 1000), _i16(fz / 9.80665 * 1000),
             )  # fmt: skip
         if mid == M.MAVLINK_MSG_ID_GPS_RAW_INT:
-            v = sim.vehicle
-            ok = sim.sensors.gps_ok
-            lat, lon, alt = v.geodetic()
-            vn, ve, _ = v.velocity_ned()
+            ok = sim.sensors.gps_ok and sim.last_gps is not None
+            if ok:
+                (gn, ge, gd), (vn, ve, _) = sim.last_gps
+                lat, lon, alt = self._geodetic(gn, ge, gd)
+            else:
+                lat = lon = alt = vn = ve = 0.0
             cog = int(round(math.degrees(math.atan2(ve, vn)) % 360 * 100)) % 36000
             return M.MAVLink_gps_raw_int_message(
-                t_us, M.GPS_FIX_TYPE_3D_FIX if ok else M.GPS_FIX_TYPE_NO_FIX, int(round(lat * 1e7)) if ok else 0,
-                int(round(lon * 1e7)) if ok else 0, int(round(alt * 1000)) if ok else 0, 80 if ok else 65535,
-                120 if ok else 65535, _u16(math.hypot(vn, ve) * 100), cog, 14 if ok else 0,
-                int(round(alt * 1000)) if ok else 0, 300, 500, 50, 0, 0,
+                t_us, M.GPS_FIX_TYPE_3D_FIX if ok else M.GPS_FIX_TYPE_NO_FIX, int(round(lat * 1e7)),
+                int(round(lon * 1e7)), int(round(alt * 1000)), 80 if ok else 65535, 120 if ok else 65535,
+                _u16(math.hypot(vn, ve) * 100), cog, 14 if ok else 0, int(round(alt * 1000)),
+                300, 500, 50, 0, 0,
             )  # fmt: skip
         if mid == M.MAVLINK_MSG_ID_SYS_STATUS:
             bits = (

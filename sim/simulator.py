@@ -163,6 +163,7 @@ class Simulator:
         self._wall0 = time.monotonic()
         self._gps_dt = 0.0
         self._failed_since: float | None = None
+        self.last_gps = None
         self.endpoint = None
         if config.api_port is not None or config.gcs_port is not None:
             from sim.mavlink_endpoint import MavlinkEndpoint
@@ -321,6 +322,8 @@ class Simulator:
         if self._ticks % (DIVIDER * 5) == 0:
             gps = self.sensors.gps(v.position_ned(), v.velocity_ned(), self._gps_dt)
             self._gps_dt = 0.0
+            if gps is not None:
+                self.last_gps = gps  # what GPS_RAW_INT reports: the receiver's fix, errors and all
         if not est.initialised:
             if gps is not None and t >= 0.2:
                 est.initialise(acc, heading, gps[0], gps[1])

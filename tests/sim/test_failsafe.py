@@ -135,18 +135,28 @@ class Gcs:
                     self.conn.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE)
             self.closed.wait(1.0)
 
+    def drain(self) -> None:
+        """Throw away queued telemetry: at 10x the sim streams ~1200 messages a second, and a full socket
+        buffer would drop the reply we are about to wait for."""
+        for _ in range(100000):
+            if self.conn.recv_msg() is None:
+                break
+
     def command(self, cmd: int, *params: float) -> int:
         p = list(params) + [0.0] * (7 - len(params))
-        with self.lock:
-            self.conn.mav.command_long_send(1, 1, cmd, 0, *p)
-        end = time.monotonic() + 3
-        while time.monotonic() < end:
-            msg = self.conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.5)
-            if msg is not None and msg.command == cmd:
-                return msg.result
+        for _ in range(3):  # UDP: retry like any GCS
+            self.drain()
+            with self.lock:
+                self.conn.mav.command_long_send(1, 1, cmd, 0, *p)
+            end = time.monotonic() + 1.0
+            while time.monotonic() < end:
+                msg = self.conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.2)
+                if msg is not None and msg.command == cmd:
+                    return msg.result
         raise AssertionError(f"no COMMAND_ACK for {cmd}")
 
     def upload(self, items: list[tuple], mission_type: int) -> int:
+        self.drain()
         with self.lock:
             self.conn.mav.mission_count_send(1, 1, len(items), mission_type)
         while True:

@@ -84,3 +84,19 @@ def test_a_mission_ending_in_return_to_launch_comes_home_and_reports_it_done():
     assert not ap.armed and ap.mission_done
     assert set(reached_at) == {0, 1}  # no MISSION_ITEM_REACHED for the RTL item, as PX4
     assert np.linalg.norm(sim.truth().position_ned[:2]) < 1.5
+
+
+def test_return_to_launch_goes_to_the_nearest_rally_point():
+    sim = _sim()
+    home = sim.cfg.home
+    ap = sim.autopilot
+    ap.set_mission(2, [_item(0, 5100, 60, 0, 10.0, home=home), _item(1, 5100, -50, -50, 10.0, home=home)])
+    ap.params.set("MIS_TAKEOFF_ALT", 6.0)
+    assert ap.arm()[0] and ap.takeoff()[0]
+    assert sim.run_until(lambda s: s.autopilot.mode == "HOLD" and s.autopilot.in_air, 20)
+    lat, lon, alt = ned_to_geodetic(45.0, 0.0, -6.0, home)
+    assert ap.reposition(float(lat), float(lon), float(alt), 8.0, math.nan)[0]
+    assert sim.run_until(lambda s: np.linalg.norm(s.truth().position_ned[:2] - [45, 0]) < 1.0, 30)
+    assert ap.rtl()[0]
+    assert sim.run_until(lambda s: not s.autopilot.armed, 120)
+    assert np.linalg.norm(sim.truth().position_ned[:2] - [60, 0]) < 1.5  # the rally point 15 m away, not home
