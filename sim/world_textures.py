@@ -253,9 +253,16 @@ def _facade(rng, n, style):
 
 
 def _roof_flat(rng, n):
-    g = 120 + 14 * _noise(rng, n, 0.4) + 10 * _noise(rng, n, 3.0)
-    img = np.repeat(g[..., None], 3, axis=2) * _rgb((1.0, 0.98, 0.95))
-    return img
+    """A membrane roof: welded strips (8 per tile, 1.5 m at the city's 12 m tile), gravel grain, stains."""
+    x, y = _grid(n)
+    g = 128 + 9 * _noise(rng, n, 0.3) + 5 * _noise(rng, n, 2.5)
+    strip = np.floor(y * 8).astype(int)
+    g = g + rng.normal(0, 5, 8)[strip]  # each strip a slightly different shade
+    seam = ((y * 8) % 1.0) < 0.03
+    g[seam] -= 22
+    stains = np.clip(_noise(rng, n, 3.5) - 1.0, 0, None)
+    g -= 18 * stains
+    return np.repeat(g[..., None], 3, axis=2) * _rgb((1.0, 0.98, 0.95))
 
 
 def _roof_tiles(rng, n):
