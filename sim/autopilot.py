@@ -126,8 +126,9 @@ class Autopilot:
         self.gcs_lost = False
         self._gcs_lost_handled = False
         self.failed_motors: set[int] = set()
-        self._bat_level = 0  # 0 ok, 1 low, 2 critical handled
-        self._fence_breached = False
+        self.battery_level = 0  # 0 ok, 1 low, 2 critical (each failsafe fires once)
+        self.thrust_ratio = 1.0  # collective thrust / hover thrust, set by the simulator (land detector)
+        self.fence_breached = False
         self._gps_lost_handled = False
         self._hold_pos = (0.0, 0.0, 0.0)
         self._hold_yaw = 0.0
@@ -200,8 +201,8 @@ class Autopilot:
         self.home = GeoPoint(float(lat), float(lon), float(alt))
         self.home_changed = True
         self._land_since = self._landed_at = None
-        self._bat_level = 0
-        self._fence_breached = self._gps_lost_handled = self._gcs_lost_handled = False
+        self.battery_level = 0
+        self.fence_breached = self._gps_lost_handled = self._gcs_lost_handled = False
         self.say("Armed by external command", 6)
         if self.mode == "MISSION":
             self._start_mission_exec()
@@ -394,15 +395,15 @@ class Autopilot:
         # battery
         rem = self.battery.remaining
         act = P["COM_LOW_BAT_ACT"]
-        if rem < P["BAT_CRIT_THR"] and self._bat_level < 2:
-            self._bat_level = 2
+        if rem < P["BAT_CRIT_THR"] and self.battery_level < 2:
+            self.battery_level = 2
             self.say(f"Critical battery level ({rem * 100:.0f}%)", 2)
             if act in (2, 3):
                 self._enter("LAND", "Failsafe: landing (battery)")
             elif act == 1 and self.mode != "LAND":
                 self._enter("RTL", "Failsafe: returning (battery)")
-        elif rem < P["BAT_LOW_THR"] and self._bat_level < 1:
-            self._bat_level = 1
+        elif rem < P["BAT_LOW_THR"] and self.battery_level < 1:
+            self.battery_level = 1
             self.say(f"Low battery level ({rem * 100:.0f}%)", 4)
             if act in (1, 3) and self.mode != "LAND" and est.gps_valid:
                 self._enter("RTL", "Failsafe: returning (battery)")
@@ -410,7 +411,7 @@ class Autopilot:
                 self._enter("LAND", "Failsafe: landing (battery)")
         # geofence
         breached = self._fence_breach()
-        if breached and not self._fence_breached:
+        if breached and not self.fence_breached:
             act = P["GF_ACTION"]
             self.say("Geofence breached", 4)
             if act == 2:
@@ -419,7 +420,7 @@ class Autopilot:
                 self._enter("RTL", "Failsafe: returning (geofence)")
             elif act == 5:
                 self._enter("LAND", "Failsafe: landing (geofence)")
-        self._fence_breached = breached
+        self.fence_breached = breached
 
     def _fence_breach(self) -> bool:
         P = self.params
@@ -763,7 +764,7 @@ class Autopilot:
         if self.landed_state not in (3, 4):
             self.landed_state = 2
         descending = self.landed_state == 4 or (self.mode == "MISSION" and self.exec.phase == "land")
-        thrust_low = self._thrust_ratio < 0.8
+        thrust_low = self.thrust_ratio < 0.8
         if descending and thrust_low and abs(est.v[2]) < 0.25:
             if self._land_since is None:
                 self._land_since = self.t
@@ -779,5 +780,3 @@ class Autopilot:
                     self._mission_finished()
         else:
             self._land_since = None
-
-    _thrust_ratio = 1.0  # collective thrust / hover thrust, set by the simulator each tick

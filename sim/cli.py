@@ -111,7 +111,7 @@ def _run_sim(args) -> int:
             flush=True,
         )
         while not stop.wait(0.2):
-            if sim._thread is None or not sim._thread.is_alive():
+            if not sim.running:  # the sim thread died: stop() below re-raises its error
                 break
     finally:
         if camera is not None:

@@ -609,7 +609,7 @@ class MavlinkEndpoint:
             base |= M.MAV_MODE_FLAG_STABILIZE_ENABLED | M.MAV_MODE_FLAG_GUIDED_ENABLED
         if not ap.armed:
             status = M.MAV_STATE_STANDBY
-        elif ap.gcs_lost or not ap.est.gps_valid or ap.failed_motors or ap._bat_level:
+        elif ap.gcs_lost or not ap.est.gps_valid or ap.failed_motors or ap.battery_level:
             status = M.MAV_STATE_CRITICAL
         else:
             status = M.MAV_STATE_ACTIVE
@@ -705,9 +705,9 @@ class MavlinkEndpoint:
                 health &= ~M.MAV_SYS_STATUS_SENSOR_GPS
             if ap.failed_motors:
                 health &= ~M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
-            if ap._bat_level:
+            if ap.battery_level:
                 health &= ~M.MAV_SYS_STATUS_SENSOR_BATTERY
-            if ap._fence_breached:
+            if ap.fence_breached:
                 health &= ~M.MAV_SYS_STATUS_GEOFENCE
             if not ap.armed and ap.arming_check():
                 health &= ~M.MAV_SYS_STATUS_PREARM_CHECK

@@ -184,6 +184,11 @@ class Simulator:
     def wall_s(self) -> float:
         return time.monotonic() - self._wall0
 
+    @property
+    def running(self) -> bool:
+        """True while the background sim thread is alive (False before start(), after stop() or a crash)."""
+        return self._thread is not None and self._thread.is_alive()
+
     def truth(self) -> TruthState:
         """Truth at the end of the latest 4 ms tick."""
         return _truth_from(self._raw, self.cfg.home)
@@ -358,7 +363,7 @@ class Simulator:
         else:  # nobody drains the outgoing queues: keep only the latest (tests read them in-process)
             del ap.statustext[:-200], ap.reached[:-200]
         hover = af.mass * 9.80665
-        ap._thrust_ratio = self.controller.thrust / hover if ap.motors == "fly" else 0.0
+        ap.thrust_ratio = self.controller.thrust / hover if ap.motors == "fly" else 0.0
         was_flying = ap.motors == "fly"
         ap.update(t, self.wall_s(), sdt)
         if ap.motors == "fly":
