@@ -35,7 +35,7 @@ def _register_sim(subparsers) -> None:
     p.add_argument("--no-gusts", action="store_true", help="steady wind, no Dryden turbulence")
     p.add_argument("--fault", action="append", default=[], metavar="NAME[:ARG]@T",
                    help="inject a fault at T s of sim time: gps-loss, motor-failure:N (1..8), battery-drop[:FRACTION], "
-                   "link-loss[:SECONDS]; repeatable")  # fmt: skip
+                   "link-loss[:WALL_SECONDS] (like link-loss detection, its length is wall-clock time); repeatable")  # fmt: skip
     p.add_argument("--seed", type=int, default=0, help="random seed for sensor noise and gusts (default 0)")
     p.add_argument("--api-port", type=int, default=14540, help="MAVLink API port (default 14540)")
     p.add_argument("--gcs-port", type=int, default=14550, help="MAVLink GCS port (default 14550)")

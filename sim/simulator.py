@@ -72,7 +72,12 @@ class Fault:
 
 
 def parse_fault(spec: str) -> Fault:
-    """'NAME[:ARG][@T]' -> Fault, e.g. gps-loss@40, motor-failure:3@20, battery-drop:0.1@60, link-loss:30@10."""
+    """'NAME[:ARG][@T]' -> Fault, e.g. gps-loss@40, motor-failure:3@20, battery-drop:0.1@60, link-loss:30@10.
+
+    T is sim time.  ARG: the motor (1..8); the fraction of charge left; the length of the link loss in
+    *wall* seconds (GCS link loss is judged on wall-clock heartbeats, so its length is too; no ARG:
+    for good).  gps-loss has no ARG: the receiver stays lost.
+    """
     text = spec.strip()
     at = None
     if "@" in text:
