@@ -151,6 +151,8 @@ class _Link:
             self.sent += 1
         except OSError:  # nobody listening (ECONNREFUSED from an earlier datagram), buffer full: drop, like UDP
             pass
+        except (struct.error, ValueError, OverflowError):  # a field out of its type's range: never stop the loop
+            pass
 
     def receive(self) -> list:
         msgs = []
@@ -260,7 +262,11 @@ class MavlinkEndpoint:
                 lk.next_due[mid] = nxt if nxt > t else t + interval
                 msg = cache.get(mid)
                 if msg is None:
-                    msg = cache[mid] = self._message(mid)
+                    try:
+                        msg = cache[mid] = self._message(mid)
+                    except (ValueError, OverflowError, struct.error):  # a NaN/inf state (a crash): skip, keep beating
+                        self.errors += 1
+                        msg = None
                 if msg is not None:
                     lk.send(msg)
 
