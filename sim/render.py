@@ -169,7 +169,8 @@ class Lighting:
     haze_colour: tuple[float, float, float] = (0.62, 0.7, 0.8)
     haze_per_m: float = 1.0 / 2500.0
     shadows: bool = True
-    shadow_map_size: int = 4096
+    # over the ~1.1 km city 2048 gives 0.55 m texels, softened by 2x2 PCF; 4096 costs ~10 % more per frame
+    shadow_map_size: int = 2048
 
 
 def _perspective(K, width: int, height: int, near: float, far: float) -> np.ndarray:
