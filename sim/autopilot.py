@@ -119,6 +119,7 @@ class Autopilot:
         self.exec = _Exec()
         self.mission_done = False
         self.mission_speed: float | None = None
+        self._reposition_speed: float | None = None
         self.statustext: list[tuple[int, str]] = []  # (MAV_SEVERITY, text) for the endpoint to send
         self.reached: list[int] = []  # MISSION_ITEM_REACHED seqs to send
         self.t = 0.0
@@ -159,6 +160,7 @@ class Autopilot:
             return
         p = self.est.p
         if mode in ("HOLD", "POSCTL"):
+            self._reposition_speed = None
             self._hold_pos = (p[0], p[1], p[2]) if self.in_air else self._hold_pos
             self._hold_yaw = self.est.yaw()
         if mode == "RTL":
@@ -300,8 +302,7 @@ class Autopilot:
         self._hold_pos = tuple(p)
         if not math.isnan(yaw):
             self._hold_yaw = math.radians(yaw)
-        if speed > 0:
-            self.mission_speed = speed
+        self._reposition_speed = speed if speed > 0 else None  # for this reposition only, as in PX4
         return True, ""
 
     def change_speed(self, speed: float) -> tuple[bool, str]:
@@ -488,8 +489,9 @@ class Autopilot:
         sp = self._speeds(Setpoint())
         if mode in ("HOLD", "POSCTL", "ALTCTL"):
             sp.position, sp.yaw = self._hold_pos, self._hold_yaw
-            if self.mission_speed:
-                sp.speed_xy = min(self.mission_speed, self.params["MPC_XY_VEL_MAX"])
+            speed = self._reposition_speed or self.mission_speed
+            if speed:
+                sp.speed_xy = min(speed, self.params["MPC_XY_VEL_MAX"])
         elif mode == "TAKEOFF":
             sp.position, sp.yaw = self._hold_pos, self._hold_yaw
             self.landed_state = 3
