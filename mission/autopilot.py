@@ -527,7 +527,7 @@ class Autopilot:
                 )
             except (MavsdkError, asyncio.TimeoutError):
                 pass
-        items = from_mavlink(_from_raw(raw))
+        items = from_mavlink(_from_raw(raw), home)
         return Route(
             home, tuple(items), geofence=Geofence(polygons=polygons, circles=circles), rally=points, name="downloaded"
         )
@@ -631,7 +631,7 @@ class Autopilot:
         raw = await self._call("mission download", lambda: self._mission.download_mission(), 60.0)
         mav = _from_raw(raw)
         home = self._home or GeoPoint(0.0, 0.0, 0.0)
-        indexed = to_mavlink_indexed(from_mavlink(mav), home)
+        indexed = to_mavlink_indexed(from_mavlink(mav, home), home)
         if len(indexed) == len(mav):
             self._index = [(i, m) for (i, _), m in zip(indexed, mav)]
         else:  # a mission we would write differently: keep its items, without route indices

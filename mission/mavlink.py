@@ -147,7 +147,8 @@ def to_mavlink_indexed(items, home: GeoPoint) -> list[tuple[int, MavItem]]:
 def _emit(item, home: GeoPoint, out: list[MavItem], roi) -> None:
     """Append the MAVLink items of one route item (``roi``: the point of interest in force)."""
     if isinstance(item, TakeoffItem):
-        out.append(MavItem(NAV_TAKEOFF, FRAME_GLOBAL_RELATIVE_ALT, (0.0, 0.0, 0.0, NAN), home.lat, home.lon, item.alt))
+        lat, lon = (home.lat, home.lon) if item.lat is None else (item.lat, item.lon)
+        out.append(MavItem(NAV_TAKEOFF, FRAME_GLOBAL_RELATIVE_ALT, (0.0, 0.0, 0.0, NAN), lat, lon, item.alt))
     elif isinstance(item, WaypointItem):
         poi = _poi(item)
         if poi != roi:
@@ -206,8 +207,15 @@ def _emit(item, home: GeoPoint, out: list[MavItem], roi) -> None:
         raise TypeError(f"not a route item: {item!r}")
 
 
-def from_mavlink(mav: list[MavItem]) -> list:
-    """Route items from MAVLink mission items (the inverse of :func:`to_mavlink`)."""
+def from_mavlink(mav: list[MavItem], home: GeoPoint | None = None) -> list:
+    """Route items from MAVLink mission items (the inverse of :func:`to_mavlink`).
+
+    Only items exactly as :func:`to_mavlink` writes them become typed items
+    (same params, frames, autocontinue); anything else is kept verbatim as a
+    :class:`~mission.spec.MavlinkItem`, so nothing an import reads is lost or
+    changed on the way back out.  ``home`` tells a take-off at home (no
+    position of its own) from one with a stored position.
+    """
     out: list = []
     roi = None
     k = 0
@@ -216,12 +224,17 @@ def from_mavlink(mav: list[MavItem]) -> list:
         nxt = mav[k + 1] if k + 1 < len(mav) else None
         p1, p2, p3, p4 = m.params
         alt_mode = "amsl" if m.frame == FRAME_GLOBAL else "relative"
-        positioned = m.frame in (FRAME_GLOBAL, FRAME_GLOBAL_RELATIVE_ALT)
-        if m.command in (DO_SET_ROI_LOCATION, DO_SET_ROI_NONE) and nxt is not None and nxt.command == NAV_WAYPOINT:
-            roi = (m.x, m.y, m.z) if m.command == DO_SET_ROI_LOCATION else None
-        elif m.command == NAV_TAKEOFF and m.frame == FRAME_GLOBAL_RELATIVE_ALT:
-            out.append(TakeoffItem(alt=m.z))
-        elif m.command == NAV_WAYPOINT and positioned:
+        positioned = m.frame in (FRAME_GLOBAL, FRAME_GLOBAL_RELATIVE_ALT) and m.autocontinue
+        plain = m.frame == FRAME_MISSION and m.autocontinue and (m.x, m.y, m.z) == (0.0, 0.0, 0.0)
+        new_roi = (m.x, m.y, m.z) if m.command == DO_SET_ROI_LOCATION else None
+        if _is_roi(m) and new_roi != roi and nxt is not None and _is_waypoint(nxt):
+            # A change of point of interest right before a waypoint is how to_mavlink writes a
+            # waypoint's yaw_mode: poi; any other ROI item stays a raw item.
+            roi = new_roi
+        elif m.command == NAV_TAKEOFF and m.frame == FRAME_GLOBAL_RELATIVE_ALT and m.autocontinue and _zero3_nan(m):
+            at_home = home is not None and abs(m.x - home.lat) < 1.5e-7 and abs(m.y - home.lon) < 1.5e-7
+            out.append(TakeoffItem(alt=m.z) if at_home else TakeoffItem(alt=m.z, lat=m.x, lon=m.y))
+        elif _is_waypoint(m):
             kw = dict(lat=m.x, lon=m.y, alt=m.z, alt_mode=alt_mode, hold=p1, acceptance_radius=p2)
             if roi is not None:
                 kw.update(yaw_mode="poi", poi_lat=roi[0], poi_lon=roi[1], poi_alt=roi[2])
@@ -231,7 +244,7 @@ def from_mavlink(mav: list[MavItem]) -> list:
                 kw["speed"] = nxt.params[1]
                 k += 1
             out.append(WaypointItem(**kw))
-        elif m.command in (NAV_LOITER_TIME, NAV_LOITER_TURNS) and positioned:
+        elif m.command in (NAV_LOITER_TIME, NAV_LOITER_TURNS) and positioned and p2 == 0.0 and math.isnan(p4):
             kw = dict(
                 lat=m.x, lon=m.y, alt=m.z, alt_mode=alt_mode, radius=abs(p3), clockwise=math.copysign(1.0, p3) > 0
             )
@@ -239,18 +252,24 @@ def from_mavlink(mav: list[MavItem]) -> list:
             out.append(LoiterItem(**kw))
         elif _is_speed(m):
             out.append(SpeedItem(speed=p2))
-        elif m.command == DO_SET_CAM_TRIGG_DIST and m.params[1:] == (0.0, 1.0 if p1 > 0 else 0.0, 0.0):
+        elif plain and m.command == DO_SET_CAM_TRIGG_DIST and m.params[1:] == (0.0, 1.0 if p1 > 0 else 0.0, 0.0):
             out.append(CameraItem("distance", p1))
-        elif m.command == IMAGE_START_CAPTURE and (p1, p3, p4) == (0.0, 0.0, 0.0) and p2 > 0:
+        elif plain and m.command == IMAGE_START_CAPTURE and (p1, p3, p4) == (0.0, 0.0, 0.0) and p2 > 0:
             out.append(CameraItem("interval", p2))
-        elif m.command == IMAGE_STOP_CAPTURE and m.params == (0.0, 0.0, 0.0, 0.0):
+        elif plain and m.command == IMAGE_STOP_CAPTURE and m.params == (0.0, 0.0, 0.0, 0.0):
             out.append(CameraItem("interval", 0.0))
-        elif m.command == NAV_LAND and (positioned or m.frame == FRAME_MISSION):
+        elif (
+            m.command == NAV_LAND
+            and m.frame == FRAME_GLOBAL_RELATIVE_ALT
+            and m.autocontinue
+            and _zero3_nan(m)
+            and m.z == 0.0
+        ):
             if m.x == 0.0 and m.y == 0.0:
                 out.append(LandItem())
             else:
                 out.append(LandItem(lat=m.x, lon=m.y))
-        elif m.command == NAV_RTL:
+        elif m.command == NAV_RTL and plain and m.params == (0.0, 0.0, 0.0, 0.0):
             out.append(RtlItem())
         else:
             out.append(
@@ -260,8 +279,44 @@ def from_mavlink(mav: list[MavItem]) -> list:
     return out
 
 
+def _zero3_nan(m: MavItem) -> bool:
+    return m.params[:3] == (0.0, 0.0, 0.0) and math.isnan(m.params[3])
+
+
+def _is_waypoint(m: MavItem) -> bool:
+    return (
+        m.command == NAV_WAYPOINT
+        and m.frame in (FRAME_GLOBAL, FRAME_GLOBAL_RELATIVE_ALT)
+        and m.autocontinue
+        and m.params[2] == 0.0
+        and m.params[0] >= 0.0
+        and m.params[1] >= 0.0
+    )
+
+
+def _is_roi(m: MavItem) -> bool:
+    if not m.autocontinue:
+        return False
+    if m.command == DO_SET_ROI_LOCATION:
+        return m.frame == FRAME_GLOBAL_RELATIVE_ALT and m.params == (0.0, 0.0, 0.0, 0.0)
+    return (
+        m.command == DO_SET_ROI_NONE
+        and m.frame == FRAME_MISSION
+        and m.params == (0.0, 0.0, 0.0, 0.0)
+        and (m.x, m.y, m.z) == (0.0, 0.0, 0.0)
+    )
+
+
 def _is_speed(m: MavItem) -> bool:
-    return m.command == DO_CHANGE_SPEED and m.params[0] in (0.0, 1.0) and m.params[1] > 0
+    return (
+        m.command == DO_CHANGE_SPEED
+        and m.frame == FRAME_MISSION
+        and m.autocontinue
+        and m.params[0] == 1.0
+        and m.params[1] > 0
+        and m.params[2:] == (-1.0, 0.0)
+        and (m.x, m.y, m.z) == (0.0, 0.0, 0.0)
+    )
 
 
 # ---------------------------------------------------------------------------

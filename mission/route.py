@@ -6,10 +6,11 @@ position resolved to lat/lon, plus the geofence, rally points and the limits
 validation checks against.  Altitudes stay as written: metres above home
 (``alt_mode: relative``) or AMSL.
 
-Two normalisations make every route have exactly one MAVLink form (so file
-round trips are lossless): ``north``/``east`` positions become lat/lon, and a
+Normalisations make every route have exactly one MAVLink form (so file
+round trips are lossless): ``north``/``east`` positions become lat/lon, a
 ``speed`` item right after a waypoint without a speed becomes that waypoint's
-speed (the same DO_CHANGE_SPEED on the wire).
+speed (the same DO_CHANGE_SPEED on the wire), and a take-off positioned at
+home (within 1.5e-7 degrees, MAVLink's resolution) has no position of its own.
 
 The flown path (:meth:`Route.path`) is what the vehicle is expected to
 follow: from home up to the take-off altitude, straight legs between
@@ -315,6 +316,9 @@ def _normalise(home: GeoPoint, items) -> list:
     out: list = []
     for item in items:
         item = _resolve(home, item)
+        if isinstance(item, TakeoffItem) and item.lat is not None:
+            if abs(item.lat - home.lat) < 1.5e-7 and abs(item.lon - home.lon) < 1.5e-7:
+                item = dataclasses.replace(item, lat=None, lon=None)  # "at home" has one form
         prev = out[-1] if out else None
         if isinstance(item, SpeedItem) and isinstance(prev, WaypointItem) and prev.speed is None:
             out[-1] = dataclasses.replace(prev, speed=item.speed)

@@ -67,10 +67,20 @@ def _check_position(item, required: bool) -> None:
 
 @dataclass(frozen=True)
 class TakeoffItem:
-    """Climb vertically over home to ``alt`` metres above home (MAV_CMD_NAV_TAKEOFF)."""
+    """Climb vertically to ``alt`` metres above home (MAV_CMD_NAV_TAKEOFF).
+
+    ``lat``/``lon`` are the take-off position QGC may store; by default the
+    item carries home's.  (A multicopter climbs where it stands either way.)
+    """
 
     TYPE: ClassVar[str] = "takeoff"
     alt: float = field(default=30.0, metadata={"range": (1, 1000)})
+    lat: float | None = field(default=None, metadata={"range": (-90, 90)})
+    lon: float | None = field(default=None, metadata={"range": (-180, 180)})
+
+    def __post_init__(self) -> None:
+        if (self.lat is None) != (self.lon is None):
+            raise ValueError("lat and lon must be given together")
 
 
 @dataclass(frozen=True)
@@ -87,7 +97,7 @@ class WaypointItem(_Positioned):
 
     TYPE: ClassVar[str] = "waypoint"
     speed: float | None = field(default=None, metadata={"range": (0.1, 40)})
-    acceptance_radius: float = field(default=2.0, metadata={"range": (0.1, 100)})
+    acceptance_radius: float = field(default=2.0, metadata={"range": (0, 100)})  # 0: the autopilot's default
     hold: float = field(default=0.0, metadata={"range": (0, 3600)})
     yaw_mode: Literal["next", "fixed", "poi"] = "next"
     heading_deg: float | None = field(default=None, metadata={"range": (-360, 360)})  # with yaw_mode: fixed

@@ -221,7 +221,7 @@ def loads_plan(text: str, source: str = "<plan>") -> Route:
             raise r.fail(w, "expected [lat, lon, alt]")
         rally.append(RallyPoint(lat=r.number(pt[0], w), lon=r.number(pt[1], w), alt=r.number(pt[2], w)))
     try:
-        items = from_mavlink(mav)
+        items = from_mavlink(mav, home)
     except ValueError as exc:
         raise r.fail("mission.items", str(exc)) from None
     return Route(

@@ -76,7 +76,7 @@ def loads_wpl(text: str, source: str = "<wpl>") -> Route:
         MavItem(cmd, frame, tuple(nums[:4]), nums[4], nums[5], nums[6], bool(auto))
         for _, _, _, frame, cmd, nums, auto in rows[1:]
     ]
-    return Route(home=home, items=tuple(from_mavlink(mav)), name=Path(source).stem)
+    return Route(home=home, items=tuple(from_mavlink(mav, home)), name=Path(source).stem)
 
 
 def read_wpl(path: str | Path) -> Route:

@@ -37,6 +37,9 @@ def near(draw, home):
 def items(draw, home):
     kind = draw(st.sampled_from(["takeoff", "waypoint", "loiter", "speed", "camera", "land", "rtl", "mavlink"]))
     if kind == "takeoff":
+        if draw(st.booleans()):
+            lat, lon = draw(near(home))
+            return TakeoffItem(alt=draw(_f(1, 1000)), lat=lat, lon=lon)
         return TakeoffItem(alt=draw(_f(1, 1000)))
     if kind == "waypoint":
         lat, lon = draw(near(home))
@@ -46,7 +49,7 @@ def items(draw, home):
             alt=draw(_f(-500, 10000)),
             alt_mode=draw(st.sampled_from(["relative", "amsl"])),
             speed=draw(st.none() | _f(0.1, 40)),
-            acceptance_radius=draw(_f(0.1, 100)),
+            acceptance_radius=draw(_f(0, 100)),
             hold=draw(_f(0, 3600)),
         )
         yaw = draw(st.sampled_from(["next", "fixed", "poi"]))
@@ -118,3 +121,22 @@ def routes(draw, max_items=25):
         max_speed=draw(_f(0.5, 40)),
         endurance=draw(st.none() | _f(1, 1e5)),
     )
+
+
+# Raw MAVLink items as other tools write them: every command we model, in and out of our exact form.
+_special = st.sampled_from([0.0, 1.0, -1.0, 2.0, float("nan"), -0.0])
+
+
+@st.composite
+def mav_items(draw, home):
+    from mission.mavlink import MODELLED, MavItem
+
+    command = draw(st.sampled_from(sorted(MODELLED) + [183, 189, 3000]))
+    frame = draw(st.sampled_from([0, 2, 3, 10]))
+    params = tuple(draw(_special | _f(-1e4, 1e4)) for _ in range(4))
+    if draw(st.booleans()):
+        x, y = draw(near(home))
+    else:
+        x, y = 0.0, 0.0
+    z = draw(st.just(0.0) | _f(-100, 1000))
+    return MavItem(command, frame, params, x, y, z, draw(st.booleans()))

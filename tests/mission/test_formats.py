@@ -6,16 +6,17 @@ import os
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from flights.common.errors import UserError
 from mission import load_route, plan_route, route_from_spec, save_route
 from mission.formats.qgc import dumps_plan, loads_plan
 from mission.formats.wpl import dumps_wpl, loads_wpl
 from mission.formats.yamlfile import dumps_yaml, loads_yaml
-from mission.mavlink import to_mavlink
+from mission.mavlink import from_mavlink, to_mavlink
 from mission.spec import Home, MissionSpec, OrbitItem, SurveyItem, TakeoffItem, WaypointItem
 
-from .strategies import routes
+from .strategies import homes, mav_items, routes
 
 FAST = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -45,6 +46,17 @@ def test_wpl_round_trip_is_lossless(route):
 def test_yaml_round_trip_is_lossless(route):
     back = loads_yaml(dumps_yaml(route), "r.yaml")
     assert back == route  # home, items, fence, rally and every limit
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.data())
+def test_importing_any_mavlink_items_loses_nothing(data):
+    """Whatever another tool wrote, from_mavlink -> to_mavlink gives back the same items."""
+    home = data.draw(homes)
+    mav = data.draw(st.lists(mav_items(home), max_size=12))
+    back = to_mavlink(from_mavlink(mav, home), home)
+    assert len(back) == len(mav)
+    assert all(a.same(b) for a, b in zip(back, mav)), (mav, back)
 
 
 def _survey_route():
