@@ -22,7 +22,8 @@ mission:
   route:
     - {{type: takeoff, alt: 12}}
     - {{type: waypoint, north: 40, east: 0, alt: 12}}
-    - {{type: rtl}}
+    - {{type: waypoint, north: 0, east: 10, alt: 12}}
+    - {{type: land}}
 vehicle:
   connect: {connect}
   connect_timeout: {timeout}

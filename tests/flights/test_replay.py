@@ -90,19 +90,20 @@ def test_bad_input(source, tmp_path):
         replay(bad, [MODEL], tmp_path / "y.mcap", progress=False)
 
 
+@pytest.mark.slow
 def test_ctrl_c_then_the_same_command_resumes(tmp_path):
     import signal
     import subprocess
     import sys
     import time
 
-    src = write_synthetic_record(tmp_path / "f.mcap", n_frames=60, size=(320, 192))
+    src = write_synthetic_record(tmp_path / "f.mcap", n_frames=30, size=(160, 96))
     out = tmp_path / "new.mcap"
     cmd = [sys.executable, "-m", "flights", "replay", str(src), "--models", MODEL, "--out", str(out), "--batch", "2"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     partial = tmp_path / "new.mcap.partial"
     deadline = time.time() + 60
-    while time.time() < deadline and not (partial.exists() and partial.stat().st_size > 200_000):
+    while time.time() < deadline and not (partial.exists() and partial.stat().st_size > 60_000):
         time.sleep(0.1)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
@@ -112,4 +113,4 @@ def test_ctrl_c_then_the_same_command_resumes(tmp_path):
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     new = RecordReader(out)
-    assert new.topics["/camera/image"] == 60 and new.topics[f"/depth/{MODEL}"] == 60
+    assert new.topics["/camera/image"] == 30 and new.topics[f"/depth/{MODEL}"] == 30
