@@ -110,7 +110,7 @@ class PositionController:
         if ha > g.acc_xy_max:
             k = g.acc_xy_max / ha
             an, ae = an * k, ae * k
-        elif not sat_xy:
+        elif not sat_xy or en * en + ee * ee < 0.25:  # saturated but on speed (cruise): still trim out drag
             self.int_n = _clamp(self.int_n + g.ki_xy * en * dt, g.int_xy_max)
             self.int_e = _clamp(self.int_e + g.ki_xy * ee * dt, g.int_xy_max)
         if not sat_z:
