@@ -5,18 +5,26 @@
   velocity -> acceleration setpoint (limited horizontally), then
   acceleration -> thrust vector: the body z axis points along
   ``-(a - g)``, tilt limited to ``tilt_max``, collective thrust
-  ``m * |a - g|``.  The velocity integrator only runs while the velocity
-  setpoint is not saturated (no wind-up during long moves: no overshoot).
-* :class:`AttitudeController` (250 Hz): quaternion error -> body-rate
-  setpoint (P), then rate PID with gyroscopic feed-forward -> body torques.
+  ``m * |a - g|``.  The velocity integrator runs only while the velocity
+  setpoint is unsaturated or already met (no wind-up during long moves, so
+  no overshoot, yet drag is trimmed out at cruise).
+* :class:`AttitudeController` (250 Hz): tilt first (roll/pitch rates turn
+  the body z axis onto the desired one), yaw second (rate from the heading
+  error alone), then rate PID (D on the gyro, low-passed at 30 Hz) with
+  gyroscopic feed-forward -> body torques.
+* :class:`FlightController`: both plus the mixer (:mod:`sim.mixer`).
 
 Everything is plain-float Python (no numpy) because it runs 250 times a sim
 second at 50x real time; ``tuple`` 3-vectors in NED or body FRD.
 
-Gains were tuned on the model in sim/aircraft (see tests/sim/test_control.py
-for the figures they reach): the velocity loop (5 /s) sits well above the
-position loop (1 /s), damping ratio > 1, the rate loop (~14 rad/s)
-below the motor bandwidth (1 / 0.035 s = 29 rad/s).
+Gains were tuned on the model in sim/aircraft: the velocity loop (5 /s)
+sits well above the position loop (1 /s), damping ratio > 1, the rate loop
+(~14 rad/s) below the motor bandwidth (1 / 0.035 s = 29 rad/s).  With
+perfect sensors (tests/sim/test_control.py) they give: hover within 0.01 m,
+a 10 m horizontal step settled to 2 % in 3.6 s with no overshoot, a 10 m
+climb in 4.9 s (limited by MPC_Z_VEL_MAX_UP = 3 m/s), 7.96 m/s on an
+8 m/s leg.  With the default sensor noise the hover error is the
+estimator's (GPS wander), ~0.3 m.
 """
 
 from __future__ import annotations
