@@ -16,9 +16,10 @@ cleanly).  A FRAME header holds ``seq``, ``t_capture_ns`` (sim clock),
 truth pose at capture), ``dropped`` (frames this client missed so far) and
 the payload layout: ``rgb`` (H x W x 3 uint8, raw) and ``depth`` (H x W
 little-endian float32 metres, +inf sky, raw or zlib).  Raw depth is the
-default: on loopback the copy costs less than compressing float noise (zlib
-level 1 gains ~10-25 % on rendered depth at ~5 ms a frame); pass
-``depth_codec="zlib"`` for slow links.
+default: on loopback copying 0.5 MB costs far less than compressing it (zlib
+level 1 makes a 480 x 270 city depth map 0.46 of its size but takes ~8 ms a
+frame on the 2-core dev machine, measured); ``--camera-depth-codec zlib``
+(``depth_codec="zlib"``) is for slower links.
 
 Slow clients never stall the sim: each client has its own short queue and a
 sender thread; when the queue is full the oldest frame is dropped and counted
@@ -530,6 +531,12 @@ def add_camera_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--camera-noise", type=float, default=0.0, metavar="DN", help="sensor read noise, 8-bit levels (default 0)"
     )
+    g.add_argument(
+        "--camera-depth-codec",
+        choices=("raw", "zlib"),
+        default="raw",
+        help="how truth depth travels: raw float32 (default, best on loopback) or zlib (about half the bytes)",
+    )
     g.add_argument("--world", type=int, default=0, metavar="SEED", help="which procedural city (default 0)")
     g.add_argument(
         "--world-mesh", default=None, metavar="FILE", help="fly in this mesh (OBJ/GLB, metres, around home) instead"
@@ -676,7 +683,8 @@ def attach_camera(simulator, args) -> CameraAttachment | None:
         "world_mesh": getattr(args, "world_mesh", None),
     }
     host = getattr(args, "bind", None) or "127.0.0.1"  # `uavdepth sim --bind`, loopback by default
-    server = CameraStreamServer(host, args.camera_port, hello=hello, mount=camera.mount).start()
+    codec = getattr(args, "camera_depth_codec", "raw")
+    server = CameraStreamServer(host, args.camera_port, hello=hello, mount=camera.mount, depth_codec=codec).start()
     handoff = _PoseHandoff(lockstep)
     att = CameraAttachment(camera, server, None, handoff, simulator)  # type: ignore[arg-type]
 

@@ -177,7 +177,8 @@ class FakeSim:
 
 def test_attach_camera_streams_truth_poses_in_lockstep():
     sim = FakeSim(lockstep=True)
-    att = attach_camera(sim, _camera_args("--camera-rate", "20"))
+    att = attach_camera(sim, _camera_args("--camera-rate", "20", "--camera-depth-codec", "zlib"))
+    assert att.server.depth_codec == "zlib"
     in_process = []
     att.add_frame_listener(lambda f: in_process.append(f.seq))
     try:
