@@ -37,6 +37,8 @@ def _register_sim(subparsers) -> None:
                    help="inject a fault at T s of sim time: gps-loss, motor-failure:N (1..8), battery-drop[:FRACTION], "
                    "link-loss[:WALL_SECONDS] (like link-loss detection, its length is wall-clock time); repeatable")  # fmt: skip
     p.add_argument("--seed", type=int, default=0, help="random seed for sensor noise and gusts (default 0)")
+    p.add_argument("--sensor-noise", type=float, default=1.0, metavar="SCALE",
+                   help="multiply every sensor's noise (IMU, GPS, baro, compass); 0 = perfect sensors (default 1)")  # fmt: skip
     p.add_argument("--api-port", type=int, default=14540, help="MAVLink API port (default 14540)")
     p.add_argument("--gcs-port", type=int, default=14550, help="MAVLink GCS port (default 14550)")
     p.add_argument("--bind", default="127.0.0.1", help="address to send from and to (default 127.0.0.1)")
@@ -82,7 +84,7 @@ def _run_sim(args) -> int:
         params[name] = value
     cfg = SimConfig(
         home=_parse_home(args.home), speed=args.speed, lockstep=args.lockstep, wind=args.wind,
-        gusts=not args.no_gusts, seed=args.seed, faults=tuple(args.fault), bind=args.bind,
+        gusts=not args.no_gusts, seed=args.seed, faults=tuple(args.fault), bind=args.bind, sensor_noise=args.sensor_noise,
         api_port=args.api_port, gcs_port=args.gcs_port, params=params,
     )  # fmt: skip
     stop = threading.Event()

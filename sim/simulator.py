@@ -127,6 +127,8 @@ class SimConfig:
     def validate(self) -> None:
         if not (self.speed > 0 and math.isfinite(self.speed)):
             raise UserError(f"--speed {self.speed}: must be a positive number (1 = real time)")
+        if not (0.0 <= self.sensor_noise <= 100.0):
+            raise UserError(f"--sensor-noise {self.sensor_noise}: must be 0 (perfect sensors) .. 100")
         if self.wind:
             parse_wind(self.wind)
         for f in self.faults:

@@ -73,6 +73,7 @@ def test_runs_like_px4_sitl_and_exits_cleanly_on_a_signal(sig):
         (["--param", "NOT_A_PARAM=1"], "--param"),
         (["--param", "MIS_TAKEOFF_ALT=9999"], "MIS_TAKEOFF_ALT"),
         (["--bind", "203.0.113.7"], "203.0.113.7"),
+        (["--sensor-noise", "-1"], "--sensor-noise"),
     ],
 )
 def test_bad_options_end_in_one_clear_line_and_exit_2(cli, args, words):
