@@ -46,6 +46,8 @@ RouteItem = TakeoffItem | WaypointItem | LoiterItem | SpeedItem | CameraItem | L
 
 # A loiter with "default" radius (0) is costed at this radius for length and duration.
 DEFAULT_LOITER_RADIUS_M = 10.0
+# A waypoint's acceptance radius 0 means the autopilot's default (PX4 NAV_ACC_RAD).
+DEFAULT_ACCEPTANCE_RADIUS_M = 2.0
 # Landing as PX4 does it (its defaults): the descent slows from descent_rate at LAND_ALT1
 # to LAND_SPEED at LAND_ALT2 and stays there to the ground.
 LAND_SPEED, LAND_ALT1, LAND_ALT2 = 0.7, 10.0, 5.0
@@ -210,8 +212,8 @@ class Route:
 
     def duration_s(self) -> float:
         """Estimated flight time: trapezoidal speed profiles on each leg (``accel``), slowing for
-        corners (to ``v * cos(turn angle)``, stopping at 90 degrees or more), climbs and
-        descents at ``climb_rate``/``descent_rate``, plus hold and loiter times."""
+        corners to what an arc inside the acceptance radius allows, climbs and descents at
+        ``climb_rate``/``descent_rate`` (landings as PX4 lands), plus hold and loiter times."""
         verts = self.path()
         speeds = self._leg_speeds(verts)
         total = 0.0
@@ -225,8 +227,8 @@ class Route:
             na, nb = np.linalg.norm(a), np.linalg.norm(b)
             if na < 1e-6 or nb < 1e-6:
                 continue
-            cos_turn = float(np.dot(a, b) / (na * nb))
-            corner[k] = max(0.0, cos_turn) * min(speeds[k - 1], speeds[k])
+            turn = math.acos(max(-1.0, min(1.0, float(np.dot(a, b) / (na * nb)))))
+            corner[k] = min(speeds[k - 1], speeds[k], self._corner_speed(verts[k].index, turn))
         for k in range(1, len(verts)):
             d = pts[k] - pts[k - 1]
             horiz, vert = float(np.hypot(d[0], d[1])), float(d[2])
@@ -249,6 +251,15 @@ class Route:
                     r = item.radius or DEFAULT_LOITER_RADIUS_M
                     total += 2 * math.pi * r * item.turns / self.cruise_speed
         return total
+
+    def _corner_speed(self, index: int, turn: float) -> float:
+        """Fastest speed through a corner turning ``turn`` rad: an arc tangent to both legs inside the
+        waypoint's acceptance radius r (radius r / tan(turn / 2)) flown at ``accel`` sideways."""
+        if turn < 1e-6:
+            return math.inf
+        item = self.items[index] if 0 <= index < len(self.items) else None
+        r = getattr(item, "acceptance_radius", 0.0) or DEFAULT_ACCEPTANCE_RADIUS_M
+        return math.sqrt(self.accel * r / max(math.tan(turn / 2), 1e-9)) if turn < math.pi - 1e-6 else 0.0
 
     def _leg_speeds(self, verts: list[Vertex]) -> list[float]:
         """The commanded speed on each leg (leg k runs from vertex k to k+1)."""

@@ -295,3 +295,27 @@ def test_any_convex_area_is_covered_and_lines_stay_inside(corners, alt, angle, s
     xs, ys = np.meshgrid(np.arange(x0, x1, 1.0), np.arange(y0, y1, 1.0))
     inside = shapely.contains_xy(hull, xs, ys)
     assert shapely.contains_xy(covered, xs[inside], ys[inside]).mean() >= 0.99
+
+
+def test_corner_speed_is_an_arc_inside_the_acceptance_radius():
+    wp = WaypointItem(north=50.0, east=0.0, alt=10.0, acceptance_radius=2.0)
+    route = route_from_spec(MissionSpec(home=HOME, route=(wp,), accel=2.0, command_cruise=False))
+    assert route._corner_speed(0, math.pi / 2) == pytest.approx(2.0)  # arc radius 2 m, 2 m/s^2 sideways
+    assert route._corner_speed(0, math.radians(20)) == pytest.approx(math.sqrt(4.0 / math.tan(math.radians(10))))
+    assert route._corner_speed(0, math.pi) == 0.0  # turning back: stop
+    # A 90-degree dog-leg costs time against a straight line of the same length.
+    straight = route_from_spec(
+        MissionSpec(home=HOME, route=(TakeoffItem(alt=10.0), WaypointItem(north=200.0, east=0.0, alt=10.0)))
+    )
+    dogleg = route_from_spec(
+        MissionSpec(
+            home=HOME,
+            route=(
+                TakeoffItem(alt=10.0),
+                WaypointItem(north=100.0, east=0.0, alt=10.0),
+                WaypointItem(north=100.0, east=100.0, alt=10.0),
+            ),
+        )
+    )
+    assert dogleg.length_m() == pytest.approx(straight.length_m(), abs=0.01)
+    assert dogleg.duration_s() > straight.duration_s() + 1.0
