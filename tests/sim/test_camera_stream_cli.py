@@ -67,3 +67,12 @@ def test_sim_camera_serves_frames_until_stopped():
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def test_sim_camera_bad_options_are_one_line_and_exit_2(cli):
+    api, gcs = _free_port(socket.SOCK_DGRAM), _free_port(socket.SOCK_DGRAM)
+    base = ["sim", "--api-port", str(api), "--gcs-port", str(gcs), "--camera", "--camera-port", str(_free_port())]
+    for extra, match in ((["--world-mesh", "/nonexistent/city.glb"], "city.glb"), (["--camera-size", "wide"], "WxH")):
+        r = cli(*base, *extra, timeout=60)
+        assert r.returncode == 2, r.stdout + r.stderr
+        assert "Traceback" not in r.stderr and match.replace("WxH", "WIDTHxHEIGHT") in r.stderr
