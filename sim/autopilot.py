@@ -234,8 +234,8 @@ class Autopilot:
         self.motors = "off"
         self.in_air = False
         self.landed_state = 1
-        if self.mode in ("LAND", "RTL", "TAKEOFF"):
-            self.mode = "HOLD"
+        if self.mode in ("LAND", "RTL", "TAKEOFF") or (self.mode == "MISSION" and self.mission_done):
+            self.mode = "HOLD"  # arming again must not start a finished mission over by itself
         self.say("Disarmed", 6)
         return True, ""
 
