@@ -18,6 +18,12 @@ def test_default_view_writes_rgb_and_depth_side_by_side(cli, tmp_path):
     assert rgb.std() > 20 and depth.std() > 20
     # the default view looks north, level-ish: sky (black in the depth half) at the top, ground at the bottom
     assert (depth[:5].max(axis=2) == 0).mean() > 0.2 and (depth[-5:].max(axis=2) > 0).all()
+    # same seed, same picture: this process renders exactly what the subprocess did
+    from flights.cli import main
+
+    again = tmp_path / "again.png"
+    assert main(["render", "--world", "3", "--size", "160x90", "--out", str(again)]) == 0
+    assert np.array_equal(cv2.imread(str(again)), img)
 
 
 def test_pose_option_moves_the_camera(tmp_path, capsys):
