@@ -88,7 +88,8 @@ def test_gps_loss_descends_and_lands():
     assert sim.run_until(lambda s: s.autopilot.mode == "LAND", 2.0)
     final = _ends_landed_and_disarmed(sim)
     assert np.linalg.norm(final[:2] - [20.0, 0.0]) < 5.0  # dead reckoning on the IMU drifts, but not far
-    assert not sim.autopilot.arm()[0]  # and it will not arm again without GPS
+    assert sim.autopilot.arm() == (False, "no GPS position estimate")  # it will not arm again without GPS
+    assert sim.autopilot.arm(force=True) == (True, "")  # unless forced (MAV_CMD_COMPONENT_ARM_DISARM p2 = 21196)
 
 
 @pytest.mark.parametrize("action, mode", [(2, "LAND"), (0, "HOLD")])

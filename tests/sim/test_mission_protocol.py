@@ -239,6 +239,10 @@ def test_commands_get_acks_and_nacks(gcs):
     assert gcs.command(31337) == M.MAV_RESULT_UNSUPPORTED
     assert gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan) == M.MAV_RESULT_DENIED
     assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0.5) == M.MAV_RESULT_DENIED
+    assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, 21196) == M.MAV_RESULT_ACCEPTED  # forced arm
+    assert gcs.sim.autopilot.armed
+    assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0) == M.MAV_RESULT_ACCEPTED  # on the ground: disarms
+    assert not gcs.sim.autopilot.armed
     assert gcs.command(M.MAV_CMD_DO_SET_MODE, 1, 4, 9) == M.MAV_RESULT_UNSUPPORTED  # AUTO.PRECLAND: not here
     assert gcs.command(M.MAV_CMD_DO_SET_MODE, 1, 4, 3) == M.MAV_RESULT_ACCEPTED  # AUTO.LOITER
     assert gcs.command(M.MAV_CMD_DO_CHANGE_SPEED, 1, -5.0) == M.MAV_RESULT_DENIED
