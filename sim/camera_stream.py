@@ -660,14 +660,15 @@ class _PoseHandoff:
             self.cond.notify_all()
 
 
-def attach_camera(simulator, args) -> CameraAttachment | None:
+def attach_camera(simulator, args, *, queue_frames: int = 2) -> CameraAttachment | None:
     """With ``--camera``: build the world, camera and stream server, and render at the camera rate.
 
     ``simulator`` needs ``add_step_listener(fn, rate_hz)`` (fn gets a state
     with ``t_ns``, ``position_ned``, ``q_ned_body`` and, optionally,
     ``velocity_ned`` / ``angular_velocity_body``); ``simulator.cfg.home`` and
-    ``simulator.cfg.lockstep`` are used when present.  Returns None without
-    ``--camera``.
+    ``simulator.cfg.lockstep`` are used when present.  ``queue_frames`` is how
+    far a stream client may fall behind before its oldest frames are dropped.
+    Returns None without ``--camera``.
     """
     if not getattr(args, "camera", False):
         return None
@@ -684,7 +685,9 @@ def attach_camera(simulator, args) -> CameraAttachment | None:
     }
     host = getattr(args, "bind", None) or "127.0.0.1"  # `uavdepth sim --bind`, loopback by default
     codec = getattr(args, "camera_depth_codec", "raw")
-    server = CameraStreamServer(host, args.camera_port, hello=hello, mount=camera.mount, depth_codec=codec).start()
+    server = CameraStreamServer(
+        host, args.camera_port, hello=hello, mount=camera.mount, depth_codec=codec, queue_frames=queue_frames
+    ).start()
     handoff = _PoseHandoff(lockstep)
     att = CameraAttachment(camera, server, None, handoff, simulator)  # type: ignore[arg-type]
 

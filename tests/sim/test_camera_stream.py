@@ -177,7 +177,8 @@ class FakeSim:
 
 def test_attach_camera_streams_truth_poses_in_lockstep():
     sim = FakeSim(lockstep=True)
-    att = attach_camera(sim, _camera_args("--camera-rate", "20", "--camera-depth-codec", "zlib"))
+    # a deep client queue: on a loaded machine the sender may lag; drops are tested on their own above
+    att = attach_camera(sim, _camera_args("--camera-rate", "20", "--camera-depth-codec", "zlib"), queue_frames=16)
     assert att.server.depth_codec == "zlib"
     in_process = []
     att.add_frame_listener(lambda f: in_process.append(f.seq))
@@ -247,7 +248,7 @@ def test_real_simulator_streams_frames_at_truth_poses():
     sim = Simulator(SimConfig(api_port=None, gcs_port=None, lockstep=True, yaw_deg=30.0))
     truths = {}
     sim.add_step_listener(lambda s: truths.setdefault(s.t_ns, s), 10.0)  # registered first: sees the same states
-    att = attach_camera(sim, _camera_args("--camera-rate", "10"))
+    att = attach_camera(sim, _camera_args("--camera-rate", "10"), queue_frames=16)
     try:
         with CameraStreamClient(att.server.url, buffer=32) as client:
             assert _wait(lambda: att.server.clients == 1)

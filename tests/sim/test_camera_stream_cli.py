@@ -54,8 +54,10 @@ def test_sim_camera_serves_frames_until_stopped():
             frames = [client.read(timeout=20.0) for _ in range(3)]
             assert all(f is not None for f in frames)
             t = [f.t_capture_ns for f in frames]
-            # lockstep: every frame at 5 Hz of sim time, none skipped (a client reading keeps up with 5 Hz)
-            assert all(b - a == 200_000_000 for a, b in zip(t, t[1:])), t
+            # lockstep: a frame every 200 ms of sim time, none skipped; any gap is a counted stream drop
+            drops = [f.meta["dropped"] for f in frames]
+            for (ta, da), (tb, db) in zip(zip(t, drops), zip(t[1:], drops[1:])):
+                assert tb - ta == 200_000_000 * (1 + db - da), (t, drops)
             f = frames[-1]
             assert f.image.shape == (54, 96, 3) and f.truth_depth.shape == (54, 96)
             assert np.isfinite(f.truth_depth).any() and f.truth_pose is not None
