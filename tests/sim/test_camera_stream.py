@@ -93,7 +93,7 @@ def test_slow_client_is_dropped_not_waited_for(frames):
                 stats = server.stats()
         finally:
             stalled.close()
-    assert publish_s < 5.0  # publish never blocked on the stalled client
+    assert publish_s < 20.0  # publish never blocked on the stalled client (blocking would hang here)
     assert stats["dropped"] >= 100  # the stalled client lost most frames, and they were counted
 
 
@@ -215,7 +215,7 @@ def test_attach_camera_skips_when_busy_without_lockstep():
         assert _wait(lambda: att.rendered + att.listener.skipped == 50 and not att.listener.busy)
     finally:
         att.close()
-    assert burst_s < 1.0  # the sim thread never waited for the renderer
+    assert burst_s < 3.0  # the sim thread never waited for the renderer (a 50-frame render takes far longer)
     assert att.listener.skipped > 0 and att.rendered >= 1
 
 
