@@ -215,7 +215,7 @@ def test_attach_camera_skips_when_busy_without_lockstep():
         assert _wait(lambda: att.rendered + att.listener.skipped == 50 and not att.listener.busy)
     finally:
         att.close()
-    assert burst_s < 3.0  # the sim thread never waited for the renderer (a 50-frame render takes far longer)
+    assert burst_s < 3.0  # a coarse bound; that the sim thread did not wait shows in the skips below
     assert att.listener.skipped > 0 and att.rendered >= 1
 
 
