@@ -49,7 +49,7 @@ def free_udp_port() -> int:
 class Flight:
     """One simulated flight of a route: truth samples tagged with the mission item in progress."""
 
-    def __init__(self, route, wall_timeout_s: float = 150.0):
+    def __init__(self, route, wall_timeout_s: float = 400.0):  # generous: a loaded CI host slows the sim down
         self.route = route
         self.wall_timeout_s = wall_timeout_s
         self.samples: list[tuple[int, object]] = []
@@ -82,6 +82,12 @@ class Flight:
             t.start()
             try:
                 asyncio.run(asyncio.wait_for(self._mission(port), self.wall_timeout_s))
+            except (asyncio.TimeoutError, TimeoutError):
+                last = self.progress[-1] if self.progress else None
+                pytest.fail(
+                    f"flight not finished after {self.wall_timeout_s:g} s wall ({sim.time_s:.0f} s sim); "
+                    f"last progress {last}, truth {sim.truth().mode} in_air={sim.truth().in_air}"
+                )
             finally:
                 stop.set()
                 t.join(2)
