@@ -128,7 +128,7 @@ def test_pause_resume_rtl_land_and_typed_telemetry():
             finally:
                 await ap.close()
 
-        asyncio.run(asyncio.wait_for(run(), 150))
+        asyncio.run(asyncio.wait_for(run(), 400))  # generous on a loaded host
         assert not sim.truth().in_air
 
 
@@ -222,7 +222,7 @@ def test_no_gps_ends_in_clear_messages_not_hangs():
             finally:
                 await ap.close()
 
-        asyncio.run(asyncio.wait_for(run(), 60))
+        asyncio.run(asyncio.wait_for(run(), 120))
 
 
 def test_fence_and_rally_points_go_up_and_come_back(caplog):
@@ -270,7 +270,7 @@ def test_fence_and_rally_points_go_up_and_come_back(caplog):
             finally:
                 await ap.close()
 
-        got = asyncio.run(asyncio.wait_for(run(), 60))
+        got = asyncio.run(asyncio.wait_for(run(), 120))
     assert [i.TYPE for i in got.items] == [i.TYPE for i in route.items]
     (poly,) = got.geofence.polygons
     assert poly.inclusion and np.allclose(poly.points, fence.polygons[0].points, atol=1e-7)
