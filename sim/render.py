@@ -238,7 +238,15 @@ class Renderer:
         self.near, self.far = float(near), float(far)
         self.detail_distance_m = detail_distance_m
         self.lighting = lighting or Lighting()
-        self.ctx = moderngl.create_context(standalone=True, backend=backend)
+        try:
+            self.ctx = moderngl.create_context(standalone=True, backend=backend)
+        except Exception as err:  # no EGL library, no driver, no device
+            from flights.common.errors import UserError
+
+            raise UserError(
+                f"the sim camera needs an OpenGL context through {backend.upper()} and could not get one ({err}); "
+                "install Mesa's EGL (apt-get install libegl1 libgl1-mesa-dri) and see `uavdepth doctor`"
+            ) from None
         ctx = self.ctx
         self._prog = ctx.program(vertex_shader=_VERTEX, fragment_shader=_FRAGMENT)
         self._vbo = ctx.buffer(np.ascontiguousarray(world.vertices, dtype=np.float32))

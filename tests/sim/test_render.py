@@ -125,3 +125,10 @@ def test_known_world_point_projects_to_its_rendered_pixel():
     vs, us = np.nonzero(bright)
     centroid = np.array([us.mean(), vs.mean()])
     assert np.linalg.norm(centroid - uv) < 1.0, f"rendered at {centroid}, projected to {uv}"
+
+
+def test_no_gl_context_is_a_user_error():
+    from flights.common.errors import UserError
+
+    with pytest.raises(UserError, match="uavdepth doctor"):
+        Renderer(_ground_world(half=10.0), 16, 16, backend="no-such-backend")
