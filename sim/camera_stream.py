@@ -604,7 +604,8 @@ class CameraAttachment:
         self.server.close()
 
     def stats(self) -> dict:
-        return {"rendered": self.rendered, "skipped": self.skipped, **self.server.stats()}
+        error = None if self.error is None else f"{type(self.error).__name__}: {self.error}"
+        return {"rendered": self.rendered, "skipped": self.skipped, "error": error, **self.server.stats()}
 
     def __enter__(self) -> CameraAttachment:
         return self
@@ -691,9 +692,18 @@ def attach_camera(simulator, args, *, queue_frames: int = 2) -> CameraAttachment
     handoff = _PoseHandoff(lockstep)
     att = CameraAttachment(camera, server, None, handoff, simulator)  # type: ignore[arg-type]
 
+    ready = threading.Event()
+
     def render_loop():
         try:
             camera.renderer()  # the GL context lives on this thread
+        except BaseException as err:
+            att.error = err  # set before `ready`, so attach_camera sees it
+            ready.set()
+            camera.close()
+            return
+        ready.set()
+        try:
             while True:
                 state = handoff.take()
                 if state is None:
@@ -722,5 +732,10 @@ def attach_camera(simulator, args, *, queue_frames: int = 2) -> CameraAttachment
 
     att.worker = threading.Thread(target=render_loop, name="sim-camera-render", daemon=True)
     att.worker.start()
+    ready.wait()
+    if att.error is not None:  # e.g. no EGL here: say so now, not silently serve nothing
+        server.close()
+        att.worker.join(5.0)
+        raise att.error
     simulator.add_step_listener(handoff, camera.rate_hz)
     return att

@@ -263,3 +263,20 @@ def test_real_simulator_streams_frames_at_truth_poses():
         np.testing.assert_array_equal(f.truth_pose[0], t.position_ned)
         np.testing.assert_allclose(f.truth_pose[1], t.q_ned_body, atol=1e-12)
         assert np.isfinite(f.truth_depth).mean() > 0.3  # standing on the ground in the home park: it sees the city
+
+
+def test_attach_camera_reports_a_renderer_failure_at_once(monkeypatch):
+    """No GL context on the render thread: attach_camera raises the UserError instead of serving nothing."""
+    from flights.common.errors import UserError
+    from sim import render
+
+    real = render.Renderer.__init__
+
+    def no_gl(self, *a, **kw):
+        real(self, *a, **{**kw, "backend": "no-such-backend"})
+
+    monkeypatch.setattr(render.Renderer, "__init__", no_gl)
+    sim = FakeSim(False)
+    with pytest.raises(UserError, match="OpenGL"):
+        attach_camera(sim, _camera_args())
+    assert sim.listeners == []
