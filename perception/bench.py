@@ -262,6 +262,8 @@ def environment() -> dict:
         "cores": os.cpu_count(),
         "onnxruntime": onnxruntime.__version__,
         "bf16_units": cpu_has_bf16(),
+        # other processes' load while we ran: on a shared machine read the FPS with it
+        "loadavg_1m": round(os.getloadavg()[0], 2),
     }
     try:
         with open("/proc/cpuinfo") as fh:
