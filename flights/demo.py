@@ -17,7 +17,7 @@ FLY_MODEL = "rtsmono-xs"
 REPLAY_MODEL = "litemono"
 
 
-def run_demo(out: str | Path = "out/demo", speed: float | None = None, timeout_s: float | None = 900.0) -> int:
+def run_demo(out: str | Path = "out/demo", speed: float | None = None, timeout_s: float | None = 300.0) -> int:
     from flights.compare import run_compare
     from flights.fly import FlightOptions, fly
     from flights.replay import replay

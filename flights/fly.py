@@ -410,23 +410,54 @@ class Flight:
             await asyncio.sleep(0.25)
 
     async def fly_mission(self, ap, route) -> None:
+        """Upload, arm, start; the flight ends when the mission is done and the vehicle is down.
+
+        "Down" is also enough on its own: a vehicle that landed and disarmed after flying has ended
+        its flight whatever the mission progress says (an RTL failsafe, a progress stream that
+        never reports the last item).
+        """
+        from mission.spec import LandItem, RtlItem
+
         await ap.wait_healthy(60)
         await ap.upload(route)
         self.event("mission", f"uploaded {len(route.items)} route items")
         await ap.arm()
         await ap.start()
         self.event("mission", "mission started")
-        self.commanded_mode = False  # from here on, an RTL/LAND we did not ask for is a failsafe
-        current = None
-        async for p in ap.progress():
-            if p.current != current and current is not None:
-                self.event("item_reached", f"mission item {current} reached",
-                                   seq=current, route_index=p.route_index)  # fmt: skip
-            current = p.current
-        self.commanded_mode = True  # the route's own RTL/land follows: not a failsafe
-        self.event("mission", "mission complete")
-        await ap.wait_landed(600)
-        self.end("mission complete, landed")
+        self.commanded_mode = False  # from here on, an RTL/LAND the route did not ask for is a failsafe
+
+        async def follow_progress():
+            current = None
+            async for p in ap.progress():
+                if p.current != current and current is not None:
+                    self.event("item_reached", f"mission item {current} reached", seq=current,
+                               route_index=p.route_index)  # fmt: skip
+                current = p.current
+                item = route.items[p.route_index] if p.route_index is not None and p.route_index < len(route.items) else None  # fmt: skip
+                # The route's own RTL/land item switches mode: that is not a failsafe.
+                self.commanded_mode = isinstance(item, (RtlItem, LandItem))
+            self.commanded_mode = True
+            self.event("mission", "mission complete")
+            await ap.wait_landed(600)
+            return "mission complete, landed"
+
+        async def follow_landing():
+            flew = False
+            while True:
+                if self.state.get("in_air"):
+                    flew = True
+                elif flew and self.state.get("in_air") is False and self.state.get("armed") is False:
+                    return "landed and disarmed"
+                await asyncio.sleep(0.2)
+
+        tasks = [asyncio.create_task(follow_progress()), asyncio.create_task(follow_landing())]
+        try:
+            done, _ = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+            self.end(next(iter(done)).result())
+        finally:
+            for t in tasks:
+                t.cancel()
+            await asyncio.gather(*tasks, return_exceptions=True)
 
 
 async def _fly_async(flight: Flight, url: str, route, cam) -> None:
