@@ -12,14 +12,18 @@ mission:
   cruise_speed: 8.0          # m/s between waypoints unless an item says otherwise
   max_speed: 12.0
   route:
+    # The loop follows streets of the demo city (vehicle.sim.world_seed: 7):
+    # downtown towers reach ~70 m, so at 30-40 m the vehicle flies between
+    # buildings, never through them (tests/flights/test_demo_route.py checks).
     - {type: takeoff, alt: 30}
     # Positions as metres north/east of home (or lat/lon); alt is relative to home.
-    - {type: waypoint, north: 250, east: 0, alt: 30}
-    - {type: waypoint, north: 250, east: 200, alt: 35, speed: 8}
-    - {type: loiter, north: 250, east: 200, alt: 35, time: 3}
-    - {type: waypoint, north: -50, east: 200, alt: 40}
-    - {type: waypoint, north: -50, east: 0, alt: 35}
-    - {type: rtl}
+    - {type: waypoint, north: 56, east: 56, alt: 30}              # corner of the home park
+    - {type: waypoint, north: 263, east: 56, alt: 35, speed: 8}
+    - {type: waypoint, north: 263, east: 277, alt: 35}
+    - {type: loiter, north: 263, east: 277, alt: 35, time: 3}     # hover at the crossing, look down the street
+    - {type: waypoint, north: 56, east: 277, alt: 40}
+    - {type: waypoint, north: 56, east: 56, alt: 35}
+    - {type: rtl}                                                   # home over the park
   geofence:
     max_alt: 120             # metres above home
     max_distance: 600        # metres from home
@@ -27,7 +31,7 @@ mission:
 vehicle:
   connect: udpin://0.0.0.0:14540   # a real autopilot's MAVLink URL (ignored with `sim:`)
   sim:
-    speed: 4                 # x real time; the camera still renders every frame on the sim clock
+    speed: 4                 # x real time; without lockstep: true the camera skips frames it cannot render in time
     wind: "2@270"            # 2 m/s from the west, with gusts
     seed: 1
     world_seed: 7            # which procedural city
