@@ -280,11 +280,11 @@ class Flight:
                     self.rec.log_pose(t, pose.position_ned, pose.q_ned_body)
                     self.pose_status[pose.status] = self.pose_status.get(pose.status, 0) + 1
                     frame.meta["pose"] = pose  # for the depth scale on the worker
+                else:
+                    self.pose_status["none"] = self.pose_status.get("none", 0) + 1
                 if t - last_static_tf >= 1_000_000_000:  # the static mount again each second, for players that seek
                     self.rec.log_tf(t, FRAME_BODY, FRAME_CAMERA, self.mount.position, self.mount.quat_body_optical())
                     last_static_tf = t
-                else:
-                    self.pose_status["none"] = self.pose_status.get("none", 0) + 1
                 if frame.truth_depth is not None:
                     self.rec.log_truth_depth(t, frame.truth_depth)
                 if frame.truth_pose is not None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import json
 import subprocess
 import sys
 
@@ -130,6 +131,7 @@ def test_end_to_end_simulated_flight(cli, tmp_path):
     s = rec.metadata["summary"]
     n_frames, n_inf, n_drop = int(s["frames"]), int(s["frames_inferred"]), int(s["frames_dropped"])
     assert n_frames == rec.frame_count == n_inf + n_drop
+    assert sum(json.loads(s["poses"]).values()) == n_frames  # each frame: interpolated, extrapolated or none
     assert rec.topics["/depth/rtsmono-xs"] == n_inf
     last = [f.stats["rtsmono-xs"] for f in frames if "rtsmono-xs" in f.stats][-1]
     assert last["frames_inferred"] == n_inf and last["frames_in"] == n_frames
