@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterable
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from flights.common.errors import UserError
@@ -29,6 +30,7 @@ from flights.record import (
     RawMessage,
     RecordReader,
     RecordWriter,
+    _Decoder,
     decode_image,
     depth_topic,
     stats_topic,
@@ -113,6 +115,7 @@ def replay(
 
     bar = _progress(progress, reader.frame_count, f"replay {', '.join(models)}")
     w = RecordWriter(partial, block_when_full=True, queue_size=64)
+    decode_pool = ThreadPoolExecutor(1, thread_name_prefix="replay-decode")
     done = 0
     interrupted = False
     try:
@@ -143,7 +146,7 @@ def replay(
                     _copy(w, item)
                 pending = []
                 return
-            images = [decode_image(data) for _, data in frames]
+            images = [fut.result() for _, fut in frames]
             by_model = {m: est.infer_batch(images, batch_size=batch) for m, est in estimators.items()}
             results = {t: {m: by_model[m][k] for m in estimators} for k, (t, _) in enumerate(frames)}
             for item in pending:
@@ -161,6 +164,7 @@ def replay(
             pending, frames = [], []
 
         n_done_at: dict[int, int] = {}
+        decoder = _Decoder()
         for raw in reader.sorted_raw_messages():
             if resume_t is not None and raw.log_time_ns <= resume_t:
                 continue
@@ -175,10 +179,9 @@ def replay(
                         break
             pending.append(raw)
             if raw.topic == TOPIC_IMAGE:
-                from flights.record import _Decoder
-
-                img = _Decoder().decode(raw)
-                frames.append((raw.log_time_ns, bytes(img.data)))
+                img = decoder.decode(raw)
+                # JPEG decoding runs on its own thread (OpenCV releases the GIL), overlapping inference.
+                frames.append((raw.log_time_ns, decode_pool.submit(decode_image, bytes(img.data))))
                 n_in += 1
                 n_done_at[raw.log_time_ns] = n_in
                 open_slot = raw.log_time_ns
@@ -190,6 +193,7 @@ def replay(
     except KeyboardInterrupt:
         interrupted = True
     finally:
+        decode_pool.shutdown(wait=True, cancel_futures=True)
         bar.close()
         w.close()  # even on Ctrl-C: the partial file is finalized and resumable
         if previous is not None:
