@@ -159,11 +159,12 @@ def scatter_plots(result: dict) -> tuple[bytes, bytes]:
             v = r["overall"].get(key)
             if fps is None or v is None or not np.isfinite(v):
                 continue
-            ax.scatter([fps], [v], s=60)
+            ax.scatter([fps], [v], s=60, marker="s" if r.get("measured_in") == "replay" else "o")
             ax.annotate(
                 name + (" †" if r.get("untrained") else ""), (fps, v), textcoords="offset points", xytext=(6, 4)
             )
-        ax.set_xlabel("FPS (model, this machine)")
+        ax.margins(0.3)
+        ax.set_xlabel("FPS (model, this machine; ● in flight, ■ in replay)")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
         ax.set_title(("Accuracy" if key == "a1" else "RMSE") + " vs FPS")
