@@ -229,6 +229,7 @@ class RecordWriter:
         live: bool = False,
         live_port: int = 8765,
         block_when_full: bool = False,
+        channels: tuple[str, ...] = ("all",),
     ):
         import foxglove
         from foxglove.mcap import MCAPCompression, MCAPWriteOptions
@@ -242,9 +243,18 @@ class RecordWriter:
         # chunk_size=None: chunks close only on our timed flush (or close), so
         # crash loss is bounded by time, not by how many bytes a chunk holds.
         opts = MCAPWriteOptions(compression=comp, chunk_size=None, compression_threads=0)
+        keep = None
+        if "all" not in channels:  # record.channels: topic patterns (fnmatch), e.g. ["/camera/*", "/pose"]
+            import fnmatch
+
+            patterns = tuple(channels)
+
+            def keep(ch) -> bool:
+                return any(fnmatch.fnmatchcase(ch.topic, p) for p in patterns)
+
         try:
             self._mcap = foxglove.open_mcap(
-                self.path, allow_overwrite=overwrite, context=self._ctx, writer_options=opts
+                self.path, allow_overwrite=overwrite, context=self._ctx, writer_options=opts, channel_filter=keep
             )
         except Exception as exc:  # foxglove raises its own error types for I/O
             raise UserError(f"{self.path}: cannot create the record ({exc})") from None

@@ -111,7 +111,7 @@ class PerceptionSpec:
 @dataclass(frozen=True)
 class RecordSpec:
     out: str = "out/flight"
-    channels: tuple[str, ...] = ("all",)
+    channels: tuple[str, ...] = ("all",)  # topic patterns to record (fnmatch: "/camera/*", "/pose"), or "all"
     image_encoding: Literal["jpeg", "png"] = "jpeg"
     jpeg_quality: int = field(default=90, metadata={"range": (1, 100)})
     every_n: int = field(default=1, metadata={"range": (1, 100000)})  # record every Nth frame

@@ -210,3 +210,14 @@ def test_live_streams_over_foxglove_websocket_on_loopback(tmp_path):
     finally:
         w.close()
     assert RecordReader(tmp_path / "live.mcap").topics["/pose"] == 1
+
+
+def test_channel_patterns_choose_what_is_recorded(tmp_path):
+    with RecordWriter(tmp_path / "c.mcap", channels=("/camera/*", "/pose")) as w:
+        w.log_image(1, np.zeros((8, 8, 3), np.uint8))
+        w.log_calibration(1, INTR)
+        w.log_pose(1, [0, 0, 0], [1, 0, 0, 0])
+        w.log_truth_depth(1, np.ones((8, 8), np.float32))
+        w.log_telemetry(1, {"armed": True})
+    topics = {t for t, n in RecordReader(tmp_path / "c.mcap").topics.items() if n}
+    assert topics == {"/camera/image", "/camera/calibration", "/pose"}
