@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import asyncio
 import importlib.util
-import socket
 import threading
 
 import numpy as np
@@ -19,6 +18,7 @@ import pytest
 from flights.common.frames import GeoPoint
 from mission import route_from_spec
 from mission.spec import Home, MissionSpec, OrbitItem, SurveyItem, TakeoffItem
+from tests.helpers import free_udp_port
 
 SIM_READY = (
     importlib.util.find_spec("sim.simulator") is not None
@@ -36,14 +36,6 @@ pytestmark = [
 HOME = Home(47.397742, 8.545594, 488.0)
 SPEED = 8.0  # sim seconds per wall second (the sim runs slower, never faster, when the host is busy)
 CROSS_TRACK_LIMIT_M = 3.0
-
-
-def free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 class Flight:

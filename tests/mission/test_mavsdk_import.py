@@ -8,7 +8,6 @@ vehicle (nothing else is asked of it).
 import asyncio
 import math
 import os
-import socket
 import threading
 
 import pytest
@@ -35,14 +34,7 @@ from mission.spec import (  # noqa: E402
     TakeoffItem,
     WaypointItem,
 )
-
-
-def free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
+from tests.helpers import free_udp_port  # noqa: E402
 
 
 class Heartbeat:

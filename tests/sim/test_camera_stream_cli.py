@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -12,19 +11,14 @@ import time
 import numpy as np
 
 from sim.camera_stream import CameraStreamClient, CameraStreamError
+from tests.helpers import free_tcp_port, free_udp_port
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
-def _free_port(kind=socket.SOCK_STREAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_sim_camera_serves_frames_until_stopped():
-    port = _free_port()
-    api, gcs = _free_port(socket.SOCK_DGRAM), _free_port(socket.SOCK_DGRAM)
+    port = free_tcp_port()
+    api, gcs = free_udp_port(), free_udp_port()
     cmd = [sys.executable, "-m", "flights", "sim", "--api-port", str(api), "--gcs-port", str(gcs)]
     cmd += [
         "--lockstep",
@@ -72,8 +66,8 @@ def test_sim_camera_serves_frames_until_stopped():
 
 
 def test_sim_camera_bad_options_are_one_line_and_exit_2(cli):
-    api, gcs = _free_port(socket.SOCK_DGRAM), _free_port(socket.SOCK_DGRAM)
-    base = ["sim", "--api-port", str(api), "--gcs-port", str(gcs), "--camera", "--camera-port", str(_free_port())]
+    api, gcs = free_udp_port(), free_udp_port()
+    base = ["sim", "--api-port", str(api), "--gcs-port", str(gcs), "--camera", "--camera-port", str(free_tcp_port())]
     for extra, match in ((["--world-mesh", "/nonexistent/city.glb"], "city.glb"), (["--camera-size", "wide"], "WxH")):
         r = cli(*base, *extra, timeout=60)
         assert r.returncode == 2, r.stdout + r.stderr

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 import os
-import socket
 import threading
 import time
 
@@ -22,14 +21,9 @@ from pymavlink import mavutil  # noqa: E402
 
 from flights.common.frames import euler_from_quat, ned_to_geodetic  # noqa: E402
 from sim import SimConfig, Simulator  # noqa: E402
+from tests.helpers import free_udp_port
 
 M = mavutil.mavlink
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _goto(sim: Simulator, north: float, east: float, height: float) -> None:

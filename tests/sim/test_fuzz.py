@@ -21,6 +21,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 from sim import SimConfig, Simulator  # noqa: E402
+from tests.helpers import free_udp_port, wait_for
 
 M = mavutil.mavlink
 # commands that legitimately change the flight: the fuzzer sends these only with invalid parameters
@@ -49,12 +50,6 @@ FLIGHT_COMMANDS = {
     2600,
 }
 WEIRD = [math.nan, math.inf, -math.inf, 1e38, -1e38, -1.0, 0.0, 3.5, 1e9]
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _bad_flight_command(rng: random.Random, mav) -> bytes:
@@ -135,8 +130,7 @@ def test_random_and_malformed_traffic_does_not_move_or_stall_the_hovering_vehicl
     with Simulator(cfg) as sim:
         conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
         assert conn.wait_heartbeat(timeout=10) is not None
-        while sim.autopilot.arming_check():
-            time.sleep(0.05)
+        wait_for(lambda: not sim.autopilot.arming_check(), 30, "the vehicle to pass its arming checks")
         conn.mav.command_long_send(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
         conn.mav.command_long_send(1, 1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
         end = time.monotonic() + 20

@@ -12,7 +12,6 @@ import asyncio
 import math
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -27,15 +26,10 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 from flights.common.frames import GeoPoint, geodetic_to_ned  # noqa: E402
+from tests.helpers import free_udp_port
 
 ROOT = Path(__file__).resolve().parents[2]
 HOME = GeoPoint(47.397742, 8.545594, 488.0)
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class SimProcess:
@@ -261,8 +255,7 @@ def test_mavsdk_offboard_position_and_velocity_then_goto_and_land():
         mavsdk, system = await connect(port)
         try:
             action, offboard, telemetry = ActionAsync(system), OffboardAsync(system), TelemetryAsync(system)
-            while sim.autopilot.arming_check():
-                await asyncio.sleep(0.05)
+            assert await _eventually(lambda: _true(not sim.autopilot.arming_check()), 30), sim.autopilot.arming_check()
             await action.arm()
             await action.takeoff()
             assert await _eventually(lambda: _true(sim.autopilot.mode == "HOLD" and sim.autopilot.in_air), 10)

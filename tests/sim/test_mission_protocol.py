@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import math
 import os
-import socket
 import struct
 import time
 
@@ -19,15 +18,10 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 from sim import SimConfig, Simulator  # noqa: E402
+from tests.helpers import free_udp_port
 
 M = mavutil.mavlink
 HOME = (47.397742, 8.545594, 488.0)
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class Gcs:
