@@ -89,11 +89,15 @@ def free_port(kind: int = socket.SOCK_DGRAM) -> int:
 
 
 def _die_with_parent() -> None:
-    """In the sim child: get SIGTERM if ``uavdepth fly`` dies (even by SIGKILL), so no sim is left behind."""
+    """In the sim child: die with ``uavdepth fly`` (even when fly is SIGKILLed), so no sim is left behind.
+
+    SIGKILL, not SIGTERM: a sim whose flight is gone has nothing to save, and a graceful shutdown
+    on a loaded machine can take long enough to look like a leak.
+    """
     try:
         import ctypes
 
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
     except (OSError, AttributeError):
         pass  # not Linux: fly's own cleanup still stops the child on every normal exit
 
