@@ -37,18 +37,10 @@ import yaml
 
 from flights.common.errors import UserError
 from perception.card import ModelCard, load_card
+from perception.nets import ARCHITECTURES  # a torch-free module: torch loads only inside nets.build()
 
 CARDS_DIR = Path(__file__).parent / "cards"
-BUILTIN_NAMES = (
-    "rtsmono-xs",
-    "rtsmono-s",
-    "litemono-tiny",
-    "litemono-small",
-    "litemono",
-    "litemono-8m",
-    "resnet18",
-    "posenet",
-)
+BUILTIN_NAMES = ARCHITECTURES  # every architecture we define ships as a built-in card of the same name
 EXPORT_TIMEOUT_S = 600
 
 

@@ -100,16 +100,20 @@ def parse_yaml(text: str, source: str = "<string>") -> Located:
     return Located(data, lines, source)
 
 
-def load_yaml(path: str | Path) -> Located:
-    """Read and parse a YAML file; a missing or unreadable file is a :class:`UserError`."""
+def read_text_file(path: str | Path) -> str:
+    """A user's text file (spec, .plan, waypoints); missing or unreadable is a :class:`UserError` naming it."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        return p.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise UserError(f"{p}: no such file") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise UserError(f"{p}: cannot read it ({exc})") from None
-    return parse_yaml(text, str(p))
+
+
+def load_yaml(path: str | Path) -> Located:
+    """Read and parse a YAML file; a missing or unreadable file is a :class:`UserError`."""
+    return parse_yaml(read_text_file(path), str(path))
 
 
 def _type_name(tp: Any) -> str:
@@ -268,4 +272,4 @@ def to_plain(obj: Any) -> Any:
     return obj
 
 
-__all__ = ["ConfigError", "Located", "build", "load_yaml", "parse_yaml", "to_plain"]
+__all__ = ["ConfigError", "Located", "build", "load_yaml", "parse_yaml", "read_text_file", "to_plain"]

@@ -19,6 +19,7 @@ import json
 import math
 from pathlib import Path
 
+from flights.common.config import read_text_file
 from flights.common.errors import UserError
 from flights.common.frames import GeoPoint
 from mission.mavlink import (
@@ -235,14 +236,7 @@ def loads_plan(text: str, source: str = "<plan>") -> Route:
 
 
 def read_plan(path: str | Path) -> Route:
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise UserError(f"{p}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise UserError(f"{p}: cannot read it ({exc})") from None
-    return loads_plan(text, str(p))
+    return loads_plan(read_text_file(path), str(path))
 
 
 def plan_mavlink_items(route: Route) -> list[MavItem]:

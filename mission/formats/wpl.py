@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from flights.common.config import read_text_file
 from flights.common.errors import UserError
 from flights.common.frames import GeoPoint
 from mission.mavlink import FRAME_GLOBAL, NAV_WAYPOINT, MavItem, from_mavlink, to_mavlink
@@ -80,11 +81,4 @@ def loads_wpl(text: str, source: str = "<wpl>") -> Route:
 
 
 def read_wpl(path: str | Path) -> Route:
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise UserError(f"{p}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise UserError(f"{p}: cannot read it ({exc})") from None
-    return loads_wpl(text, str(p))
+    return loads_wpl(read_text_file(path), str(path))
