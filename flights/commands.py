@@ -18,7 +18,8 @@ def register(subparsers) -> None:
     )
     p.add_argument("spec", nargs="?", help="flight spec YAML (default: the embedded demo spec)")
     where = p.add_mutually_exclusive_group()
-    where.add_argument("--sim", action="store_true", help="start `uavdepth sim --camera` as a child and fly it")
+    where.add_argument("--sim", action="store_true",
+                       help="start `uavdepth sim --camera` as a child and fly it (the default when the spec has vehicle.sim)")  # fmt: skip
     where.add_argument("--connect", metavar="URL", help="a real autopilot's MAVLink URL (e.g. udpin://0.0.0.0:14540)")
     p.add_argument("--camera", metavar="SRC", help="sim, a device index, a video file, or an rtsp:// / GStreamer URL")
     p.add_argument("--models", metavar="A,B", help="depth models to run (comma-separated), or 'none' to record frames only")  # fmt: skip
