@@ -204,7 +204,27 @@ class MavlinkItem:
 
 
 @dataclass(frozen=True)
-class SurveyItem:
+class _CameraSweep:
+    """What survey and corridor share: parallel passes of a nadir camera at ``alt``.
+
+    The footprint is ``2 * alt * tan(fov/2)`` across (hfov) and along (vfov)
+    track; overlaps set line spacing and trigger distance; ``turnaround``
+    extends each pass; ``speed`` applies from the first pass on.
+    """
+
+    alt: float = field(default=50.0, metadata={"range": (1, 10000)})
+    alt_mode: AltMode = "relative"
+    hfov_deg: float = field(default=70.0, metadata={"range": (1, 170)})
+    vfov_deg: float = field(default=50.0, metadata={"range": (1, 170)})
+    side_overlap: float = field(default=0.7, metadata={"range": (0, 0.95)})
+    front_overlap: float = field(default=0.8, metadata={"range": (0, 0.95)})
+    turnaround: float = field(default=10.0, metadata={"range": (0, 1000)})
+    speed: float | None = field(default=None, metadata={"range": (0.1, 40)})
+    trigger: bool = True
+
+
+@dataclass(frozen=True)
+class SurveyItem(_CameraSweep):
     """A lawnmower over a polygon, with line spacing from the camera footprint.
 
     The polygon is ``polygon`` ((lat, lon) pairs) or ``polygon_ne`` ((north,
@@ -224,17 +244,8 @@ class SurveyItem:
     TYPE: ClassVar[str] = "survey"
     polygon: tuple[tuple[float, float], ...] | None = None
     polygon_ne: tuple[tuple[float, float], ...] | None = None
-    alt: float = field(default=50.0, metadata={"range": (1, 10000)})
-    alt_mode: AltMode = "relative"
-    hfov_deg: float = field(default=70.0, metadata={"range": (1, 170)})
-    vfov_deg: float = field(default=50.0, metadata={"range": (1, 170)})
-    side_overlap: float = field(default=0.7, metadata={"range": (0, 0.95)})
-    front_overlap: float = field(default=0.8, metadata={"range": (0, 0.95)})
     angle_deg: float = field(default=0.0, metadata={"range": (-360, 360)})
-    turnaround: float = field(default=10.0, metadata={"range": (0, 1000)})
     crosshatch: bool = False
-    speed: float | None = field(default=None, metadata={"range": (0.1, 40)})
-    trigger: bool = True
 
     def __post_init__(self) -> None:
         if (self.polygon is None) == (self.polygon_ne is None):
@@ -264,7 +275,7 @@ class OrbitItem(_Positioned):
 
 
 @dataclass(frozen=True)
-class CorridorItem:
+class CorridorItem(_CameraSweep):
     """Passes along a polyline (``path`` lat/lon pairs or ``path_ne`` north/east metres).
 
     ``passes`` parallel lines cover ``width`` metres; without ``passes`` they
@@ -277,15 +288,6 @@ class CorridorItem:
     path_ne: tuple[tuple[float, float], ...] | None = None
     width: float = field(default=40.0, metadata={"range": (0, 10000)})
     passes: int | None = field(default=None, metadata={"range": (1, 100)})
-    alt: float = field(default=50.0, metadata={"range": (1, 10000)})
-    alt_mode: AltMode = "relative"
-    hfov_deg: float = field(default=70.0, metadata={"range": (1, 170)})
-    vfov_deg: float = field(default=50.0, metadata={"range": (1, 170)})
-    side_overlap: float = field(default=0.7, metadata={"range": (0, 0.95)})
-    front_overlap: float = field(default=0.8, metadata={"range": (0, 0.95)})
-    turnaround: float = field(default=10.0, metadata={"range": (0, 1000)})
-    speed: float | None = field(default=None, metadata={"range": (0.1, 40)})
-    trigger: bool = True
 
     def __post_init__(self) -> None:
         if (self.path is None) == (self.path_ne is None):

@@ -196,15 +196,18 @@ def test_finish_modes_bring_the_vehicle_home():
 
 def test_demo_route_length_duration_bbox():
     route = route_from_spec(load_demo_spec().mission)
-    # take-off 30 m, 250 + 200 + 300 + 200 m of legs with climbs, 50 m back north, RTL and descent.
-    assert 1060 < route.length_m() < 1070
-    legs = 1065.0 / 8.0
+    # take-off 30 m, 79 m to the park corner, 207 + 221 + 207 + 221 m of streets with climbs, RTL 79 m and descent 35 m.
+    assert 1075 < route.length_m() < 1085
+    legs = 1080.0 / 8.0
     assert legs + 3.0 < route.duration_s() < legs + 3.0 + 80  # loiter 3 s; take-off, landing, corners cost time
     box = route.bbox()
-    assert box.min_lat < route.home.lat < box.max_lat
+    assert box.min_lat == pytest.approx(route.home.lat) and box.min_lon == pytest.approx(
+        route.home.lon
+    )  # home is the SW corner
+    assert (box.max_lat - route.home.lat) * 111_200 == pytest.approx(263.0, rel=0.01)  # 263 m north
     assert route.max_alt() == 40.0
     enu = route.enu()
-    assert enu[0] == pytest.approx([0.0, 250.0, 30.0], abs=1e-2)  # mm: the earth curves away from the tangent plane
+    assert enu[0] == pytest.approx([56.0, 56.0, 30.0], abs=1e-2)  # mm: the earth curves away from the tangent plane
 
 
 def test_route_normalises_north_east_and_speed_items():
