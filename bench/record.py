@@ -105,7 +105,7 @@ def bench_loop(tmp: Path, seconds: float = 4.0) -> dict:
     }
 
 
-def bench_replay(tmp: Path, n: int = 48, model: str = "rtsmono-xs") -> dict:
+def bench_replay(tmp: Path, n: int = 96, model: str = "rtsmono-xs") -> dict:
     try:
         from perception import load_estimator
     except ImportError as exc:

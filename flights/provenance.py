@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import platform
 import sys
 from datetime import datetime, timezone
@@ -12,7 +13,9 @@ PACKAGES = ("uavdepth", "numpy", "foxglove-sdk", "mcap", "onnxruntime", "openvin
             "mavsdk", "pymavlink", "jsbsim")  # fmt: skip
 
 
+@functools.lru_cache(maxsize=1)
 def software_versions() -> dict[str, str]:
+    """Versions of Python and the packages a record depends on (cached: metadata look-ups are slow)."""
     out = {"python": sys.version.split()[0], "platform": platform.platform()}
     for name in PACKAGES:
         try:
