@@ -7,10 +7,11 @@ else the first model, and says so.  Metrics are :mod:`perception.metrics`'
 a prediction at another resolution than the reference is resized to it
 (bilinear) before scoring.
 
-Temporal consistency: points of frame *k*'s (scaled) depth are moved into
-frame *k+1* with the recorded poses (/pose and the camera mount from the
-record's metadata) and compared with frame *k+1*'s depth where they land:
-``tc_abs_rel`` = mean |z_moved - d_{k+1}| / d_{k+1}.  The world is static, so a
+Temporal consistency: points of a model's (scaled) depth in one frame are moved
+into its next depth frame (at most 0.5 s later; a model that flew has gaps where
+it dropped frames, so its pairs can be further apart) with the recorded poses
+(/pose and the camera mount from the record's metadata) and compared with that
+frame's depth where they land: ``tc_abs_rel`` = mean |z_moved - d_next| / d_next.  The world is static, so a
 perfect depth with perfect poses scores 0 up to occlusions; the reference's
 own score (reported too) is that floor for the recorded poses.
 
@@ -30,9 +31,10 @@ import numpy as np
 
 from flights.common import frames as fr
 from flights.common.errors import UserError
-from flights.record import RecordedFrame, RecordReader
+from flights.record import RecordReader
 
 TC_STRIDE = 4  # temporal consistency on every 4th pixel: plenty of points, 16x cheaper
+TC_MAX_GAP_NS = 500_000_000  # pair depth frames at most this far apart
 
 
 @dataclass
@@ -133,8 +135,7 @@ def compare(
 
     results = {m: ModelResult(m) for m in scored}
     ref_tc: list[float] = []
-    prev: RecordedFrame | None = None
-    prev_scaled: dict[str, np.ndarray] = {}
+    prev_scaled: dict[str, tuple] = {}  # model -> (t_ns, scaled depth, pose) of its last depth frame
     n_scored_frames = 0
     t0 = reader.start_ns or 0
 
@@ -171,15 +172,15 @@ def compare(
         if ref is not None:
             n_scored_frames += 1
             scaled_now["__ref__"] = ref
-        if prev is not None and intr is not None and mount is not None:
-            K = intr.scaled(ref.shape[1], ref.shape[0]).K if ref is not None else intr.K
+        if intr is not None and mount is not None and frame.pose is not None:
             for m, d_now in scaled_now.items():
-                d_prev = prev_scaled.get(m)
-                if d_prev is None:
-                    continue
-                tc = temporal_consistency(d_prev, d_now, prev.pose, frame.pose, K, mount, cap)
-                (ref_tc if m == "__ref__" else results[m].tc).append(tc)
-        prev, prev_scaled = frame, scaled_now
+                last = prev_scaled.get(m)
+                # Pair with this model's previous depth frame (models that flew skip frames) if it is recent.
+                if last is not None and frame.t_ns - last[0] <= TC_MAX_GAP_NS:
+                    K = intr.scaled(d_now.shape[1], d_now.shape[0]).K
+                    tc = temporal_consistency(last[1], d_now, last[2], frame.pose, K, mount, cap)
+                    (ref_tc if m == "__ref__" else results[m].tc).append(tc)
+                prev_scaled[m] = (frame.t_ns, d_now, frame.pose)
     bar.close()
     if n_scored_frames == 0:
         raise UserError(f"{reader.path}: no frame has {reference} depth; nothing to score against")
