@@ -128,7 +128,8 @@ def speed_table(result: dict) -> str:
         "CPU with everything else) or during a replay (batched) — and FPS (model) = 1000 / mean latency, so compare "
         "FPS between models measured in the same way. Depth frames/s: frames that got depth per second of record. "
         "Drops: frames the flight's worker skipped because "
-        f"inference was busy. Temporal consistency ↓: {_fmt(floor)} for the reference itself (the floor set by the "
+        f"inference was busy. Temporal consistency ↓ (each model's consecutive depth frames, ≤ 0.5 s apart, moved onto "
+        f"each other with the recorded poses): {_fmt(floor)} for the reference itself (the floor set by the "
         f"recorded poses and occlusions). {_untrained_note(result)}"
     )
     return (
