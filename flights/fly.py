@@ -39,6 +39,7 @@ import numpy as np
 
 from flights.common.clock import monotonic_ns
 from flights.common.errors import UserError
+from flights.common.net import free_port
 from flights.poses import PoseBuffer
 from flights.provenance import estimator_metadata, software_versions, utc_now
 from flights.record import FRAME_BODY, FRAME_CAMERA, FRAME_WORLD, TOPIC_TRUTH_POSE, RecordWriter
@@ -80,12 +81,6 @@ class FlightSummary:
 # ---------------------------------------------------------------------------
 # The simulator as a child process
 # ---------------------------------------------------------------------------
-
-
-def free_port(kind: int = socket.SOCK_DGRAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _die_with_parent() -> None:

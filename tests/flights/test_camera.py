@@ -70,8 +70,8 @@ def test_missing_file_and_device_fail_clearly(tmp_path):
 def test_sim_stream_camera_over_real_tcp():
     """The sim camera path: a real CameraStreamServer on loopback, read through open_camera('tcp://…')."""
     from flights.common.frames import CameraMount
+    from flights.common.net import free_port
     from flights.common.types import Frame
-    from flights.fly import free_port
 
     sim_stream = pytest.importorskip("sim.camera_stream")
     port = free_port(__import__("socket").SOCK_STREAM)

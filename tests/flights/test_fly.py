@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 import pytest
 
-from flights.fly import free_port
+from flights.common.net import free_port
 from flights.poses import PoseBuffer
 from flights.record import RecordReader
 

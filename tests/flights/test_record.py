@@ -189,7 +189,7 @@ def test_live_streams_over_foxglove_websocket_on_loopback(tmp_path):
     import base64
     import socket
 
-    from flights.fly import free_port
+    from flights.common.net import free_port
 
     port = free_port(socket.SOCK_STREAM)
     w = RecordWriter(tmp_path / "live.mcap", live=True, live_port=port)
