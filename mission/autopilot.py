@@ -58,7 +58,14 @@ from mission.spec import Geofence
 
 @dataclass(frozen=True)
 class PoseSample:
-    """Vehicle pose: local NED metres at home, quaternion (w, x, y, z) NED<-body FRD, NED velocity m/s."""
+    """Vehicle pose in its local NED frame (metres), quaternion (w, x, y, z) NED<-body FRD, NED velocity m/s.
+
+    The local frame is the autopilot's own (PX4's LOCAL_POSITION_NED / ODOMETRY frame), whose origin is the
+    estimator's origin (GPS_GLOBAL_ORIGIN; in ``uavdepth sim`` the configured home, the truth frame's origin).
+    It is *not* shifted to HOME_POSITION: home is re-set from the estimate at arming, so shifting by it would
+    add the estimate's error at that instant to every later pose and make the stream jump at arming.
+    ``Telemetry.home_ned`` holds home in this frame for callers who want home-relative positions.
+    """
 
     t_host_ns: int
     t_vehicle_ns: int | None
@@ -158,7 +165,9 @@ class Telemetry:
         # The synchronous plugin under the async wrapper: its callbacks run on MAVSDK's thread,
         # where we stamp arrival time before handing samples to the event loop.
         self._plugin = self._async._plugin
-        self.home_ned = np.zeros(3)  # home's position in the vehicle's local frame (from HOME_POSITION)
+        self.home_ned = np.zeros(
+            3
+        )  # home in the vehicle's local frame (from HOME_POSITION); poses are not shifted by it
 
     async def _stream(self, name: str, convert: Callable) -> AsyncIterator:
         loop = asyncio.get_running_loop()
@@ -199,7 +208,7 @@ class Telemetry:
             # MAVLink ODOMETRY velocity is in child_frame_id: body axes unless it names a local NED frame.
             if int(o.child_frame_id) not in (1, 16, 18):
                 vel = quat_rotate(q, vel)
-            pos = np.array([p.x_m, p.y_m, p.z_m]) - self.home_ned
+            pos = (p.x_m, p.y_m, p.z_m)
             t_vehicle = int(o.time_usec) * 1000 if o.time_usec else None
             return PoseSample(t, t_vehicle, tuple(map(float, pos)), tuple(map(float, q)), tuple(map(float, vel)))
 

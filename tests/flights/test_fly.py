@@ -106,10 +106,10 @@ def test_end_to_end_simulated_flight(cli, tmp_path):
     with_both = [f for f in frames if f.pose is not None and f.truth_pose is not None]
     assert len(with_both) > 0.9 * len(frames)
     err = np.array([np.linalg.norm(f.pose[0] - f.truth_pose[0]) for f in with_both])
-    # The target is 1 m p95 with the sim's default sensor noise.  What is left is the sim's own
-    # estimator error (a slowly drifting 0.2-0.8 m bias; 0.94-1.09 m p95 measured over three runs), so the
-    # bound here has margin; what this package owns - the timing - is checked exactly below.
-    assert np.percentile(err, 95) < 1.5, f"p95 pose error {np.percentile(err, 95):.2f} m"
+    # The target: within 1 m p95 with the sim's default sensor noise.  What is left is the sim
+    # estimator's own error (GPS wander, 0.5-0.75 m p95 in flight); the timing is checked exactly below.
+    print(f"p95 pose error {np.percentile(err, 95):.3f} m over {len(err)} frames")
+    assert np.percentile(err, 95) < 1.0, f"p95 pose error {np.percentile(err, 95):.2f} m"
     # Stamped with the frame's capture time: every /pose and /truth/pose message carries its image's time.
     image_times = {f.t_ns for f in frames}
     for m in rec.messages(["/pose", "/truth/pose"]):
