@@ -69,11 +69,11 @@ def test_missing_file_and_device_fail_clearly(tmp_path):
 
 def test_sim_stream_camera_over_real_tcp():
     """The sim camera path: a real CameraStreamServer on loopback, read through open_camera('tcp://…')."""
+    import sim.camera_stream as sim_stream
     from flights.common.frames import CameraMount
     from flights.common.net import free_port
     from flights.common.types import Frame
 
-    sim_stream = pytest.importorskip("sim.camera_stream")
     port = free_port(__import__("socket").SOCK_STREAM)
     intr = Intrinsics.from_hfov(32, 24, 1.5)
     mount = CameraMount((0.1, 0.0, 0.0), -0.3)

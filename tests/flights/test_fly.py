@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import subprocess
 import sys
@@ -39,15 +38,6 @@ perception:
 record:
   out: out/e2e
 """
-
-
-def _sim_available() -> str | None:
-    if importlib.util.find_spec("sim.camera_stream") is None:
-        return "sim.camera_stream (issue 5) does not exist yet"
-    out = subprocess.run([sys.executable, "-m", "flights", "sim", "--help"], capture_output=True, text=True)
-    if out.returncode != 0 or "--camera" not in out.stdout:
-        return "`uavdepth sim --camera` (issues 3 and 5) is not available yet"
-    return None
 
 
 def _video(path, n=40):
@@ -87,9 +77,6 @@ def test_no_autopilot_ends_in_one_message_and_keeps_the_record(cli, tmp_path):
 
 @pytest.mark.slow
 def test_end_to_end_simulated_flight(cli, tmp_path):
-    reason = _sim_available()
-    if reason:
-        pytest.skip(reason)
     spec = tmp_path / "s.yaml"
     spec.write_text(SHORT_SPEC.format(connect="udpin://127.0.0.1:14540", timeout=30, sim="{speed: 4, seed: 3}", camera="sim"))  # fmt: skip
     out = tmp_path / "o"
@@ -189,9 +176,6 @@ def _gone(pid):
 def test_ctrl_c_ends_the_flight_cleanly(tmp_path):
     import signal
 
-    reason = _sim_available()
-    if reason:
-        pytest.skip(reason)
     proc, path = _start_fly(tmp_path)
     try:
         _wait_for_frames(proc, path)
@@ -214,9 +198,6 @@ def test_lost_link_ends_the_flight_with_the_record_closed(tmp_path):
     import os
     import signal
 
-    reason = _sim_available()
-    if reason:
-        pytest.skip(reason)
     proc, path = _start_fly(tmp_path)
     try:
         _wait_for_frames(proc, path)
@@ -241,9 +222,6 @@ def test_sigkilled_flight_leaves_a_readable_record_and_no_sim(tmp_path):
     import signal
     import time
 
-    reason = _sim_available()
-    if reason:
-        pytest.skip(reason)
     proc, path = _start_fly(tmp_path)
     try:
         seen = _wait_for_frames(proc, path).frame_count
@@ -261,3 +239,23 @@ def test_sigkilled_flight_leaves_a_readable_record_and_no_sim(tmp_path):
     while not all(_gone(p) for p in sims) and time.time() < deadline:
         time.sleep(0.2)
     assert all(_gone(p) for p in sims), "the sim child outlived a SIGKILLed fly"
+
+
+@pytest.mark.slow
+def test_failsafe_is_recorded_and_ends_the_flight_cleanly(cli, tmp_path):
+    """A battery failsafe mid-route: the autopilot returns home on its own; fly records it and ends landed."""
+    spec = tmp_path / "s.yaml"
+    # Below BAT_LOW_THR once the vehicle is on its way.  Speed 2: modes come with the 1 Hz (wall-clock)
+    # heartbeat, as from PX4, so a faster sim would leave too few heartbeats to see each mode in.
+    sim = '{speed: 2, seed: 2, faults: ["battery-drop@12"]}'
+    spec.write_text(SHORT_SPEC.format(connect="udpin://127.0.0.1:14540", timeout=30, sim=sim, camera="sim"))
+    out = tmp_path / "o"
+    r = cli("fly", str(spec), "--sim", "--out", str(out), "--models", "none", "--timeout", "90", timeout=150)
+    assert r.returncode == 0, r.stdout + r.stderr
+    rec = RecordReader(out / "record.mcap")
+    assert rec.complete and rec.frame_count > 0
+    events = [m.decoded for m in rec.messages(["/mission/events"])]
+    failsafes = [e for e in events if e["kind"] == "failsafe"]
+    assert failsafes and "RETURN_TO_LAUNCH" in failsafes[0]["text"], "\n".join(map(str, events))
+    assert rec.metadata["summary"]["end_reason"] == "landed and disarmed"
+    assert not any(e["kind"] == "mission" and e["text"] == "mission complete" for e in events)
