@@ -184,12 +184,19 @@ def route_plots(result: dict, max_maps: int = 3) -> bytes | None:
     if not any(r["per_frame"] for r in models.values()):
         return None
     names = list(models)[:max_maps]
-    all_err = [p["abs_rel"] for r in models.values() for p in r["per_frame"] if p.get("abs_rel") is not None]
-    vmax = max(float(np.percentile(all_err, 95)) if all_err else 1.0, 1e-6)
+
+    def scored(p) -> bool:  # frames without depth or without valid truth pixels carry None/nan
+        return p.get("abs_rel") is not None and bool(np.isfinite(p["abs_rel"]))
+
+    all_err = [p["abs_rel"] for r in models.values() for p in r["per_frame"] if scored(p)]
+    # One nan would make the colour scale nan (every point one colour), hence scored().  The scale ends at
+    # the 90th percentile: frames on the ground (take-off, landing) score far worse than any in flight and
+    # would otherwise leave the whole route one dark colour.
+    vmax = max(float(np.percentile(all_err, 90)) if all_err else 1.0, 1e-6)
     fig, axes = plt.subplots(1, len(names) + 1, figsize=(4.2 * (len(names) + 1), 4), layout="constrained")
     sc = None
     for ax, name in zip(axes, names):
-        pf = [p for p in models[name]["per_frame"] if p.get("north") is not None and p.get("abs_rel") is not None]
+        pf = [p for p in models[name]["per_frame"] if p.get("north") is not None and scored(p)]
         if pf:
             sc = ax.scatter([p["east"] for p in pf], [p["north"] for p in pf], c=[p["abs_rel"] for p in pf],
                             cmap="viridis", vmin=0, vmax=vmax, s=12)  # fmt: skip
@@ -201,7 +208,7 @@ def route_plots(result: dict, max_maps: int = 3) -> bytes | None:
         fig.colorbar(sc, ax=list(axes[: len(names)]), label="Abs Rel", shrink=0.8)
     ax_t = axes[-1]
     for name, r in models.items():
-        pts = [(p["t_s"], p["abs_rel"]) for p in r["per_frame"] if p.get("abs_rel") is not None]
+        pts = [(p["t_s"], p["abs_rel"]) for p in r["per_frame"] if scored(p)]
         if pts:
             t, v = zip(*pts)
             ax_t.plot(t, v, label=name, lw=1)
