@@ -116,6 +116,7 @@ def replay(
     bar = _progress(progress, reader.frame_count, f"replay {', '.join(models)}")
     w = RecordWriter(partial, block_when_full=True, queue_size=64)
     decode_pool = ThreadPoolExecutor(1, thread_name_prefix="replay-decode")
+    infer_pool = ThreadPoolExecutor(1, thread_name_prefix="replay-infer")
     done = 0
     interrupted = False
     try:
@@ -139,17 +140,25 @@ def replay(
         open_slot = None
         n_in = resumed
 
-        def flush():
-            nonlocal pending, frames, done
-            if not frames:
-                for item in pending:
-                    _copy(w, item)
-                pending = []
+        def infer(batch_frames):
+            images = [fut.result() for _, fut in batch_frames]
+            return {m: est.infer_batch(images, batch_size=batch) for m, est in estimators.items()}
+
+        # One batch is inferred on infer_pool while the main thread reads and decodes the next
+        # (ONNX Runtime and OpenVINO release the GIL): reading the record no longer waits for
+        # inference, nor inference for reading.  A batch is written out when the next one is handed
+        # over (or at the end), so the new record keeps the original's message order.
+        in_flight = None  # (pending, frames, future of by_model)
+
+        def write_out():
+            nonlocal in_flight, done
+            if in_flight is None:
                 return
-            images = [fut.result() for _, fut in frames]
-            by_model = {m: est.infer_batch(images, batch_size=batch) for m, est in estimators.items()}
-            results = {t: {m: by_model[m][k] for m in estimators} for k, (t, _) in enumerate(frames)}
-            for item in pending:
+            done_pending, done_frames, fut = in_flight
+            in_flight = None
+            by_model = fut.result()
+            results = {t: {m: by_model[m][k] for m in estimators} for k, (t, _) in enumerate(done_frames)}
+            for item in done_pending:
                 if isinstance(item, tuple):
                     t = item[1]
                     for m, res in results[t].items():
@@ -161,7 +170,18 @@ def replay(
                     done += 1
                 else:
                     _copy(w, item)
+
+        def flush(last: bool = False):
+            nonlocal pending, frames, in_flight
+            write_out()
+            if frames:
+                in_flight = (pending, frames, infer_pool.submit(infer, frames))
+            else:
+                for item in pending:
+                    _copy(w, item)
             pending, frames = [], []
+            if last:
+                write_out()
 
         n_done_at: dict[int, int] = {}
         decoder = _Decoder()
@@ -175,7 +195,8 @@ def replay(
                 open_slot = None
                 if len(frames) >= batch:
                     flush()
-                    if stop_after is not None and done >= stop_after:
+                    if stop_after is not None and done + (len(in_flight[1]) if in_flight else 0) >= stop_after:
+                        write_out()
                         break
             pending.append(raw)
             if raw.topic == TOPIC_IMAGE:
@@ -188,12 +209,13 @@ def replay(
         else:
             if open_slot is not None:
                 pending.append(("slot", open_slot))
-            flush()
+            flush(last=True)
             stop_after = None
     except KeyboardInterrupt:
         interrupted = True
     finally:
         decode_pool.shutdown(wait=True, cancel_futures=True)
+        infer_pool.shutdown(wait=True, cancel_futures=True)
         bar.close()
         w.close()  # even on Ctrl-C: the partial file is finalized and resumable
         if previous is not None:
