@@ -15,16 +15,9 @@ import pytest
 from flights.common.frames import GeoPoint
 from mission import route_from_spec, save_route
 from mission.spec import Home, MissionSpec, TakeoffItem, WaypointItem
+from tests.helpers import free_udp_port
 
-from .test_fly_sim import SIM_READY, free_udp_port
-
-pytestmark = [
-    pytest.mark.slow,
-    pytest.mark.skipif(
-        not SIM_READY,
-        reason="the simulator's MAVLink endpoint (sim/mavlink_endpoint.py, issue 3) is not in the tree yet",
-    ),
-]
+pytestmark = pytest.mark.slow
 
 HOME = Home(47.397742, 8.545594, 488.0)
 SPEED = 8.0  # sim seconds per wall second (the sim runs slower, never faster, when the host is busy)

@@ -9,7 +9,6 @@ Truth is sampled from a thread, as any observer outside the sim would.
 from __future__ import annotations
 
 import asyncio
-import importlib.util
 import threading
 
 import numpy as np
@@ -20,18 +19,7 @@ from mission import route_from_spec
 from mission.spec import Home, MissionSpec, OrbitItem, SurveyItem, TakeoffItem
 from tests.helpers import free_udp_port
 
-SIM_READY = (
-    importlib.util.find_spec("sim.simulator") is not None
-    and importlib.util.find_spec("sim.mavlink_endpoint") is not None
-)
-
-pytestmark = [
-    pytest.mark.slow,
-    pytest.mark.skipif(
-        not SIM_READY,
-        reason="the simulator's MAVLink endpoint (sim/mavlink_endpoint.py, issue 3) is not in the tree yet",
-    ),
-]
+pytestmark = pytest.mark.slow
 
 HOME = Home(47.397742, 8.545594, 488.0)
 SPEED = 8.0  # sim seconds per wall second (the sim runs slower, never faster, when the host is busy)

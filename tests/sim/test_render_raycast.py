@@ -4,19 +4,18 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import trimesh
 
 from flights.common.frames import CameraMount, camera_pose_ned, quat_from_euler
 from flights.common.types import Intrinsics
 from sim.render import DETAIL_DISTANCE_M, Renderer, pose_to_T_enu_optical
 from sim.world import build_city
 
-trimesh = pytest.importorskip("trimesh")
-
 
 @pytest.fixture(scope="module")
 def world():
-    if not trimesh.ray.has_embree:
-        pytest.skip("embreex is not installed")
+    # embreex is in the dev extra: the check must run, not skip, when it is missing
+    assert trimesh.ray.has_embree, "embreex is not installed (pip install -e '.[dev]')"
     return build_city(11)
 
 
