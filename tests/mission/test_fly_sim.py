@@ -17,7 +17,7 @@ import pytest
 from flights.common.frames import GeoPoint
 from mission import route_from_spec
 from mission.spec import Home, MissionSpec, OrbitItem, SurveyItem, TakeoffItem
-from tests.helpers import free_udp_port
+from tests.helpers import free_udp_port, wait_for
 
 pytestmark = pytest.mark.slow
 
@@ -62,6 +62,8 @@ class Flight:
             t.start()
             try:
                 asyncio.run(asyncio.wait_for(self._mission(port), self.wall_timeout_s))
+                # The autopilot's landed detector reports landed a moment before truth settles on its feet.
+                wait_for(lambda: not sim.truth().in_air, 30, "the vehicle to stand on the ground (truth)")
             except (asyncio.TimeoutError, TimeoutError):
                 last = self.progress[-1] if self.progress else None
                 pytest.fail(
