@@ -45,6 +45,7 @@ from flights.provenance import estimator_metadata, software_versions, utc_now
 from flights.record import FRAME_BODY, FRAME_CAMERA, FRAME_WORLD, TOPIC_TRUTH_POSE, RecordWriter
 
 LINK_LOST_S = 5.0
+CLEANUP_TIMEOUT_S = 10.0  # most the flight waits for MAVSDK to wind down at the end
 FAILSAFE_MODES = {"RETURN_TO_LAUNCH", "LAND"}
 
 
@@ -516,8 +517,13 @@ async def _fly_async(flight: Flight, url: str, route, cam) -> None:
                 flight.event("mission", f"RTL after Ctrl-C failed: {exc}")
         for t in tasks:
             t.cancel()
-        await asyncio.gather(*tasks, mission, return_exceptions=True)
-        await ap.close()
+        # Bounded: with the vehicle gone mid-transfer (a lost link during upload or arming), MAVSDK can
+        # sit in its own retries for a long while; the flight must still end and close its record.
+        try:
+            await asyncio.wait_for(asyncio.gather(*tasks, mission, return_exceptions=True), CLEANUP_TIMEOUT_S)
+            await asyncio.wait_for(ap.close(), CLEANUP_TIMEOUT_S)
+        except asyncio.TimeoutError:
+            flight.event("link", f"MAVSDK did not let go within {CLEANUP_TIMEOUT_S:g} s; leaving it behind")
         stop_wait.cancel()
         cam_thread.join(5)
         try:
