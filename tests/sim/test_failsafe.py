@@ -171,13 +171,21 @@ def _paced_flight(params: dict):
     port = free_udp_port()
     sim = Simulator(SimConfig(speed=10.0, api_port=port, gcs_port=None, params={"RTL_RETURN_ALT": 15.0, **params}))
     sim.start()
-    gcs = Gcs(port)
-    for _ in range(50):
-        if not sim.autopilot.arming_check():
-            break
-        time.sleep(0.1)
-    assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
-    assert gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan) == M.MAV_RESULT_ACCEPTED
+    gcs = None
+    try:  # the callers clean up what this returns; clean up here what a failure leaves behind
+        gcs = Gcs(port)
+        for _ in range(50):
+            if not sim.autopilot.arming_check():
+                break
+            time.sleep(0.1)
+        assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+        takeoff = gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
+        assert takeoff == M.MAV_RESULT_ACCEPTED
+    except BaseException:
+        if gcs is not None:
+            gcs.close()
+        sim.stop()
+        raise
     return sim, gcs
 
 
