@@ -89,9 +89,14 @@ def test_end_to_end_simulated_flight(cli, tmp_path):
         assert rec.topics.get(topic, 0) > 0, topic
     assert {"uavdepth", "spec", "software", "camera", "model/rtsmono-xs", "summary"} <= set(rec.metadata)
     frames = list(rec.frames(truth=False))
+    # The camera starts before the autopilot link does (frames are recorded while MAVSDK connects), so the
+    # first frames have no pose; how many depends on how fast this machine brings the link up.  From the
+    # first telemetry sample on, every frame must carry a pose.
+    first_posed = next(i for i, f in enumerate(frames) if f.pose is not None)
+    assert first_posed < len(frames) // 2, f"telemetry only began at frame {first_posed} of {len(frames)}"
     # /pose and /truth/pose: same world frame (local NED at home), stamped with the frame's capture time
-    with_both = [f for f in frames if f.pose is not None and f.truth_pose is not None]
-    assert len(with_both) > 0.9 * len(frames)
+    with_both = [f for f in frames[first_posed:] if f.pose is not None and f.truth_pose is not None]
+    assert len(with_both) >= 0.99 * len(frames[first_posed:])
     err = np.array([np.linalg.norm(f.pose[0] - f.truth_pose[0]) for f in with_both])
     # The target: within 1 m p95 with the sim's default sensor noise.  What is left is the sim
     # estimator's own error (GPS wander, 0.5-0.75 m p95 in flight); the timing is checked exactly below.
