@@ -21,7 +21,7 @@ from pymavlink import mavutil  # noqa: E402
 
 from flights.common.frames import euler_from_quat, ned_to_geodetic  # noqa: E402
 from sim import SimConfig, Simulator  # noqa: E402
-from tests.helpers import free_udp_port
+from tests.helpers import free_udp_port, wait_for
 
 M = mavutil.mavlink
 
@@ -189,34 +189,25 @@ def _paced_flight(params: dict):
     return sim, gcs
 
 
-def _wait(pred, timeout: float) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(0.05)
-    return False
-
-
 @pytest.mark.parametrize("how", ["heartbeats stop", "link-loss fault"])
 def test_gcs_link_loss_returns_home_within_com_dl_loss_t(how):
     sim, gcs = _paced_flight({"MIS_TAKEOFF_ALT": 8.0, "COM_DL_LOSS_T": 5})
     try:
-        assert _wait(lambda: sim.autopilot.mode == "HOLD" and sim.autopilot.in_air, 10)
+        wait_for(lambda: sim.autopilot.mode == "HOLD" and sim.autopilot.in_air, 10, "HOLD in the air")
         lat, lon, _ = ned_to_geodetic(25.0, 0.0, 0.0, sim.cfg.home)
         assert (
             gcs.command(M.MAV_CMD_DO_REPOSITION, -1, 1, 0, math.nan, float(lat), float(lon), sim.cfg.home.alt + 8) == 0
         )
-        assert _wait(lambda: np.linalg.norm(sim.truth().position_ned[:2] - [25, 0]) < 1.0, 10)
+        wait_for(lambda: np.linalg.norm(sim.truth().position_ned[:2] - [25, 0]) < 1.0, 10, "the vehicle 25 m north")
         t_lost = time.monotonic()
         if how == "heartbeats stop":
             gcs.beating.clear()
         else:
             sim.inject_fault("link-loss")
-        assert _wait(lambda: sim.autopilot.mode == "RTL", 8), sim.autopilot.mode
+        wait_for(lambda: sim.autopilot.mode == "RTL", 8, "RTL after the link loss")
         waited = time.monotonic() - t_lost
         assert 4.0 < waited < 6.5, f"RTL after {waited:.1f} s (COM_DL_LOSS_T = 5 s)"
-        assert _wait(lambda: not sim.truth().armed, 20)
+        wait_for(lambda: not sim.truth().armed, 20, "disarmed at home")
         tr = sim.truth()
         assert not tr.in_air and np.linalg.norm(tr.position_ned[:2]) < 1.5
     finally:
@@ -234,13 +225,13 @@ def test_leaving_an_uploaded_geofence_returns_home():
             lat, lon, _ = ned_to_geodetic(n, e, 0.0, home)
             items.append((M.MAV_FRAME_GLOBAL, 5001, 0, 1, 4.0, 0, 0, 0, int(lat * 1e7), int(lon * 1e7), 0.0))
         assert gcs.upload(items, M.MAV_MISSION_TYPE_FENCE) == M.MAV_MISSION_ACCEPTED
-        assert _wait(lambda: sim.autopilot.mode == "HOLD" and sim.autopilot.in_air, 10)
+        wait_for(lambda: sim.autopilot.mode == "HOLD" and sim.autopilot.in_air, 10, "HOLD in the air")
         lat, lon, _ = ned_to_geodetic(70.0, 0.0, 0.0, home)
         assert gcs.command(M.MAV_CMD_DO_REPOSITION, -1, 1, 0, math.nan, float(lat), float(lon), home.alt + 8) == 0
-        assert _wait(lambda: sim.autopilot.mode == "RTL", 15)
+        wait_for(lambda: sim.autopilot.mode == "RTL", 15, "RTL at the fence")
         north_at_breach = sim.truth().position_ned[0]
         assert 39.0 < north_at_breach < 46.0, f"breach noticed at {north_at_breach:.1f} m north"
-        assert _wait(lambda: not sim.truth().armed, 25)
+        wait_for(lambda: not sim.truth().armed, 25, "disarmed at home")
         tr = sim.truth()
         assert not tr.in_air and np.linalg.norm(tr.position_ned[:2]) < 1.5
     finally:
