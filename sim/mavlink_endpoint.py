@@ -188,6 +188,7 @@ class MavlinkEndpoint:
         self.drop_incoming = False  # the link-loss fault
         self.last_gcs_heartbeat: float | None = None
         self._next_heartbeat = 0.0
+        self._last_heartbeat_fields = None
         self._last_mission_current = None
         self._geodetic = GeodeticOfNed(self.ap.origin)
         self.received = 0
@@ -238,6 +239,10 @@ class MavlinkEndpoint:
                     self.errors += 1
         ap = self.ap
         events = []
+        # A mode, arming or status change is told at once, not at the next 1 Hz beat: at --speed 10 a mode
+        # that lasts 5 s of sim time would otherwise never reach MAVSDK's flight_mode stream.
+        if self._heartbeat_fields() != self._last_heartbeat_fields:
+            events.append(self._heartbeat())
         while ap.statustext:
             sev, text = ap.statustext.pop(0)
             events.append(M.MAVLink_statustext_message(sev, text.encode()[:50], 0, 0))
@@ -604,6 +609,11 @@ class MavlinkEndpoint:
     # --- outgoing ----------------------------------------------------------------------
 
     def _heartbeat(self):
+        base, custom, status = self._last_heartbeat_fields = self._heartbeat_fields()
+        return M.MAVLink_heartbeat_message(M.MAV_TYPE_OCTOROTOR, M.MAV_AUTOPILOT_PX4, base, custom, status, 3)
+
+    def _heartbeat_fields(self) -> tuple[int, int, int]:
+        """HEARTBEAT's base_mode, custom_mode (PX4 main/sub mode) and system_status for the autopilot's state."""
         ap = self.ap
         main, sub = ap.px4_mode()
         base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
@@ -619,9 +629,7 @@ class MavlinkEndpoint:
             status = M.MAV_STATE_CRITICAL
         else:
             status = M.MAV_STATE_ACTIVE
-        return M.MAVLink_heartbeat_message(
-            M.MAV_TYPE_OCTOROTOR, M.MAV_AUTOPILOT_PX4, base, (main << 16) | (sub << 24), status, 3
-        )
+        return base, (main << 16) | (sub << 24), status
 
     def _mission_current_key(self):
         ap = self.ap

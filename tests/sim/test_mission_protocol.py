@@ -253,6 +253,36 @@ def test_commands_get_acks_and_nacks(gcs):
     assert gcs.expect("COMMAND_ACK", where=lambda m: m.command == M.MAV_CMD_DO_REPOSITION).result == M.MAV_RESULT_DENIED
 
 
+def test_a_mode_change_is_heartbeated_at_once_not_at_the_next_1_hz_beat(gcs):
+    """Four mode changes inside a fraction of a second: each shows in its own HEARTBEAT, in order.
+
+    MAVSDK's flight_mode comes only from heartbeats; at a high sim --speed a mode lasting a few sim seconds
+    would otherwise fall between two 1 Hz beats and never be seen.
+    """
+    posctl, hold = 3 << 16, (4 << 16) | (3 << 24)
+    modes = []  # custom_mode of every heartbeat, in arrival order
+    t0 = time.monotonic()
+    for main, sub in [(3, 0), (4, 3), (3, 0), (4, 3)]:  # POSCTL, HOLD, POSCTL, HOLD
+        gcs.mav.command_long_send(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, main, sub, 0, 0, 0, 0)
+        while True:
+            msg = gcs.expect_any(("COMMAND_ACK", "HEARTBEAT"))
+            if msg.get_type() == "HEARTBEAT":
+                modes.append(msg.custom_mode)
+            elif msg.command == M.MAV_CMD_DO_SET_MODE:
+                assert msg.result == M.MAV_RESULT_ACCEPTED
+                break
+    switching_s = time.monotonic() - t0
+    while (msg := gcs.conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.3)) is not None:
+        modes.append(msg.custom_mode)
+        if len(modes) > 20:
+            break
+    changes = [m for i, m in enumerate(modes) if i == 0 or m != modes[i - 1]]
+    tail = changes[changes.index(posctl) :] if posctl in changes else changes
+    assert tail[:4] == [posctl, hold, posctl, hold], (f"heartbeat modes {[hex(m) for m in modes]} over "
+                                                       f"{switching_s:.2f} s of switching")  # fmt: skip
+    assert gcs.sim.autopilot.mode == "HOLD"
+
+
 def test_heartbeat_and_timestamps_are_px4_octorotor_on_the_sim_clock(gcs):
     hb = gcs.expect("HEARTBEAT")
     assert hb.type == M.MAV_TYPE_OCTOROTOR and hb.autopilot == M.MAV_AUTOPILOT_PX4
