@@ -1,7 +1,9 @@
 """Benchmark of the flight record: sustained write rate, flight-loop blocking, and replay vs bare inference.
 
 * ``write_fps`` — 640×192 frames (JPEG image + 32FC1 depth) per second the
-  background writer sustains, from the first ``log_*`` to the closed file.
+  background writer sustains, from the first ``log_*`` to the closed file,
+  and ``write_kb_per_frame`` the file size per frame; ``write_lz4_*`` the same
+  with lz4 chunks instead of the default zstd.
 * ``loop_30hz_*`` — a 30 Hz loop on the main thread that logs one frame per
   tick while the writer is saturated: the slowest ``log_*`` call and the
   worst lateness of a tick (the writer must never stall the flight loop).
@@ -44,19 +46,26 @@ def _frames(n_distinct: int = 8):
 
 
 def bench_write(tmp: Path, n: int = 600) -> dict:
+    """The default (zstd) writer, and lz4 in the same run for the size/speed trade."""
     frames = _frames()
-    w = RecordWriter(tmp / "write.mcap", queue_size=64, block_when_full=True)
-    t0 = time.perf_counter()
-    for i in range(n):
-        img, depth = frames[i % len(frames)]
-        t = i * 33_333_333
-        w.log_image(t, img)
-        w.log_depth("bench", t, depth)
-    w.close()
-    elapsed = time.perf_counter() - t0
-    size = (tmp / "write.mcap").stat().st_size
-    assert RecordReader(tmp / "write.mcap").frame_count == n
-    return {"write_fps": round(n / elapsed, 1), "write_mb_s": round(size / elapsed / 1e6, 1)}
+    out = {}
+    for compression in ("zstd", "lz4"):
+        path = tmp / f"write-{compression}.mcap"
+        w = RecordWriter(path, queue_size=64, block_when_full=True, compression=compression)
+        t0 = time.perf_counter()
+        for i in range(n):
+            img, depth = frames[i % len(frames)]
+            t = i * 33_333_333
+            w.log_image(t, img)
+            w.log_depth("bench", t, depth)
+        w.close()
+        elapsed = time.perf_counter() - t0
+        size = path.stat().st_size
+        assert RecordReader(path).frame_count == n
+        key = "write" if compression == "zstd" else f"write_{compression}"
+        out[f"{key}_fps"] = round(n / elapsed, 1)
+        out[f"{key}_kb_per_frame"] = round(size / n / 1e3, 1)
+    return out
 
 
 def bench_loop(tmp: Path, seconds: float = 4.0) -> dict:

@@ -25,7 +25,7 @@ optical frame.  Metadata records: ``uavdepth`` (what made the file, clock),
 ``spec``, ``software``, ``camera``, ``model/<name>`` (model cards).
 
 Writing (:class:`RecordWriter`) goes through foxglove-sdk's MCAP writer (Rust,
-lz4 chunks) on one background thread fed by a bounded queue; ``log_*`` calls
+lz4 chunks by default) on one background thread fed by a bounded queue; ``log_*`` calls
 only enqueue, so the flight loop never waits on disk or compression.  A full
 queue drops the message and counts it (``RecordWriter.dropped``) rather than
 block.  The writer thread closes the current chunk every ``flush_interval_s``
@@ -35,6 +35,12 @@ flushes bound what a SIGKILL can lose to that interval plus the queue.
 
 Depth is stored rounded to 12 mantissa bits (relative error ≤ 0.012 %, see
 :func:`round_mantissa`); ``depth_mantissa_bits=None`` keeps it lossless.
+Chunks are lz4 unless ``record.compression`` says ``zstd``: on the demo
+flight's depth maps zstd packs 1.6x tighter (ratio 5.3 against 3.3) but
+costs the writer thread ~1.7x the CPU (~190 against ~300 frames/s of image
++ two 480x270 depth maps), and on two cores that CPU is taken from inference:
+replay ran 5-15 % slower with zstd in the same run.  Disk is the cheaper of
+the two on a companion computer.
 
 Reading (:class:`RecordReader`) streams the file record by record (mcap's
 ``StreamReader``) instead of trusting the summary, so an unfinished file — no

@@ -115,6 +115,7 @@ class RecordSpec:
     image_encoding: Literal["jpeg", "png"] = "jpeg"
     jpeg_quality: int = field(default=90, metadata={"range": (1, 100)})
     every_n: int = field(default=1, metadata={"range": (1, 100000)})  # record every Nth frame
+    compression: Literal["lz4", "zstd", "none"] = "lz4"  # MCAP chunks: zstd ~1.6x smaller, ~1.7x the writer CPU
 
 
 @dataclass(frozen=True)

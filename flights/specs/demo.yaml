@@ -54,3 +54,4 @@ record:
   out: out/demo
   image_encoding: jpeg
   every_n: 1
+  compression: lz4          # MCAP chunks; zstd: ~1.6x smaller records for ~1.7x the writer's CPU

@@ -62,7 +62,8 @@ def test_no_autopilot_ends_in_one_message_and_keeps_the_record(cli, tmp_path):
     video = _video(tmp_path / "cam.avi")
     port = free_port()
     spec = tmp_path / "s.yaml"
-    spec.write_text(SHORT_SPEC.format(connect=f"udpin://127.0.0.1:{port}", timeout=2, sim="null", camera=video))
+    spec.write_text(SHORT_SPEC.format(connect=f"udpin://127.0.0.1:{port}", timeout=2, sim="null", camera=video)
+                    + "  compression: zstd\n")  # fmt: skip
     r = cli("fly", str(spec), "--models", "none", "--out", str(tmp_path / "o"), timeout=120)
     assert r.returncode == 2, r.stderr
     assert "no heartbeat" in r.stderr and f"127.0.0.1:{port}" in r.stderr
@@ -73,6 +74,15 @@ def test_no_autopilot_ends_in_one_message_and_keeps_the_record(cli, tmp_path):
     assert "e2e-short" in rec.metadata["spec"]["yaml"]
     assert rec.frame_count > 0  # the camera ran while we waited for the autopilot
     assert rec.metadata["summary"]["end_reason"].startswith("failed")
+    assert _chunk_compressions(tmp_path / "o" / "record.mcap") == {"zstd"}  # record.compression was honoured
+
+
+def _chunk_compressions(path) -> set[str]:
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+
+    with open(path, "rb") as f:
+        return {r.compression for r in StreamReader(f, emit_chunks=True).records if isinstance(r, Chunk)}
 
 
 @pytest.mark.slow
