@@ -17,7 +17,8 @@ FLY_MODEL = "rtsmono-xs"
 REPLAY_MODEL = "litemono"
 
 
-def run_demo(out: str | Path = "out/demo", speed: float | None = None, timeout_s: float | None = 300.0) -> int:
+def run_demo(out: str | Path = "out/demo", speed: float | None = None, timeout_s: float | None = 600.0) -> int:
+    # The demo flight takes ~110 s of wall time at the spec's 2x; the timeout only catches a stuck flight.
     from flights.compare import run_compare
     from flights.fly import FlightOptions, fly
     from flights.replay import replay

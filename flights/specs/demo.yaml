@@ -31,7 +31,9 @@ mission:
 vehicle:
   connect: udpin://0.0.0.0:14540   # a real autopilot's MAVLink URL (ignored with `sim:`)
   sim:
-    speed: 4                 # x real time; without lockstep: true the camera skips frames it cannot render in time
+    speed: 2                 # x real time: on 2 cores RTS-Mono-XS keeps up with every frame at 2x (a third of
+                             # them were dropped at 4x); without lockstep: true the camera skips frames it
+                             # cannot render in time
     wind: "2@270"            # 2 m/s from the west, with gusts
     seed: 1
     world_seed: 7            # which procedural city
