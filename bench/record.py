@@ -2,8 +2,8 @@
 
 * ``write_fps`` — 640×192 frames (JPEG image + 32FC1 depth) per second the
   background writer sustains, from the first ``log_*`` to the closed file,
-  and ``write_kb_per_frame`` the file size per frame; ``write_lz4_*`` the same
-  with lz4 chunks instead of the default zstd.
+  and ``write_kb_per_frame`` the file size per frame; ``write_zstd_*`` the same
+  with zstd chunks instead of the default lz4.
 * ``loop_30hz_*`` — a 30 Hz loop on the main thread that logs one frame per
   tick while the writer is saturated: the slowest ``log_*`` call and the
   worst lateness of a tick (the writer must never stall the flight loop).
@@ -46,10 +46,10 @@ def _frames(n_distinct: int = 8):
 
 
 def bench_write(tmp: Path, n: int = 600) -> dict:
-    """The default (zstd) writer, and lz4 in the same run for the size/speed trade."""
+    """The default (lz4) writer, and zstd in the same run for the size/speed trade."""
     frames = _frames()
     out = {}
-    for compression in ("zstd", "lz4"):
+    for compression in ("lz4", "zstd"):
         path = tmp / f"write-{compression}.mcap"
         w = RecordWriter(path, queue_size=64, block_when_full=True, compression=compression)
         t0 = time.perf_counter()
@@ -62,7 +62,7 @@ def bench_write(tmp: Path, n: int = 600) -> dict:
         elapsed = time.perf_counter() - t0
         size = path.stat().st_size
         assert RecordReader(path).frame_count == n
-        key = "write" if compression == "zstd" else f"write_{compression}"
+        key = "write" if compression == "lz4" else f"write_{compression}"
         out[f"{key}_fps"] = round(n / elapsed, 1)
         out[f"{key}_kb_per_frame"] = round(size / n / 1e3, 1)
     return out
