@@ -13,7 +13,7 @@ every package, and importing it must not pull in the flight pipeline (nor
 ``mission``, which would be circular).
 """
 
-import importlib
+from flights.common.lazy import lazy_getattr
 
 _API = {
     "FlightSpec": "flights.spec",
@@ -37,9 +37,4 @@ _API = {
 }
 
 __all__ = sorted(_API)
-
-
-def __getattr__(name: str):
-    if name in _API:
-        return getattr(importlib.import_module(_API[name]), name)
-    raise AttributeError(f"module 'flights' has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _API)

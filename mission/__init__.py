@@ -9,6 +9,7 @@ Public API::
 Heavier modules (shapely planners, file formats, MAVSDK) load on first use.
 """
 
+from flights.common.lazy import lazy_getattr
 from mission.route import Route
 from mission.spec import Home, MissionSpec
 
@@ -19,14 +20,7 @@ _LAZY = {
     "save_route": "mission.formats",
     "validate_route": "mission.validate",
 }
-
-
-def __getattr__(name):
-    if name in _LAZY:
-        import importlib
-
-        return getattr(importlib.import_module(_LAZY[name]), name)
-    raise AttributeError(f"module 'mission' has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _LAZY)
 
 
 __all__ = [

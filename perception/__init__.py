@@ -15,6 +15,8 @@ PyTorch definitions are in :mod:`perception.nets` and the exporter in
 
 from __future__ import annotations
 
+from flights.common.lazy import lazy_getattr
+
 _LAZY = {
     "load_estimator": "perception.runtime",
     "DepthEstimator": "perception.runtime",
@@ -27,13 +29,4 @@ _LAZY = {
 }
 
 __all__ = sorted(_LAZY)
-
-
-def __getattr__(name: str):
-    if name in _LAZY:
-        import importlib
-
-        value = getattr(importlib.import_module(_LAZY[name]), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'perception' has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _LAZY)

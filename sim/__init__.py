@@ -19,11 +19,15 @@ Public API (imports stay lazy so ``import sim`` is cheap)::
 
 from __future__ import annotations
 
-__all__ = ["Simulator", "SimConfig", "TruthState", "parse_fault"]
+from flights.common.lazy import lazy_getattr
 
-
-# the world and camera (issue 5), also lazy: name -> module
-_CAMERA_API = {
+# name -> the module that defines it
+_API = {
+    "Simulator": "sim.simulator",
+    "SimConfig": "sim.simulator",
+    "TruthState": "sim.simulator",
+    "parse_fault": "sim.simulator",
+    # the world and the camera (issue 5)
     "World": "sim.world",
     "build_city": "sim.world",
     "load_mesh_world": "sim.world",
@@ -32,16 +36,5 @@ _CAMERA_API = {
     "CameraStreamServer": "sim.camera_stream",
     "CameraStreamClient": "sim.camera_stream",
 }
-__all__ += list(_CAMERA_API)
-
-
-def __getattr__(name):
-    if name in _CAMERA_API:
-        import importlib
-
-        return getattr(importlib.import_module(_CAMERA_API[name]), name)
-    if name in __all__:
-        from sim import simulator
-
-        return getattr(simulator, name)
-    raise AttributeError(f"module 'sim' has no attribute {name!r}")
+__all__ = list(_API)
+__getattr__ = lazy_getattr(__name__, _API)
