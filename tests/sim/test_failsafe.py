@@ -189,15 +189,25 @@ def _paced_flight(params: dict):
     return sim, gcs
 
 
+def _reposition_north(sim, gcs, north: float) -> None:
+    """DO_REPOSITION to ``north`` m north of home at the takeoff height (8 m)."""
+    lat, lon, _ = ned_to_geodetic(north, 0.0, 0.0, sim.cfg.home)
+    result = gcs.command(M.MAV_CMD_DO_REPOSITION, -1, 1, 0, math.nan, float(lat), float(lon), sim.cfg.home.alt + 8)
+    assert result == M.MAV_RESULT_ACCEPTED
+
+
+def _assert_lands_at_home(sim, timeout_s: float) -> None:
+    wait_for(lambda: not sim.truth().armed, timeout_s, "disarmed at home")
+    tr = sim.truth()
+    assert not tr.in_air and np.linalg.norm(tr.position_ned[:2]) < 1.5
+
+
 @pytest.mark.parametrize("how", ["heartbeats stop", "link-loss fault"])
 def test_gcs_link_loss_returns_home_within_com_dl_loss_t(how):
     sim, gcs = _paced_flight({"MIS_TAKEOFF_ALT": 8.0, "COM_DL_LOSS_T": 5})
     try:
         wait_for(lambda: sim.autopilot.mode == "HOLD" and sim.autopilot.in_air, 10, "HOLD in the air")
-        lat, lon, _ = ned_to_geodetic(25.0, 0.0, 0.0, sim.cfg.home)
-        assert (
-            gcs.command(M.MAV_CMD_DO_REPOSITION, -1, 1, 0, math.nan, float(lat), float(lon), sim.cfg.home.alt + 8) == 0
-        )
+        _reposition_north(sim, gcs, 25.0)
         wait_for(lambda: np.linalg.norm(sim.truth().position_ned[:2] - [25, 0]) < 1.0, 10, "the vehicle 25 m north")
         t_lost = time.monotonic()
         if how == "heartbeats stop":
@@ -207,9 +217,7 @@ def test_gcs_link_loss_returns_home_within_com_dl_loss_t(how):
         wait_for(lambda: sim.autopilot.mode == "RTL", 8, "RTL after the link loss")
         waited = time.monotonic() - t_lost
         assert 4.0 < waited < 6.5, f"RTL after {waited:.1f} s (COM_DL_LOSS_T = 5 s)"
-        wait_for(lambda: not sim.truth().armed, 20, "disarmed at home")
-        tr = sim.truth()
-        assert not tr.in_air and np.linalg.norm(tr.position_ned[:2]) < 1.5
+        _assert_lands_at_home(sim, 20)
     finally:
         gcs.close()
         sim.stop()
@@ -226,14 +234,11 @@ def test_leaving_an_uploaded_geofence_returns_home():
             items.append((M.MAV_FRAME_GLOBAL, 5001, 0, 1, 4.0, 0, 0, 0, int(lat * 1e7), int(lon * 1e7), 0.0))
         assert gcs.upload(items, M.MAV_MISSION_TYPE_FENCE) == M.MAV_MISSION_ACCEPTED
         wait_for(lambda: sim.autopilot.mode == "HOLD" and sim.autopilot.in_air, 10, "HOLD in the air")
-        lat, lon, _ = ned_to_geodetic(70.0, 0.0, 0.0, home)
-        assert gcs.command(M.MAV_CMD_DO_REPOSITION, -1, 1, 0, math.nan, float(lat), float(lon), home.alt + 8) == 0
+        _reposition_north(sim, gcs, 70.0)
         wait_for(lambda: sim.autopilot.mode == "RTL", 15, "RTL at the fence")
         north_at_breach = sim.truth().position_ned[0]
         assert 39.0 < north_at_breach < 46.0, f"breach noticed at {north_at_breach:.1f} m north"
-        wait_for(lambda: not sim.truth().armed, 25, "disarmed at home")
-        tr = sim.truth()
-        assert not tr.in_air and np.linalg.norm(tr.position_ned[:2]) < 1.5
+        _assert_lands_at_home(sim, 25)
     finally:
         gcs.close()
         sim.stop()
