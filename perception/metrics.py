@@ -32,6 +32,8 @@ Metric models (card ``relative: false``) are used as they are (scale 1).
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 METRIC_NAMES = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
@@ -109,6 +111,16 @@ def mean_metrics(per_frame: list[dict[str, float]]) -> dict[str, float]:
     return {k: float(np.mean([m[k] for m in rows])) for k in (*METRIC_NAMES, "scale")}
 
 
+@lru_cache(maxsize=4)
+def _pixel_rays(h: int, w: int, fx: float, fy: float, cx: float, cy: float) -> tuple[np.ndarray, np.ndarray]:
+    """Rays through the pixel centres (z = 1) and their lengths; a flight asks for the same camera every frame."""
+    u, v = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
+    rays = np.stack([(u - cx) / fx, (v - cy) / fy, np.ones_like(u)], axis=-1)
+    norm = np.linalg.norm(rays, axis=-1)
+    rays.flags.writeable = norm.flags.writeable = False  # shared between calls
+    return rays, norm
+
+
 def ground_plane_scale(
     depth: np.ndarray,
     K: np.ndarray,
@@ -133,10 +145,8 @@ def ground_plane_scale(
     h, w = depth.shape
     if not (height_m > 0 and np.isfinite(height_m)):
         return float("nan")
-    u, v = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
-    rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], axis=-1)
+    rays, norm = _pixel_rays(h, w, float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]))
     down = rays @ np.asarray(R_level_from_cam, dtype=np.float64)[2]  # z (down) component of each ray, z_cam = 1
-    norm = np.linalg.norm(rays, axis=-1)
     ground = (down / norm) > min_ray_down
     expected = np.full_like(depth, np.inf)
     expected[ground] = height_m / down[ground]
