@@ -27,7 +27,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from flights.common.frames import GeoPoint, enu_to_geodetic, geodetic_to_ned
+from flights.common.frames import GeoPoint, enu_to_geodetic, geodetic_to_enu, geodetic_to_ned
 from mission.spec import (
     ITEM_TYPES,
     CameraItem,
@@ -113,6 +113,11 @@ class Route:
         """Local NED metres at home of a positioned item (``None`` otherwise)."""
         p = self.point(item)
         return None if p is None else geodetic_to_ned(p.lat, p.lon, p.alt, self.home)
+
+    def east_north(self, lat, lon) -> np.ndarray:
+        """(east, north) metres at home of latitudes/longitudes (scalars or arrays: shape (..., 2))."""
+        enu = geodetic_to_enu(np.asarray(lat, dtype=float), np.asarray(lon, dtype=float), self.home.alt, self.home)
+        return enu[..., :2]
 
     def enu(self) -> np.ndarray:
         """ENU metres at home of every positioned item, in order (N x 3)."""
@@ -275,9 +280,6 @@ class Route:
         for v in verts[:-1]:
             out.append(min(speed_after.get(v.index, self.cruise_speed), self.max_speed))
         return out or [self.cruise_speed]
-
-    def with_items(self, items) -> Route:
-        return dataclasses.replace(self, items=tuple(items))
 
 
 def _landing_time(height: float, descent_rate: float) -> float:

@@ -27,12 +27,11 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
-import numpy as np
 from shapely.geometry import LineString, Point, Polygon
 from shapely.ops import unary_union
 from shapely.validation import explain_validity
 
-from flights.common.frames import geodetic_to_enu, ned_to_geodetic
+from flights.common.frames import ned_to_geodetic
 from mission.route import Route
 from mission.spec import LandItem, LoiterItem, RtlItem, SpeedItem, TakeoffItem, WaypointItem
 
@@ -54,24 +53,18 @@ class Violation:
         return f"{self.severity}: {where}: {self.message}"
 
 
-def _local(route: Route, lat, lon) -> np.ndarray:
-    return geodetic_to_enu(np.asarray(lat, dtype=float), np.asarray(lon, dtype=float), route.home.alt, route.home)[
-        ..., :2
-    ]
-
-
 def fence_zones(route: Route) -> tuple[object | None, object | None, list[str]]:
     """(union of inclusion zones or None, union of exclusion zones or None, problems) in ENU metres."""
     inc, exc, problems = [], [], []
     for k, poly in enumerate(route.geofence.polygons):
-        pts = _local(route, [p[0] for p in poly.points], [p[1] for p in poly.points])
+        pts = route.east_north([p[0] for p in poly.points], [p[1] for p in poly.points])
         shape = Polygon(pts)
         if not shape.is_valid:
             problems.append(f"fence polygon {k} is not valid ({explain_validity(shape)}) — is it self-intersecting?")
             shape = shape.buffer(0)
         (inc if poly.inclusion else exc).append(shape)
     for c in route.geofence.circles:
-        centre = _local(route, c.lat, c.lon)
+        centre = route.east_north(c.lat, c.lon)
         (inc if c.inclusion else exc).append(Point(centre).buffer(c.radius, quad_segs=64))
     return (unary_union(inc) if inc else None), (unary_union(exc) if exc else None), problems
 
@@ -82,8 +75,8 @@ def validate_route(route: Route, strict: bool = False) -> list[Violation]:
 
     def add(sev, index, message, ned=None, item=None):
         coords = None
-        if item is not None and route.point(item) is not None:
-            p = route.point(item)
+        p = route.point(item) if item is not None else None
+        if p is not None:
             coords = (p.lat, p.lon, p.alt)
         elif ned is not None:
             g = ned_to_geodetic(ned[0], ned[1], ned[2], route.home)
@@ -140,9 +133,11 @@ def validate_route(route: Route, strict: bool = False) -> list[Violation]:
     inc, exc, problems = fence_zones(route)
     for msg in problems:
         add("error", None, msg)
+    if inc is not None:
+        inc = inc.buffer(1e-6)  # a point on the fence line counts as inside
     if inc is not None or exc is not None:
         home_pt = Point(0.0, 0.0)
-        if inc is not None and not inc.buffer(1e-6).contains(home_pt):
+        if inc is not None and not inc.contains(home_pt):
             add("error", None, "home is outside the geofence's inclusion zone", ned=(0.0, 0.0, 0.0))
         if exc is not None and exc.contains(home_pt):
             add("error", None, "home is inside a geofence exclusion zone", ned=(0.0, 0.0, 0.0))
@@ -153,7 +148,7 @@ def validate_route(route: Route, strict: bool = False) -> list[Violation]:
                 continue
             pt = Point(v.ned[1], v.ned[0])
             item = items[v.index]
-            if inc is not None and not inc.buffer(1e-6).contains(pt):
+            if inc is not None and not inc.contains(pt):
                 add("error", v.index, "outside the geofence's inclusion zone", ned=v.ned, item=item)
                 reported.add(v.index)
                 continue
@@ -165,15 +160,15 @@ def validate_route(route: Route, strict: bool = False) -> list[Violation]:
             leg = LineString([(prev.ned[1], prev.ned[0]), (v.ned[1], v.ned[0])])
             if leg.length < 1e-6:
                 continue
-            if inc is not None and not inc.buffer(1e-6).contains(leg):
+            if inc is not None and not inc.contains(leg):
                 add("error", v.index, "the leg to this item leaves the geofence's inclusion zone", ned=v.ned, item=item)
                 reported.add(v.index)
             elif exc is not None and leg.intersects(exc) and not leg.touches(exc):
                 add("error", v.index, "the leg to this item crosses a geofence exclusion zone", ned=v.ned, item=item)
                 reported.add(v.index)
         for r in route.rally:
-            pt = Point(*_local(route, r.lat, r.lon))
-            bad = (inc is not None and not inc.buffer(1e-6).contains(pt)) or (exc is not None and exc.contains(pt))
+            pt = Point(*route.east_north(r.lat, r.lon))
+            bad = (inc is not None and not inc.contains(pt)) or (exc is not None and exc.contains(pt))
             if bad:
                 out.append(
                     Violation(

@@ -255,20 +255,28 @@ def _check_metadata(f: dataclasses.Field, value: Any, doc: Located, path: str) -
         raise doc.error(path, f"needs at least {min_len} entries, got {len(value)}")
 
 
-def to_plain(obj: Any) -> Any:
-    """A dataclass tree back to plain YAML-able data (tagged unions get their ``type:`` back)."""
+def to_plain(obj: Any, drop_defaults: bool = False) -> Any:
+    """A dataclass tree back to plain YAML-able data (tagged unions get their ``type:`` back).
+
+    ``drop_defaults`` leaves out fields whose value is their default (``type`` is kept): the short form a
+    person would write.
+    """
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
         out = {}
         if hasattr(obj, "TYPE"):
             out["type"] = obj.TYPE
         for f in dataclasses.fields(obj):
-            if f.init:
-                out[f.name] = to_plain(getattr(obj, f.name))
+            if not f.init:
+                continue
+            v = getattr(obj, f.name)
+            if drop_defaults and f.default is not dataclasses.MISSING and v == f.default and type(v) is type(f.default):
+                continue
+            out[f.name] = to_plain(v, drop_defaults)
         return out
     if isinstance(obj, (list, tuple)):
-        return [to_plain(v) for v in obj]
+        return [to_plain(v, drop_defaults) for v in obj]
     if isinstance(obj, dict):
-        return {k: to_plain(v) for k, v in obj.items()}
+        return {k: to_plain(v, drop_defaults) for k, v in obj.items()}
     return obj
 
 

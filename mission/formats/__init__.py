@@ -24,9 +24,7 @@ def load_route(path: str | Path):
     kind = READ_SUFFIXES.get(p.suffix.lower())
     if kind is None:
         raise UserError(f"{p}: unknown route file type {p.suffix!r}; use {', '.join(sorted(READ_SUFFIXES))}")
-    if not p.exists():
-        raise UserError(f"{p}: no such file")
-    if kind == "plan":
+    if kind == "plan":  # each reader goes through read_text_file, which names a missing file
         from mission.formats.qgc import read_plan
 
         return read_plan(p)

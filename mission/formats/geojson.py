@@ -14,13 +14,11 @@ from pathlib import Path
 
 import numpy as np
 
-from flights.common.frames import enu_to_geodetic, ned_to_geodetic
+from flights.common.frames import GeoPoint, enu_to_geodetic, ned_to_geodetic
 from mission.route import Route
 
 
-def _circle_ring(route: Route, lat: float, lon: float, radius: float, n: int = 64) -> list:
-    from flights.common.frames import GeoPoint
-
+def _circle_ring(lat: float, lon: float, radius: float, n: int = 64) -> list:
     centre = GeoPoint(lat, lon, 0.0)
     a = np.linspace(0, 2 * math.pi, n + 1)
     geo = enu_to_geodetic(radius * np.sin(a), radius * np.cos(a), 0.0, centre)
@@ -84,7 +82,7 @@ def geojson_dict(route: Route) -> dict:
         feats.append(
             {
                 "type": "Feature",
-                "geometry": {"type": "Polygon", "coordinates": [_circle_ring(route, c.lat, c.lon, c.radius)]},
+                "geometry": {"type": "Polygon", "coordinates": [_circle_ring(c.lat, c.lon, c.radius)]},
                 "properties": {"kind": "fence", "inclusion": c.inclusion, "radius": c.radius, "center": [c.lon, c.lat]},
             }
         )

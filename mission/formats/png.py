@@ -9,15 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-
-from flights.common.frames import geodetic_to_enu
 from mission.route import Route
-
-
-def _en(route: Route, lat, lon) -> np.ndarray:
-    e = geodetic_to_enu(np.asarray(lat), np.asarray(lon), route.home.alt, route.home)
-    return e[..., :2]
 
 
 def write_png(route: Route, path: str | Path, violations=(), title: str | None = None) -> None:
@@ -30,7 +22,7 @@ def write_png(route: Route, path: str | Path, violations=(), title: str | None =
 
     fig, ax = plt.subplots(figsize=(8, 8), dpi=110)
     for poly in route.geofence.polygons:
-        pts = _en(route, [p[0] for p in poly.points], [p[1] for p in poly.points])
+        pts = route.east_north([p[0] for p in poly.points], [p[1] for p in poly.points])
         if poly.inclusion:
             ax.add_patch(
                 MplPolygon(pts, closed=True, fill=False, ec="tab:green", ls="--", lw=1.5, label="fence (inclusion)")
@@ -40,7 +32,7 @@ def write_png(route: Route, path: str | Path, violations=(), title: str | None =
                 MplPolygon(pts, closed=True, fc="tab:red", alpha=0.25, ec="tab:red", label="fence (exclusion)")
             )
     for c in route.geofence.circles:
-        centre = _en(route, c.lat, c.lon)
+        centre = route.east_north(c.lat, c.lon)
         if c.inclusion:
             ax.add_patch(Circle(centre, c.radius, fill=False, ec="tab:green", ls="--", lw=1.5))
         else:
@@ -59,11 +51,11 @@ def write_png(route: Route, path: str | Path, violations=(), title: str | None =
         if len(route.items) <= 150 or k % 10 == 0:
             ax.annotate(str(i), (p[1], p[0]), textcoords="offset points", xytext=(4, 4), fontsize=7)
     for r in route.rally:
-        e = _en(route, r.lat, r.lon)
+        e = route.east_north(r.lat, r.lon)
         ax.plot(e[0], e[1], "^", color="tab:purple", ms=8, label="rally")
     for v in violations:
         if v.coords is not None:
-            e = _en(route, v.coords[0], v.coords[1])
+            e = route.east_north(v.coords[0], v.coords[1])
             ax.plot(e[0], e[1], "o", ms=14, mfc="none", mec="red", mew=2)
     ax.plot(0, 0, "*", color="black", ms=14, label="home")
     ax.set_aspect("equal", adjustable="datalim")

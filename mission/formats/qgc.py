@@ -237,8 +237,3 @@ def loads_plan(text: str, source: str = "<plan>") -> Route:
 
 def read_plan(path: str | Path) -> Route:
     return loads_plan(read_text_file(path), str(path))
-
-
-def plan_mavlink_items(route: Route) -> list[MavItem]:
-    """What a ``.plan`` of this route holds, item for item (for tests and the driver)."""
-    return to_mavlink(route.items, route.home)

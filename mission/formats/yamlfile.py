@@ -11,32 +11,14 @@ spec (only its ``mission:`` section is used) or a bare mission mapping
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
 import yaml
 
-from flights.common.config import Located, build, load_yaml, parse_yaml
+from flights.common.config import Located, build, load_yaml, parse_yaml, to_plain
 from flights.common.errors import UserError
 from mission.route import Route
 from mission.spec import Home, MissionSpec
-
-
-def _prune(obj):
-    """to_plain, without keys whose value is the field's default (``type`` is kept)."""
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        out = {"type": obj.TYPE} if hasattr(obj, "TYPE") else {}
-        for f in dataclasses.fields(obj):
-            if not f.init:
-                continue
-            v = getattr(obj, f.name)
-            if f.default is not dataclasses.MISSING and v == f.default and type(v) is type(f.default):
-                continue
-            out[f.name] = _prune(v)
-        return out
-    if isinstance(obj, (list, tuple)):
-        return [_prune(v) for v in obj]
-    return obj
 
 
 def route_to_spec(route: Route) -> MissionSpec:
@@ -77,7 +59,7 @@ _Dumper.add_representer(list, _flow_list)
 
 
 def dumps_yaml(route: Route) -> str:
-    body = _prune(route_to_spec(route))
+    body = to_plain(route_to_spec(route), drop_defaults=True)
     body["home"] = {"lat": route.home.lat, "lon": route.home.lon, "alt": route.home.alt}
     doc = {"name": route.name} if route.name else {}
     doc["mission"] = body
