@@ -155,6 +155,39 @@ def _finite(*v: float) -> bool:
     return all(isinstance(x, (int, float)) and math.isfinite(x) for x in v)
 
 
+async def _subscribe(plugin, name: str, convert: Callable, maxsize: int = 1000) -> AsyncIterator:
+    """``plugin.subscribe_<name>`` as an async iterator of ``convert(t_ns, data)`` (None results are skipped).
+
+    MAVSDK calls back on its own thread; each sample is stamped there with the host monotonic clock, then
+    handed to the event loop.  A consumer slower than the stream gets the newest ``maxsize`` samples, not an
+    unbounded backlog (``maxsize=0``: keep every sample).
+    """
+    loop = asyncio.get_running_loop()
+    queue: asyncio.Queue = asyncio.Queue(maxsize=maxsize)
+
+    def put(item):
+        if queue.full():
+            queue.get_nowait()
+        queue.put_nowait(item)
+
+    def callback(data, _user_data=None):
+        t = time.monotonic_ns()
+        try:
+            loop.call_soon_threadsafe(put, (t, data))
+        except RuntimeError:  # the loop has closed
+            pass
+
+    handle = getattr(plugin, f"subscribe_{name}")(callback)
+    try:
+        while True:
+            t, data = await queue.get()
+            sample = convert(t, data)
+            if sample is not None:
+                yield sample
+    finally:
+        getattr(plugin, f"unsubscribe_{name}")(handle)
+
+
 class Telemetry:
     """Async iterators of typed samples, each stamped on arrival with the host monotonic clock."""
 
@@ -169,31 +202,8 @@ class Telemetry:
             3
         )  # home in the vehicle's local frame (from HOME_POSITION); poses are not shifted by it
 
-    async def _stream(self, name: str, convert: Callable) -> AsyncIterator:
-        loop = asyncio.get_running_loop()
-        queue: asyncio.Queue = asyncio.Queue(maxsize=1000)
-
-        def put(item):
-            if queue.full():  # a slow consumer gets the newest samples, not an unbounded backlog
-                queue.get_nowait()
-            queue.put_nowait(item)
-
-        def callback(data, _user_data=None):
-            t = time.monotonic_ns()
-            try:
-                loop.call_soon_threadsafe(put, (t, data))
-            except RuntimeError:  # the loop has closed
-                pass
-
-        handle = getattr(self._plugin, f"subscribe_{name}")(callback)
-        try:
-            while True:
-                t, data = await queue.get()
-                sample = convert(t, data)
-                if sample is not None:
-                    yield sample
-        finally:
-            getattr(self._plugin, f"unsubscribe_{name}")(handle)
+    def _stream(self, name: str, convert: Callable) -> AsyncIterator:
+        return _subscribe(self._plugin, name, convert)
 
     def odometry(self) -> AsyncIterator[PoseSample]:
         """ODOMETRY: pose and velocity, with the vehicle's ``time_usec``."""
@@ -596,20 +606,10 @@ class Autopilot:
             # reports total 0), so read the mission back to know where it ends and where its items are.
             await self._learn_mission()
         task = asyncio.create_task(follow())
-        loop = asyncio.get_running_loop()
-        queue: asyncio.Queue = asyncio.Queue()
-
-        def callback(data, _user_data=None):
-            t = time.monotonic_ns()
-            try:
-                loop.call_soon_threadsafe(queue.put_nowait, (t, data))
-            except RuntimeError:
-                pass
-
-        handle = self._mission._plugin.subscribe_mission_progress(callback)
+        # every progress report is kept (maxsize=0): a skipped one could be the last
+        stream = _subscribe(self._mission._plugin, "mission_progress", lambda t, p: (t, p), maxsize=0)
         try:
-            while True:
-                t, p = await queue.get()
+            async for t, p in stream:
                 current, total = int(p.current), max(int(p.total), len(self._index))
                 route_index, dist = None, None
                 if 0 <= current < len(self._index):
@@ -624,7 +624,7 @@ class Autopilot:
                 if prog.finished:
                     return
         finally:
-            self._mission._plugin.unsubscribe_mission_progress(handle)
+            await stream.aclose()  # unsubscribes now, not when the generator is collected
             task.cancel()
             try:
                 await task
