@@ -74,15 +74,12 @@ def coverage(route, item) -> float:
 
 
 def fly(route, speed: float) -> dict:
-    from flights.common.frames import GeoPoint
+    from flights.common.net import free_port
     from mission.autopilot import Autopilot
     from sim import SimConfig, Simulator
 
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    cfg = SimConfig(home=GeoPoint(HOME.lat, HOME.lon, HOME.alt), speed=speed, api_port=port, gcs_port=None, gusts=False)
+    port = free_port(socket.SOCK_DGRAM)
+    cfg = SimConfig(home=HOME.geo(), speed=speed, api_port=port, gcs_port=None, gusts=False)
     samples, state = [], {"current": -1}
     t0 = time.monotonic()
     with Simulator(cfg) as sim:

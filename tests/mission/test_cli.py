@@ -1,9 +1,10 @@
 """`uavdepth plan` and `uavdepth mission` as a user runs them: summaries, exports, and one-line errors with exit 2."""
 
 import json
-import socket
 
 import pytest
+
+from tests.helpers import free_udp_port
 
 SPEC = """\
 name: field
@@ -114,10 +115,7 @@ def test_bad_yaml_names_line_and_key(cli, tmp_path):
 
 
 def test_unreachable_url_is_one_message_and_exit_2(cli, tmp_path):
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
+    port = free_udp_port()
     url = f"udpin://127.0.0.1:{port}"
     out = cli("mission", "download", "--connect", url, "--timeout", "1")
     assert out.returncode == 2

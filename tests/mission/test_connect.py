@@ -18,6 +18,7 @@ import pytest
 
 from flights.common.errors import UserError
 from mission.autopilot import Autopilot
+from tests.helpers import free_udp_port
 
 
 class Beacon:
@@ -69,9 +70,7 @@ async def _connects(url: str) -> bool:
 
 
 def test_udpin_url():
-    listen = _udp_socket()
-    port = listen.getsockname()[1]
-    listen.close()  # MAVSDK binds it; we send to it
+    port = free_udp_port()  # MAVSDK binds it; we send to it
     out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     with Beacon(lambda b: out.sendto(b, ("127.0.0.1", port))):
         assert asyncio.run(_connects(f"udpin://127.0.0.1:{port}"))

@@ -12,7 +12,6 @@ import time
 import numpy as np
 import pytest
 
-from flights.common.frames import GeoPoint
 from mission import route_from_spec, save_route
 from mission.spec import Home, MissionSpec, TakeoffItem, WaypointItem
 from tests.helpers import free_udp_port
@@ -66,7 +65,7 @@ def test_pause_resume_rtl_land_and_typed_telemetry():
     from sim import SimConfig, Simulator
 
     port = free_udp_port()
-    cfg = SimConfig(home=GeoPoint(HOME.lat, HOME.lon, HOME.alt), speed=SPEED, api_port=port, gcs_port=None, gusts=False)
+    cfg = SimConfig(home=HOME.geo(), speed=SPEED, api_port=port, gcs_port=None, gusts=False)
     route = _out_and_back()
     with Simulator(cfg) as sim:
 
@@ -199,9 +198,7 @@ def test_no_gps_ends_in_clear_messages_not_hangs():
     from sim import SimConfig, Simulator
 
     port = free_udp_port()
-    cfg = SimConfig(
-        home=GeoPoint(HOME.lat, HOME.lon, HOME.alt), speed=SPEED, api_port=port, gcs_port=None, faults=("gps-loss@0",)
-    )
+    cfg = SimConfig(home=HOME.geo(), speed=SPEED, api_port=port, gcs_port=None, faults=("gps-loss@0",))
     with Simulator(cfg):
 
         async def run():
@@ -246,7 +243,7 @@ def test_fence_and_rally_points_go_up_and_come_back(caplog):
     )
     route = route_from_spec(spec)
     port = free_udp_port()
-    cfg = SimConfig(home=GeoPoint(HOME.lat, HOME.lon, HOME.alt), speed=SPEED, api_port=port, gcs_port=None)
+    cfg = SimConfig(home=HOME.geo(), speed=SPEED, api_port=port, gcs_port=None)
     with Simulator(cfg):
 
         async def run():

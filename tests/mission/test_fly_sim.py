@@ -14,7 +14,6 @@ import threading
 import numpy as np
 import pytest
 
-from flights.common.frames import GeoPoint
 from mission import route_from_spec
 from mission.spec import Home, MissionSpec, OrbitItem, SurveyItem, TakeoffItem
 from tests.helpers import free_udp_port, wait_for
@@ -42,7 +41,7 @@ class Flight:
 
         port = free_udp_port()
         cfg = SimConfig(
-            home=GeoPoint(HOME.lat, HOME.lon, HOME.alt),
+            home=HOME.geo(),
             speed=SPEED,
             api_port=port,
             gcs_port=None,
