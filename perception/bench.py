@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from perception.card import ModelCard
-from perception.registry import get_card, resolve_onnx
+from perception.registry import get_card, resolve_onnx, torch_available
 from perception.runtime import Postprocessor, Preprocessor
 from perception.runtime_backends import OpenVinoBackend, OrtBackend, cpu_has_bf16, openvino_installed, time_backend
 
@@ -156,12 +156,6 @@ def _int8_file(card: ModelCard, workdir: Path) -> Path:
     return out
 
 
-def torch_available() -> bool:
-    from perception.registry import torch_available as avail
-
-    return avail()
-
-
 def bench_model(
     name: str,
     size: tuple[int, int] = (640, 192),
@@ -180,8 +174,6 @@ def bench_model(
     path = resolve_onnx(card)
     xs = _inputs(card)
     x = xs[0]
-    rows: dict[str, dict] = {}
-
     errors: dict[str, str] = {}
     runners: dict[str, object] = {}
 
@@ -236,7 +228,7 @@ def bench_model(
     best = max(ok, key=lambda k: ok[k]["fps"])
     ort = rows[ref_label]
     return {
-        "params_m": round(card.params / 1e6, 3),
+        "params_m": round(card.params_m, 3),
         "gflops": card.gflops,
         "weights": card.weights.status,
         "ort_fps": ort["fps"],

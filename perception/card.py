@@ -102,12 +102,13 @@ class ModelCard:
         return self.output.max_depth
 
     @property
-    def relative(self) -> bool:
-        return self.output.relative
-
-    @property
     def weights_status(self) -> str:
         return self.weights.status
+
+    @property
+    def input_channels(self) -> int:
+        """3 (one RGB image) for depth networks, 6 (a frame pair) for pose networks."""
+        return 6 if self.task == "pose" else 3
 
     @property
     def params_m(self) -> float:

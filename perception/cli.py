@@ -107,7 +107,7 @@ def cmd_list(args) -> int:
         t.add_row(
             c.name,
             c.task,
-            f"{c.params / 1e6:.2f}",
+            f"{c.params_m:.2f}",
             f"{c.gflops:.2f}",
             f"{w}x{h}",
             c.output.kind + (" (relative)" if c.output.relative and c.task == "depth" else ""),
@@ -170,6 +170,7 @@ def cmd_train(args) -> int:
         raise UserError("training needs PyTorch: pip install 'uavdepth[train]'")
     import numpy as np
 
+    from flights.common.frames import intrinsics_matrix as pinhole
     from perception.train import TrainConfig, intrinsics_matrix, sequence_frames, train
 
     if args.steps < 1 or args.batch < 1 or not args.lr > 0:
@@ -181,7 +182,7 @@ def cmd_train(args) -> int:
             fx, fy, cx, cy = (float(v) for v in args.intrinsics.split(","))
         except ValueError:
             raise UserError(f"--intrinsics {args.intrinsics!r}: expected fx,fy,cx,cy in pixels") from None
-        K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1]], dtype=np.float32)
+        K = pinhole(fx, fy, cx, cy).astype(np.float32)
     else:
         K = intrinsics_matrix(w, h)
     cfg = TrainConfig(steps=args.steps, batch=args.batch, lr=args.lr, threads=args.threads)

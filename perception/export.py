@@ -125,15 +125,11 @@ def deploy_module(card: ModelCard, checkpoint: str | Path | None = None):
     return Deploy(net).eval()
 
 
-def input_channels(card: ModelCard) -> int:
-    return 6 if card.task == "pose" else 3
-
-
 def sample_input(card: ModelCard, batch: int = 1, seed: int = 1) -> np.ndarray:
     """A fixed normalised-looking input for parity checks."""
     w, h = card.input.size
     rng = np.random.default_rng(seed)
-    return ((rng.random((batch, input_channels(card), h, w), dtype=np.float32) - 0.45) / 0.225).astype(np.float32)
+    return ((rng.random((batch, card.input_channels, h, w), dtype=np.float32) - 0.45) / 0.225).astype(np.float32)
 
 
 def _write_metadata(path: Path, card: ModelCard, precision: str) -> None:

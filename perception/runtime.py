@@ -165,7 +165,7 @@ def check_contract(path: str | Path, card: ModelCard, backend=None) -> None:
     )
     inputs, outputs = sess.get_inputs(), sess.get_outputs()
     w, h = card.input.size
-    channels = 6 if card.task == "pose" else 3
+    channels = card.input_channels
     if len(inputs) != 1:
         raise UserError(f"{path}: expected one input tensor (N, {channels}, H, W), the model has {len(inputs)}")
     inp = inputs[0]

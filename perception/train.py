@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from flights.common.errors import UserError
+from flights.common.frames import intrinsics_matrix as pinhole
 
 # Monodepth2's normalised KITTI intrinsics (fx, fy, cx, cy as fractions of width/height).
 KITTI_NORMALISED = (0.58, 1.92, 0.5, 0.5)
@@ -66,7 +67,7 @@ def sequence_frames(source: str | Path, limit: int = 100000) -> list[np.ndarray]
 
 def intrinsics_matrix(width: int, height: int, normalised=KITTI_NORMALISED) -> np.ndarray:
     fx, fy, cx, cy = normalised
-    return np.array([[fx * width, 0, cx * width], [0, fy * height, cy * height], [0, 0, 1]], dtype=np.float32)
+    return pinhole(fx * width, fy * height, cx * width, cy * height).astype(np.float32)
 
 
 def train(
