@@ -104,11 +104,7 @@ def compare(
     from perception.metrics import METRIC_NAMES, eigen_metrics, mean_metrics
 
     reader = RecordReader(record)
-    if reader.frame_count == 0:
-        raise UserError(
-            f"{reader.path}: the record has no camera frames (/camera/image is empty); nothing to compare"
-            + (f" (the file is damaged or unfinished: {reader.damage})" if reader.damage else "")
-        )
+    reader.require_frames("compare")
     models = reader.models
     if reference == "auto":
         if reader.has_truth:

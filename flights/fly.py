@@ -304,9 +304,8 @@ class Flight:
         i, m = frame.intrinsics, self.mount
         self.rec.write_metadata("camera", {
             "source": getattr(cam, "source", "?"),
-            "intrinsics": {"width": i.width, "height": i.height, "fx": i.fx, "fy": i.fy, "cx": i.cx, "cy": i.cy,
-                           "distortion": list(i.distortion)},
-            "mount": {"position": list(m.position), "pitch": m.pitch, "yaw": m.yaw, "roll": m.roll},
+            "intrinsics": i.to_dict(),
+            "mount": m.to_dict(),
         })  # fmt: skip
         self.rec.log_tf(int(frame.t_capture_ns), FRAME_BODY, FRAME_CAMERA, m.position, m.quat_body_optical())
 

@@ -177,9 +177,8 @@ def _write_header(w: RecordWriter, kind: str, source: str, intr: Intrinsics, mou
     w.write_metadata("uavdepth", {"kind": kind, "source": source, "created": utc_now(), "clock": "log", **(extra or {})})  # fmt: skip
     w.write_metadata("software", software_versions())
     w.write_metadata("camera", {
-        "intrinsics": {"width": intr.width, "height": intr.height, "fx": intr.fx, "fy": intr.fy, "cx": intr.cx,
-                       "cy": intr.cy, "distortion": list(intr.distortion)},
-        "mount": {"position": list(mount.position), "pitch": mount.pitch, "yaw": mount.yaw, "roll": mount.roll},
+        "intrinsics": intr.to_dict(),
+        "mount": mount.to_dict(),
     })  # fmt: skip
 
 

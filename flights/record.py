@@ -272,7 +272,6 @@ class RecordWriter:
         self._block = block_when_full  # offline work (replay, import) waits instead of dropping
         self.dropped = 0  # messages refused because the queue was full
         self.written = 0
-        self.counts: dict[str, int] = {}
         self.error: BaseException | None = None
         self._closed = False
         self._server = None
@@ -299,9 +298,6 @@ class RecordWriter:
 
     def log_image(self, t_ns: int, rgb: np.ndarray) -> None:
         self._put(("image", t_ns, rgb))
-
-    def log_image_bytes(self, t_ns: int, data: bytes, fmt: str) -> None:
-        self._put(("image_bytes", t_ns, data, fmt))
 
     def log_calibration(self, t_ns: int, intr: Intrinsics) -> None:
         self._put(("calib", t_ns, intr))
@@ -330,9 +326,10 @@ class RecordWriter:
     def log_event(self, t_ns: int, kind: str, text: str, **extra) -> None:
         self._put(("json", TOPIC_EVENTS, "events", t_ns, {"kind": kind, "text": text, **extra}))
 
-    def log_raw(self, topic: str, schema_name: str, schema_encoding: str, schema_data: bytes, message_encoding: str, log_time_ns: int, data: bytes, metadata: dict | None = None) -> None:  # fmt: skip
+    def log_raw(self, raw: RawMessage) -> None:
         """Carry a message over from another record as it is (replay, recovery)."""
-        self._put(("raw", topic, schema_name, schema_encoding, schema_data, message_encoding, log_time_ns, data, metadata))  # fmt: skip
+        self._put(("raw", raw.topic, raw.schema_name, raw.schema_encoding, raw.schema_data, raw.message_encoding,
+                   raw.log_time_ns, raw.data, raw.channel_metadata))  # fmt: skip
 
     def flush(self) -> None:
         """Close the open chunk once what is queued so far is written (it then survives a crash)."""
@@ -396,7 +393,6 @@ class RecordWriter:
         ch = self._channels.get(topic)
         if ch is None:
             ch = self._channels[topic] = _Typed(factory())
-        self.counts[topic] = self.counts.get(topic, 0) + 1
         return ch
 
     def _write(self, item: tuple) -> None:
@@ -409,13 +405,9 @@ class RecordWriter:
         if kind == "image":
             _, t, rgb = item
             data = encode_image(rgb, self.image_encoding, self.jpeg_quality)
-            self._write(("image_bytes", t, data, self.image_encoding))
-        elif kind == "image_bytes":
-            _, t, data, fmt = item
             ch = self._channel(TOPIC_IMAGE, lambda: fc.CompressedImageChannel(TOPIC_IMAGE, context=ctx))
-            ch.log(
-                fm.CompressedImage(timestamp=_stamp(t), frame_id=FRAME_CAMERA, data=data, format=fmt), log_time=int(t)
-            )
+            msg = fm.CompressedImage(timestamp=_stamp(t), frame_id=FRAME_CAMERA, data=data, format=self.image_encoding)
+            ch.log(msg, log_time=int(t))
         elif kind == "calib":
             _, t, intr = item
             K = [intr.fx, 0.0, intr.cx, 0.0, intr.fy, intr.cy, 0.0, 0.0, 1.0]
@@ -596,7 +588,6 @@ class RecordReader:
 
     def _records(self) -> Iterator[Any]:
         """Every record of the file in order, stopping cleanly at a torn or corrupt tail."""
-        from mcap.exceptions import McapError
         from mcap.records import Footer
         from mcap.stream_reader import StreamReader
 
@@ -608,9 +599,7 @@ class RecordReader:
                     if isinstance(rec, Footer):
                         self.complete = True
                     yield rec
-            except (McapError, EOFError, ValueError, OSError, RuntimeError) as exc:
-                self.damage = f"stopped reading at byte {f.tell()} of {size}: {type(exc).__name__}: {exc}"
-            except Exception as exc:  # lz4/zstd decompressors raise their own types on a torn chunk
+            except Exception as exc:  # McapError, EOFError, ...; lz4/zstd raise their own types on a torn chunk
                 self.damage = f"stopped reading at byte {f.tell()} of {size}: {type(exc).__name__}: {exc}"
 
     def _scan(self) -> None:
@@ -664,19 +653,23 @@ class RecordReader:
         intr = mount = None
         m = self.metadata.get("camera", {})
         if "intrinsics" in m:
-            d = json.loads(m["intrinsics"])
-            intr = Intrinsics(
-                d["width"], d["height"], d["fx"], d["fy"], d["cx"], d["cy"], tuple(d.get("distortion", ()))
-            )
+            intr = Intrinsics.from_dict(json.loads(m["intrinsics"]))
         if "mount" in m:
-            d = json.loads(m["mount"])
-            mount = frames.CameraMount(tuple(d["position"]), d["pitch"], d["yaw"], d["roll"])
+            mount = frames.CameraMount.from_dict(json.loads(m["mount"]))
         if intr is None:
             for msg in self.messages([TOPIC_CALIBRATION]):
                 c = msg.decoded
                 intr = Intrinsics(c.width, c.height, c.K[0], c.K[4], c.K[2], c.K[5], tuple(c.D))
                 break
         return intr, mount
+
+    def require_frames(self, action: str) -> None:
+        """A :class:`UserError` when the record holds no camera frame: there is nothing to ``action``."""
+        if self.frame_count == 0:
+            raise UserError(
+                f"{self.path}: the record has no camera frames (/camera/image is empty); nothing to {action}"
+                + (f" (the file is damaged or unfinished: {self.damage})" if self.damage else "")
+            )
 
     def describe(self) -> str:
         state = "complete" if self.complete else f"unfinished ({self.damage or 'no footer'})"
@@ -735,11 +728,14 @@ class RecordReader:
             topics.add(TOPIC_TRUTH_DEPTH)
         for m in models:
             topics |= {depth_topic(m), stats_topic(m)}
-        decoder = _Decoder()
+        decoder = _Decoder()  # one for the whole pass: building a protobuf decoder is costly
         index = 0
 
-        def finish(frame: RecordedFrame, parts: dict[str, RawMessage]) -> RecordedFrame:
-            for topic, raw in parts.items():
+        def build(group: dict[str, RawMessage], index: int) -> RecordedFrame:
+            img_raw = group.pop(TOPIC_IMAGE)
+            img = DecodedMessage(img_raw, decoder).decoded
+            frame = RecordedFrame(img_raw.log_time_ns, bytes(img.data), img.format, index=index)
+            for topic, raw in group.items():
                 msg = DecodedMessage(raw, decoder)
                 if topic == TOPIC_POSE:
                     frame.pose = pose_from_msg(msg.decoded)
@@ -760,18 +756,12 @@ class RecordReader:
             if raw.log_time_ns != group_t:
                 if TOPIC_IMAGE in group:
                     if index % every == 0:
-                        yield self._frame_from_group(group, finish, index)
+                        yield build(group, index)
                     index += 1
                 group_t, group = raw.log_time_ns, {}
             group[raw.topic] = raw
         if TOPIC_IMAGE in group and index % every == 0:
-            yield self._frame_from_group(group, finish, index)
-
-    def _frame_from_group(self, group: dict[str, RawMessage], finish, index: int) -> RecordedFrame:
-        img_raw = group.pop(TOPIC_IMAGE)
-        img = DecodedMessage(img_raw, _Decoder()).decoded
-        frame = RecordedFrame(img_raw.log_time_ns, bytes(img.data), img.format, index=index)
-        return finish(frame, group)
+            yield build(group, index)
 
 
 class DecodedMessage:
@@ -839,7 +829,7 @@ def recover(src: str | Path, dst: str | Path) -> RecordReader:
         for name, values in reader.metadata.items():
             w.write_metadata(name, values)
         for raw in reader.raw_messages():
-            w.log_raw(raw.topic, raw.schema_name, raw.schema_encoding, raw.schema_data, raw.message_encoding, raw.log_time_ns, raw.data, raw.channel_metadata)  # fmt: skip
+            w.log_raw(raw)
     return reader
 
 

@@ -27,12 +27,12 @@ from flights.common.errors import UserError
 from flights.provenance import estimator_metadata, software_versions, utc_now
 from flights.record import (
     TOPIC_IMAGE,
-    RawMessage,
     RecordReader,
     RecordWriter,
     _Decoder,
     decode_image,
     depth_topic,
+    model_of_topic,
     stats_topic,
 )
 
@@ -61,11 +61,6 @@ def load_estimators(models: Iterable[str], input_size=(640, 192), backend="auto"
     return {m: load_estimator(m, input_size=tuple(input_size), backend=backend, threads=threads) for m in models}
 
 
-def _copy(w: RecordWriter, raw: RawMessage) -> None:
-    w.log_raw(raw.topic, raw.schema_name, raw.schema_encoding, raw.schema_data, raw.message_encoding,
-              raw.log_time_ns, raw.data, raw.channel_metadata)  # fmt: skip
-
-
 def replay(
     src: str | Path,
     models: list[str],
@@ -90,11 +85,7 @@ def replay(
     if out.exists():
         raise UserError(f"{out}: already exists; choose another --out or remove it")
     reader = RecordReader(src)
-    if reader.frame_count == 0:
-        raise UserError(
-            f"{src}: the record has no camera frames (/camera/image is empty); nothing to replay"
-            + (f" (the file is damaged or unfinished: {reader.damage})" if reader.damage else "")
-        )
+    reader.require_frames("replay")
     if batch < 1:
         raise UserError(f"--batch {batch}: must be at least 1")
     estimators = estimators or load_estimators(models, input_size, backend, threads)
@@ -106,7 +97,8 @@ def replay(
         previous = partial.with_name(partial.name + ".old")
         os.replace(partial, previous)
         try:
-            resume_t, resumed = _done_until(RecordReader(previous), models)
+            previous_reader = RecordReader(previous)
+            resume_t, resumed = _done_until(previous_reader, models)
         except UserError:
             resume_t = None  # nothing usable in it: start over
     replaced = {depth_topic(m) for m in models} | {stats_topic(m) for m in models}
@@ -128,9 +120,9 @@ def replay(
         w.write_metadata("replay", {"source": str(src), "models": models, "batch": batch, "created": utc_now(),
                                     "software": software_versions(), "source_complete": reader.complete})  # fmt: skip
         if resume_t is not None:
-            for raw in RecordReader(previous).sorted_raw_messages():
+            for raw in previous_reader.sorted_raw_messages():
                 if raw.log_time_ns <= resume_t:
-                    _copy(w, raw)
+                    w.log_raw(raw)
             for _ in range(resumed):
                 bar.advance()
             done = resumed
@@ -169,7 +161,7 @@ def replay(
                     bar.advance()
                     done += 1
                 else:
-                    _copy(w, item)
+                    w.log_raw(item)
 
         def flush(last: bool = False):
             nonlocal pending, frames, in_flight
@@ -178,7 +170,7 @@ def replay(
                 in_flight = (pending, frames, infer_pool.submit(infer, frames))
             else:
                 for item in pending:
-                    _copy(w, item)
+                    w.log_raw(item)
             pending, frames = [], []
             if last:
                 write_out()
@@ -234,12 +226,15 @@ def replay(
 
 def _done_until(prev: RecordReader, models: list[str]) -> tuple[int | None, int]:
     """The last capture time up to which ``prev`` (a partial replay) holds every model's depth, and its frame count."""
-    last = {}
-    for raw in prev.raw_messages([depth_topic(m) for m in models]):
-        m = raw.topic[len("/depth/") :]
-        last[m] = max(last.get(m, raw.log_time_ns), raw.log_time_ns)
+    last: dict[str, int] = {}
+    image_times: list[int] = []
+    for raw in prev.raw_messages([*(depth_topic(m) for m in models), TOPIC_IMAGE]):  # one pass over the file
+        if raw.topic == TOPIC_IMAGE:
+            image_times.append(raw.log_time_ns)
+        else:
+            m = model_of_topic(raw.topic)
+            last[m] = max(last.get(m, raw.log_time_ns), raw.log_time_ns)
     if set(last) != set(models):
         return None, 0
     t_done = min(last.values())
-    n = sum(1 for raw in prev.raw_messages([TOPIC_IMAGE]) if raw.log_time_ns <= t_done)
-    return t_done, n
+    return t_done, sum(1 for t in image_times if t <= t_done)

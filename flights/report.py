@@ -272,7 +272,9 @@ def contact_sheet(result: dict, every: int, max_rows: int = 8) -> bytes | None:
             continue
         next_index = frame.index + every
         h, w = ref.shape
-        image = cv2.resize(frame.image, (w, h)) if frame.image.shape[:2] != (h, w) else frame.image
+        image = frame.image  # decodes the JPEG: once
+        if image.shape[:2] != (h, w):
+            image = cv2.resize(image, (w, h))
         preds = []
         for m in models:
             p = _resize_to(frame.depths[m], ref.shape)

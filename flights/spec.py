@@ -14,7 +14,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Literal
 
-from flights.common.config import Located, build, load_yaml, parse_yaml
+from flights.common.config import Located, build, parse_yaml, read_text_file
 from flights.common.errors import UserError
 from flights.common.frames import CameraMount
 from flights.common.types import Intrinsics
@@ -142,8 +142,7 @@ def _from_located(doc: Located, text: str) -> FlightSpec:
 
 def load_spec(path: str | Path) -> FlightSpec:
     """Load and validate a flight spec file; errors name the file, key path and line."""
-    doc = load_yaml(path)
-    return _from_located(doc, Path(path).read_text(encoding="utf-8"))
+    return parse_spec(read_text_file(path), str(path))
 
 
 def parse_spec(text: str, source: str = "<string>") -> FlightSpec:

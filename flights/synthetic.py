@@ -55,13 +55,7 @@ def write_synthetic_record(
     rng = np.random.default_rng(0)
     with RecordWriter(path, block_when_full=True) as rec:
         rec.write_metadata("uavdepth", {"kind": "synthetic", "clock": "sim"})
-        rec.write_metadata(
-            "camera",
-            {
-                "intrinsics": {"width": w, "height": h, "fx": intr.fx, "fy": intr.fy, "cx": intr.cx, "cy": intr.cy},
-                "mount": {"position": list(mount.position), "pitch": mount.pitch, "yaw": mount.yaw, "roll": mount.roll},
-            },
-        )
+        rec.write_metadata("camera", {"intrinsics": intr.to_dict(), "mount": mount.to_dict()})
         for name in models or {}:
             rec.write_metadata(f"model/{name}", {"card": {"name": name, "weights": "synthetic"}})
         for i in range(n_frames):

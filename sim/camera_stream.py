@@ -69,38 +69,6 @@ class CameraStreamClosed(CameraStreamError):
 # ---------------------------------------------------------------------------
 
 
-def _intrinsics_dict(i: Intrinsics) -> dict:
-    return {
-        "width": i.width,
-        "height": i.height,
-        "fx": i.fx,
-        "fy": i.fy,
-        "cx": i.cx,
-        "cy": i.cy,
-        "distortion": list(i.distortion),
-    }
-
-
-def _intrinsics_from(d: dict) -> Intrinsics:
-    return Intrinsics(
-        int(d["width"]),
-        int(d["height"]),
-        float(d["fx"]),
-        float(d["fy"]),
-        float(d["cx"]),
-        float(d["cy"]),
-        tuple(d.get("distortion", (0.0,) * 5)),
-    )
-
-
-def _mount_dict(m: CameraMount) -> dict:
-    return {"position": list(m.position), "pitch": m.pitch, "yaw": m.yaw, "roll": m.roll}
-
-
-def _mount_from(d: dict) -> CameraMount:
-    return CameraMount(tuple(float(x) for x in d["position"]), float(d["pitch"]), float(d["yaw"]), float(d["roll"]))
-
-
 def encode_message(kind: int, header: dict, payload: bytes = b"") -> bytes:
     h = json.dumps(header, separators=(",", ":")).encode()
     return _PREFIX.pack(MAGIC, VERSION, kind, len(h), len(payload)) + h + payload
@@ -113,12 +81,12 @@ def encode_frame(frame: Frame, mount: CameraMount | None = None, depth_codec: st
     header = {
         "seq": int(frame.seq),
         "t_capture_ns": int(frame.t_capture_ns),
-        "intrinsics": _intrinsics_dict(frame.intrinsics),
+        "intrinsics": frame.intrinsics.to_dict(),
         "rgb": {"shape": list(rgb.shape), "nbytes": rgb.nbytes, "codec": "raw"},
     }
     mount = mount or frame.meta.get("mount")
     if mount is not None:
-        header["mount"] = _mount_dict(mount)
+        header["mount"] = mount.to_dict()
     if frame.truth_depth is not None:
         depth = np.ascontiguousarray(frame.truth_depth, dtype="<f4")
         raw = depth.tobytes()
@@ -150,11 +118,11 @@ def decode_frame(header: dict, payload: bytes, source: str = "") -> Frame:
         pose = (np.array(header["position_ned"], dtype=float), np.array(header["q_ned_body"], dtype=float))
     meta = {"source": source, "dropped": int(header.get("dropped", 0))}
     if "mount" in header:
-        meta["mount"] = _mount_from(header["mount"])
+        meta["mount"] = CameraMount.from_dict(header["mount"])
     return Frame(
         t_capture_ns=int(header["t_capture_ns"]),
         image=image,
-        intrinsics=_intrinsics_from(header["intrinsics"]),
+        intrinsics=Intrinsics.from_dict(header["intrinsics"]),
         seq=int(header["seq"]),
         truth_depth=depth,
         truth_pose=pose,
@@ -403,11 +371,11 @@ class CameraStreamClient:
 
     @property
     def intrinsics(self) -> Intrinsics | None:
-        return _intrinsics_from(self.hello["intrinsics"]) if "intrinsics" in self.hello else None
+        return Intrinsics.from_dict(self.hello["intrinsics"]) if "intrinsics" in self.hello else None
 
     @property
     def mount(self) -> CameraMount | None:
-        return _mount_from(self.hello["mount"]) if "mount" in self.hello else None
+        return CameraMount.from_dict(self.hello["mount"]) if "mount" in self.hello else None
 
     def _recv_exact(self, n: int) -> bytes:
         buf = bytearray(n)
@@ -678,8 +646,8 @@ def attach_camera(simulator, args, *, queue_frames: int = 2) -> CameraAttachment
     lockstep = bool(getattr(cfg, "lockstep", False))
     world, camera = camera_from_args(args, home)
     hello = {
-        "intrinsics": _intrinsics_dict(camera.intrinsics),
-        "mount": _mount_dict(camera.mount),
+        "intrinsics": camera.intrinsics.to_dict(),
+        "mount": camera.mount.to_dict(),
         "rate_hz": camera.rate_hz,
         "world_seed": world.seed,
         "world_mesh": getattr(args, "world_mesh", None),

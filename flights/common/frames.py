@@ -250,6 +250,14 @@ class CameraMount:
     def quat_body_optical(self) -> np.ndarray:
         return rotmat_to_quat(self.rotation_body_optical())
 
+    def to_dict(self) -> dict:
+        """The JSON form in records and on the camera stream."""
+        return {"position": list(self.position), "pitch": self.pitch, "yaw": self.yaw, "roll": self.roll}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> CameraMount:
+        return cls(tuple(float(x) for x in d["position"]), float(d["pitch"]), float(d["yaw"]), float(d["roll"]))
+
 
 def optical_to_body(mount: CameraMount, p_optical) -> np.ndarray:
     """Points in the camera optical frame -> body FRD (rotation and lever arm)."""

@@ -6,6 +6,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from flights.common.frames import intrinsics_matrix
+
 
 @dataclass(frozen=True)
 class Intrinsics:
@@ -25,13 +27,25 @@ class Intrinsics:
 
     @property
     def K(self) -> np.ndarray:
-        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+        return intrinsics_matrix(self.fx, self.fy, self.cx, self.cy)
 
     @classmethod
     def from_hfov(cls, width: int, height: int, hfov_rad: float) -> Intrinsics:
         """Square pixels, principal point at the centre, horizontal field of view ``hfov_rad``."""
         f = (width / 2.0) / np.tan(hfov_rad / 2.0)
         return cls(width, height, f, f, width / 2.0, height / 2.0)
+
+    def to_dict(self) -> dict:
+        """The JSON form in records and on the camera stream."""
+        return {"width": self.width, "height": self.height, "fx": self.fx, "fy": self.fy, "cx": self.cx,
+                "cy": self.cy, "distortion": list(self.distortion)}  # fmt: skip
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Intrinsics:
+        """The inverse of :meth:`to_dict`; a missing ``distortion`` is an ideal pinhole."""
+        distortion = tuple(float(k) for k in d.get("distortion", (0.0,) * 5))
+        return cls(int(d["width"]), int(d["height"]), float(d["fx"]), float(d["fy"]), float(d["cx"]), float(d["cy"]),
+                   distortion)  # fmt: skip
 
     def scaled(self, width: int, height: int) -> Intrinsics:
         """The same camera resampled to another resolution."""

@@ -9,6 +9,7 @@ import pytest
 from flights.camera import EndOfStream, OpenCVCamera, open_camera
 from flights.common.errors import UserError
 from flights.common.types import Intrinsics
+from tests.helpers import free_tcp_port
 
 
 @pytest.fixture(scope="module")
@@ -71,10 +72,9 @@ def test_sim_stream_camera_over_real_tcp():
     """The sim camera path: a real CameraStreamServer on loopback, read through open_camera('tcp://…')."""
     import sim.camera_stream as sim_stream
     from flights.common.frames import CameraMount
-    from flights.common.net import free_port
     from flights.common.types import Frame
 
-    port = free_port(__import__("socket").SOCK_STREAM)
+    port = free_tcp_port()
     intr = Intrinsics.from_hfov(32, 24, 1.5)
     mount = CameraMount((0.1, 0.0, 0.0), -0.3)
     hello = {"intrinsics": {"width": 32, "height": 24, "fx": intr.fx, "fy": intr.fy, "cx": intr.cx, "cy": intr.cy},

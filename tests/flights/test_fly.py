@@ -13,6 +13,7 @@ import pytest
 from flights.common.net import free_port
 from flights.poses import PoseBuffer
 from flights.record import RecordReader
+from tests.helpers import wait_for
 
 SHORT_SPEC = """
 name: e2e-short
@@ -152,10 +153,8 @@ def _start_fly(tmp_path, *extra):
 
 def _wait_for_frames(proc, path, n=20, timeout=60.0):
     """Read the record while it is being written (an unfinished file) until it holds ``n`` posed frames."""
-    import time
 
-    deadline = time.time() + timeout
-    while time.time() < deadline:
+    def posed_record():
         assert proc.poll() is None, proc.communicate()
         if path.exists():
             try:
@@ -164,8 +163,9 @@ def _wait_for_frames(proc, path, n=20, timeout=60.0):
                     return r
             except Exception:
                 pass
-        time.sleep(0.5)
-    raise AssertionError("the flight recorded no posed frames in time")
+        return None
+
+    return wait_for(posed_record, timeout, f"{n} posed frames in the record", poll_s=0.5)
 
 
 def _children(pid):
@@ -250,10 +250,7 @@ def test_sigkilled_flight_leaves_a_readable_record_and_no_sim(tmp_path):
     assert not rec.complete
     assert rec.frame_count >= seen  # everything already flushed is still there, and readable
     assert rec.metadata["uavdepth"]["kind"] == "fly"
-    deadline = time.time() + 10
-    while not all(_gone(p) for p in sims) and time.time() < deadline:
-        time.sleep(0.2)
-    assert all(_gone(p) for p in sims), "the sim child outlived a SIGKILLed fly"
+    wait_for(lambda: all(_gone(p) for p in sims), 10, "the sim child to exit after a SIGKILLed fly", poll_s=0.2)
 
 
 @pytest.mark.slow

@@ -14,6 +14,7 @@ import pytest
 from flights.common.errors import UserError
 from flights.common.types import Intrinsics
 from flights.record import RecordReader, RecordWriter, recover
+from tests.helpers import free_tcp_port
 
 INTR = Intrinsics.from_hfov(64, 48, 1.4)
 
@@ -189,9 +190,7 @@ def test_live_streams_over_foxglove_websocket_on_loopback(tmp_path):
     import base64
     import socket
 
-    from flights.common.net import free_port
-
-    port = free_port(socket.SOCK_STREAM)
+    port = free_tcp_port()
     w = RecordWriter(tmp_path / "live.mcap", live=True, live_port=port)
     try:
         assert w.live_port == port
