@@ -115,7 +115,6 @@ class Autopilot:
         self.setpoint = Setpoint()
         self.motors = "off"  # off | idle | fly
         self.missions: dict[int, list[MissionItem]] = {0: [], 1: [], 2: []}
-        self.mission_changed = True
         self.exec = _Exec()
         self.mission_done = False
         self.mission_speed: float | None = None
@@ -337,7 +336,6 @@ class Autopilot:
         if mission_type == 0:
             self.exec = _Exec()
             self.mission_done = False
-            self.mission_changed = True
             if self.mode == "MISSION" and not items:
                 self._enter("HOLD")
         if mission_type == 1:

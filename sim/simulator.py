@@ -158,7 +158,6 @@ class Simulator:
         self.controller = FlightController(OCTO_X)
         self.autopilot = Autopilot(params, config.home, self.estimator, self.battery)
         self._ticks = 0
-        self._commands = [0.0] * 8
         self._faults = sorted((parse_fault(f) for f in config.faults), key=lambda f: f.at_s or 0.0)
         self._fault_queue: queue.Queue = queue.Queue()
         self.active_faults: dict[str, float | None] = {}
@@ -307,14 +306,16 @@ class Simulator:
             cmds = [0.15] * 8
         else:
             cmds = [0.0] * 8
-        self._commands = cmds
         v.step(cmds)
         self._ticks = k + 1
+        self._raw = self._raw_state()
+        truth = None  # built once per tick, and only when a listener is due
         for entry in self._listeners:
             if self._ticks >= entry[2]:
                 entry[2] += entry[1]
-                entry[0](self._make_truth())
-        self._raw = self._raw_state()
+                if truth is None:
+                    truth = _truth_from(self._raw, self.cfg.home)
+                entry[0](truth)
         if slow:
             if self.endpoint is not None:
                 self.endpoint.service_sim()
@@ -331,7 +332,8 @@ class Simulator:
         heading = self.sensors.heading(v.euler()[2])
         self._gps_dt += sdt
         gps = None
-        if self._ticks % (DIVIDER * 5) == 0:
+        gps_tick = self._ticks % (DIVIDER * 5) == 0  # 10 Hz
+        if gps_tick:
             gps = self.sensors.gps(v.position_ned(), v.velocity_ned(), self._gps_dt)
             self._gps_dt = 0.0
             if gps is not None:
@@ -344,7 +346,7 @@ class Simulator:
             if gps is not None:
                 est.fuse_gps(*gps)
             est.fuse_baro(baro)
-            if gps is not None or not self.sensors.gps_ok and self._ticks % (DIVIDER * 5) == 0:
+            if gps_tick:
                 est.fuse_heading(heading)  # the compass at 10 Hz is plenty for a slowly drifting yaw
         # battery, wind
         af = v.af
@@ -419,9 +421,6 @@ class Simulator:
         """An immutable snapshot, cheap to take; :func:`_truth_from` turns it into a TruthState when asked."""
         ap = self.autopilot
         return (self.time_ns, tuple(self.vehicle.state), ap.armed, ap.in_air, ap.mode)
-
-    def _make_truth(self) -> TruthState:
-        return _truth_from(self._raw_state(), self.cfg.home)
 
 
 def _truth_from(raw: tuple, home: GeoPoint) -> TruthState:

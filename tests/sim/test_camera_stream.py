@@ -25,6 +25,7 @@ from sim.camera_stream import (
     encode_message,
 )
 from sim.world import build_city
+from tests.helpers import free_tcp_port, wait_for
 
 SMALL = Intrinsics.from_hfov(64, 36, np.deg2rad(90))
 
@@ -41,21 +42,12 @@ def frames():
         cam.close()
 
 
-def _wait(pred, timeout=5.0):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(0.01)
-    return False
-
-
 @pytest.mark.parametrize("codec", ["raw", "zlib"])
 def test_frames_arrive_intact(frames, codec):
     with CameraStreamServer(port=0, hello={"rate_hz": 10.0}, depth_codec=codec, queue_frames=8) as server:
         with CameraStreamClient(server.url, buffer=16) as client:
             assert client.hello["version"] == 1 and client.hello["rate_hz"] == 10.0
-            assert _wait(lambda: server.clients == 1)
+            wait_for(lambda: server.clients == 1, 5.0, "one client", poll_s=0.01)
             for f in frames:
                 server.publish(f)
             got = [client.read(timeout=5.0) for _ in frames]
@@ -84,12 +76,12 @@ def test_slow_client_is_dropped_not_waited_for(frames):
         stalled = socket.create_connection(("127.0.0.1", server.port))  # connects and never reads
         try:
             with CameraStreamClient(server.url) as reader:
-                assert _wait(lambda: server.clients == 2)
+                wait_for(lambda: server.clients == 2, 5.0, "two clients", poll_s=0.01)
                 t0 = time.monotonic()
                 for _ in range(150):  # 150 x 2.6 MB: far beyond any socket buffer
                     server.publish(big)
                 publish_s = time.monotonic() - t0
-                assert _wait(lambda: reader.read(timeout=0.1) is not None)
+                wait_for(lambda: reader.read(timeout=0.1) is not None, 5.0, "a frame", poll_s=0.01)
                 stats = server.stats()
         finally:
             stalled.close()
@@ -100,7 +92,7 @@ def test_slow_client_is_dropped_not_waited_for(frames):
 def test_server_goodbye_ends_iteration(frames):
     server = CameraStreamServer(port=0, queue_frames=8).start()
     client = CameraStreamClient(server.url, buffer=16)
-    assert _wait(lambda: server.clients == 1)
+    wait_for(lambda: server.clients == 1, 5.0, "one client", poll_s=0.01)
     for f in frames[:3]:
         server.publish(f)
     time.sleep(0.2)
@@ -138,10 +130,7 @@ def test_server_vanishing_is_a_clear_error():
 
 
 def test_nothing_listening_and_bad_urls():
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
+    port = free_tcp_port()
     with pytest.raises(CameraStreamError, match=f"tcp://127.0.0.1:{port}.*uavdepth sim --camera"):
         CameraStreamClient(f"tcp://127.0.0.1:{port}", connect_timeout=1.0)
     for url in ("udp://127.0.0.1:5601", "127.0.0.1:5601", "tcp://127.0.0.1:notaport"):
@@ -187,7 +176,7 @@ def test_attach_camera_streams_truth_poses_in_lockstep():
         assert rate == 20.0
         with CameraStreamClient(att.server.url, buffer=32) as client:
             assert client.intrinsics.width == 64 and client.mount.pitch == pytest.approx(np.deg2rad(-15))
-            assert _wait(lambda: att.server.clients == 1)
+            wait_for(lambda: att.server.clients == 1, 5.0, "one client", poll_s=0.01)
             for k in range(8):
                 state = SimpleNamespace(
                     t_ns=k * 50_000_000, position_ned=np.array([k, 0.0, -30.0]), q_ned_body=quat_from_euler(0, 0, 0.0)
@@ -212,7 +201,12 @@ def test_attach_camera_skips_when_busy_without_lockstep():
         for k in range(50):  # a burst far faster than rendering
             fn(SimpleNamespace(t_ns=k * 1_000_000, position_ned=np.zeros(3), q_ned_body=np.array([1.0, 0, 0, 0])))
         burst_s = time.monotonic() - t0
-        assert _wait(lambda: att.rendered + att.listener.skipped == 50 and not att.listener.busy)
+        wait_for(
+            lambda: att.rendered + att.listener.skipped == 50 and not att.listener.busy,
+            5.0,
+            "50 frames rendered or skipped",
+            poll_s=0.01,
+        )
     finally:
         att.close()
     assert burst_s < 3.0  # a coarse bound; that the sim thread did not wait shows in the skips below
@@ -251,7 +245,7 @@ def test_real_simulator_streams_frames_at_truth_poses():
     att = attach_camera(sim, _camera_args("--camera-rate", "10"), queue_frames=16)
     try:
         with CameraStreamClient(att.server.url, buffer=32) as client:
-            assert _wait(lambda: att.server.clients == 1)
+            wait_for(lambda: att.server.clients == 1, 5.0, "one client", poll_s=0.01)
             sim.run_for(1.0)
             got = [client.read(timeout=10.0) for _ in range(10)]
     finally:
