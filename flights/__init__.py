@@ -31,6 +31,7 @@ _API = {
     "replay": "flights.replay",
     "compare": "flights.compare",
     "run_compare": "flights.compare",
+    "evaluate": "flights.evaluate",
     "run_demo": "flights.demo",
     "import_video": "flights.importers",
     "import_kitti": "flights.importers",

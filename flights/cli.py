@@ -20,6 +20,7 @@ from flights.common.errors import UserError
 # The packages' command modules, in the order their commands appear in --help.
 COMMAND_MODULES = (
     "flights.commands",  # fly, replay, compare, demo, import
+    "flights.evaluate",  # eval
     "mission.cli",  # plan, mission
     "sim.cli",  # sim, render
     "perception.cli",  # models

@@ -15,7 +15,8 @@
   FLU) converted to NED/FRD; cam 2's intrinsics from ``P_rect_02`` and its
   mount from the IMU→velodyne→camera chain; where Velodyne scans exist their
   points are projected into cam 2 as sparse ``/truth/depth`` (nan elsewhere),
-  which is how the Eigen split gets its ground truth.
+  which is how the Eigen split gets its ground truth (the layout, calibration
+  and projection live in :mod:`flights.kitti`, shared with ``uavdepth eval``).
 
 For a video, frame *k* at video time t_v (from the container) is placed at
 ``log_start + time_offset + t_v`` on the log's clock; ``--time-offset`` moves
@@ -33,6 +34,7 @@ import numpy as np
 from flights.common import frames as fr
 from flights.common.errors import UserError
 from flights.common.types import Intrinsics
+from flights.kitti import read_calib, read_camera_calib, rigid, velodyne_depth
 from flights.poses import PoseBuffer
 from flights.provenance import software_versions, utc_now
 from flights.record import FRAME_BODY, FRAME_CAMERA, FRAME_WORLD, RecordWriter
@@ -258,19 +260,6 @@ def import_video(
 # ---------------------------------------------------------------------------
 
 
-def _read_calib(path: Path) -> dict[str, np.ndarray]:
-    if not path.is_file():
-        raise UserError(f"KITTI: {path} is missing (the calibration files sit next to the drive folders)")
-    out = {}
-    for line in path.read_text().splitlines():
-        key, _, value = line.partition(":")
-        try:
-            out[key.strip()] = np.array([float(v) for v in value.split()])
-        except ValueError:
-            continue  # calib_time etc.
-    return out
-
-
 def _kitti_times(path: Path) -> list[int]:
     from datetime import datetime, timezone
 
@@ -283,12 +272,6 @@ def _kitti_times(path: Path) -> list[int]:
         dt = datetime.strptime(date, "%Y-%m-%d %H:%M:%S").replace(tzinfo=timezone.utc)
         times.append(int(dt.timestamp()) * 1_000_000_000 + int(frac.ljust(9, "0")[:9]))
     return times
-
-
-def _rigid(R: np.ndarray, T: np.ndarray) -> np.ndarray:
-    M = np.eye(4)
-    M[:3, :3], M[:3, 3] = R.reshape(3, 3), T.reshape(3)
-    return M
 
 
 R_FRD_FLU = np.diag([1.0, -1.0, -1.0])  # KITTI's IMU frame is x forward, y left, z up
@@ -309,18 +292,15 @@ def import_kitti(drive: str | Path, out: str | Path, *, every: int = 1, max_fram
     images = sorted(img_dir.glob("*.png"))
     if not images:
         raise UserError(f"{img_dir}: no PNG frames")
-    cam_cal = _read_calib(drive.parent / "calib_cam_to_cam.txt")
-    velo_cal = _read_calib(drive.parent / "calib_velo_to_cam.txt")
-    imu_cal = _read_calib(drive.parent / "calib_imu_to_velo.txt")
-    P2 = cam_cal["P_rect_02"].reshape(3, 4)
-    size = cam_cal.get("S_rect_02")
-    first = cv2.imread(str(images[0]))
-    h, w = first.shape[:2] if size is None else (int(size[1]), int(size[0]))
+    calib = read_camera_calib(drive.parent, cam=2)
+    imu_cal = read_calib(drive.parent / "calib_imu_to_velo.txt")
+    P2, R_rect, T_cam0_velo = calib.P, calib.R_rect, calib.T_cam0_velo
+    if calib.size is None:
+        h, w = cv2.imread(str(images[0])).shape[:2]
+    else:
+        w, h = calib.size
     intr = Intrinsics(w, h, P2[0, 0], P2[1, 1], P2[0, 2], P2[1, 2])
-    R_rect = np.eye(4)
-    R_rect[:3, :3] = cam_cal["R_rect_00"].reshape(3, 3)
-    T_velo_imu = _rigid(imu_cal["R"], imu_cal["T"])
-    T_cam0_velo = _rigid(velo_cal["R"], velo_cal["T"])
+    T_velo_imu = rigid(imu_cal["R"], imu_cal["T"])
     # Rectified cam 2 is rectified cam 0 shifted by P2's baseline term.
     T_cam2_cam0 = np.eye(4)
     T_cam2_cam0[0, 3] = P2[0, 3] / P2[0, 0]
@@ -339,7 +319,7 @@ def import_kitti(drive: str | Path, out: str | Path, *, every: int = 1, max_fram
     home = fr.GeoPoint(oxts[0][0], oxts[0][1], oxts[0][2])
     poses = PoseBuffer(horizon_s=1e9)
     velo_dir = drive / "velodyne_points" / "data"
-    P_velo = P2 @ R_rect @ T_cam0_velo  # velodyne -> cam 2 pixels
+    P_velo = calib.P_velo  # velodyne -> cam 2 pixels
     counts = {"frames": 0, "frames_with_truth": 0}
     with RecordWriter(out, block_when_full=True) as rec:
         _write_header(rec, "import-kitti", str(drive), intr, mount, {"home": [home.lat, home.lon, home.alt]})
@@ -370,25 +350,6 @@ def import_kitti(drive: str | Path, out: str | Path, *, every: int = 1, max_fram
                 counts["frames_with_truth"] += 1
             counts["frames"] += 1
     return counts
-
-
-def velodyne_depth(scan: Path, P_velo: np.ndarray, w: int, h: int) -> np.ndarray:
-    """Project a Velodyne scan into the image: sparse z-depth (nearest point per pixel), nan elsewhere."""
-    pts = np.fromfile(scan, dtype=np.float32).reshape(-1, 4)
-    pts = pts[pts[:, 0] > 0.5]  # in front of the car
-    hom = np.c_[pts[:, :3], np.ones(len(pts))]
-    uvz = hom @ P_velo.T
-    z = uvz[:, 2]
-    ok = z > 0.1
-    u = np.floor(uvz[ok, 0] / z[ok]).astype(int)
-    v = np.floor(uvz[ok, 1] / z[ok]).astype(int)
-    z = z[ok]
-    inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
-    u, v, z = u[inside], v[inside], z[inside]
-    depth = np.full((h, w), np.inf, dtype=np.float64)
-    np.minimum.at(depth, (v, u), z)
-    depth[~np.isfinite(depth)] = np.nan
-    return depth.astype(np.float32)
 
 
 # ---------------------------------------------------------------------------

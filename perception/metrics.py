@@ -28,6 +28,12 @@ depth only up to an unknown scale):
   :func:`choose_scale` applies this policy given what is at hand.
 
 Metric models (card ``relative: false``) are used as they are (scale 1).
+
+KITTI (Eigen split): :func:`kitti_mask` is Monodepth2's evaluation mask — the
+Garg crop (:func:`garg_crop_mask`) and the strict range ``min_depth < d* < cap``.
+:func:`constant_baseline` scores a prediction that is one constant everywhere
+(median-scaled, so it is ``median(d*)``): the "no information" floor a model
+should beat.
 """
 
 from __future__ import annotations
@@ -37,6 +43,8 @@ from functools import lru_cache
 import numpy as np
 
 METRIC_NAMES = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
+# Garg et al.'s crop as fractions of the image: rows top..bottom, columns left..right (Monodepth2's numbers).
+GARG_CROP = (0.40810811, 0.99189189, 0.03594771, 0.96405229)
 
 
 def valid_mask(
@@ -69,22 +77,28 @@ def eigen_metrics(
     cap: float = 80.0,
     min_depth: float = 1e-3,
     median_scaling: bool = True,
+    mask: np.ndarray | None = None,
 ) -> dict[str, float]:
     """Eigen metrics of one depth map against truth (both metres, same shape; truth may hold nan/inf).
 
     Returns ``abs_rel, sq_rel, rmse, rmse_log, a1, a2, a3`` plus ``scale`` (the
     median scale applied, 1.0 without median scaling) and ``n_valid``.  With no
-    valid pixel every metric is ``nan``.
+    valid pixel every metric is ``nan``.  ``mask`` (boolean, same shape)
+    narrows the valid pixels further, e.g. to :func:`kitti_mask`.
     """
     pred, gt = np.asarray(pred, dtype=np.float64), np.asarray(gt, dtype=np.float64)
     if pred.shape != gt.shape:
         raise ValueError(f"prediction {pred.shape} and truth {gt.shape} differ in shape")
-    mask = valid_mask(gt, pred, cap, min_depth)
-    n = int(mask.sum())
+    use = valid_mask(gt, pred, cap, min_depth)
+    if mask is not None:
+        if np.shape(mask) != gt.shape:
+            raise ValueError(f"mask {np.shape(mask)} and truth {gt.shape} differ in shape")
+        use &= np.asarray(mask, dtype=bool)
+    n = int(use.sum())
     if n == 0:
         return {**{k: float("nan") for k in METRIC_NAMES}, "scale": float("nan"), "n_valid": 0}
-    d_true = gt[mask]
-    d = pred[mask]
+    d_true = gt[use]
+    d = pred[use]
     scale = float(np.median(d_true) / np.median(d)) if median_scaling else 1.0
     d = np.clip(d * scale, min_depth, cap)
     ratio = np.maximum(d / d_true, d_true / d)
@@ -101,6 +115,29 @@ def eigen_metrics(
         "n_valid": n,
     }
     return out
+
+
+def garg_crop_mask(height: int, width: int) -> np.ndarray:
+    """Garg's crop (:data:`GARG_CROP`, truncated to whole pixels as Monodepth2 does) as a boolean H x W mask."""
+    top, bottom, left, right = (int(f * n) for f, n in zip(GARG_CROP, (height, height, width, width)))
+    mask = np.zeros((height, width), dtype=bool)
+    mask[top:bottom, left:right] = True
+    return mask
+
+
+def kitti_mask(gt: np.ndarray, cap: float = 80.0, min_depth: float = 1e-3) -> np.ndarray:
+    """Monodepth2's KITTI evaluation pixels: inside the Garg crop with ``min_depth < gt < cap`` (strict)."""
+    gt = np.asarray(gt)
+    with np.errstate(invalid="ignore"):
+        return garg_crop_mask(*gt.shape) & (gt > min_depth) & (gt < cap)
+
+
+def constant_baseline(
+    gt: np.ndarray, cap: float = 80.0, min_depth: float = 1e-3, mask: np.ndarray | None = None
+) -> dict[str, float]:
+    """Eigen metrics of a constant prediction, median-scaled (so ``median(gt)`` everywhere): no information."""
+    gt = np.asarray(gt, dtype=np.float64)
+    return eigen_metrics(np.ones_like(gt), gt, cap, min_depth, median_scaling=True, mask=mask)
 
 
 def mean_metrics(per_frame: list[dict[str, float]]) -> dict[str, float]:
@@ -190,11 +227,15 @@ def apply_scale(depth: np.ndarray, scale: float) -> np.ndarray:
 
 
 __all__ = [
+    "GARG_CROP",
     "METRIC_NAMES",
     "apply_scale",
     "choose_scale",
+    "constant_baseline",
     "eigen_metrics",
+    "garg_crop_mask",
     "ground_plane_scale",
+    "kitti_mask",
     "mean_metrics",
     "median_scale",
     "valid_mask",

@@ -3,7 +3,17 @@
 import numpy as np
 import pytest
 
-from perception.metrics import apply_scale, choose_scale, eigen_metrics, ground_plane_scale, mean_metrics, median_scale
+from perception.metrics import (
+    apply_scale,
+    choose_scale,
+    constant_baseline,
+    eigen_metrics,
+    garg_crop_mask,
+    ground_plane_scale,
+    kitti_mask,
+    mean_metrics,
+    median_scale,
+)
 
 
 def test_perfect_prediction_up_to_scale():
@@ -76,3 +86,21 @@ def test_choose_scale_follows_the_policy():
     assert how == "median-vs-truth" and s == pytest.approx(2.0)
     s, how = choose_scale(gt, relative=True)
     assert how == "none" and np.isnan(s)
+
+
+def test_garg_crop_and_kitti_mask():
+    m = garg_crop_mask(375, 1242)  # KITTI's size: Monodepth2's crop_mask[153:371, 44:1197]
+    rows, cols = np.nonzero(m)
+    assert (rows.min(), rows.max(), cols.min(), cols.max()) == (153, 370, 44, 1196)
+    gt = np.full((375, 1242), 10.0)
+    gt[200, 100], gt[200, 101], gt[200, 102] = 80.0, 1e-3, np.nan
+    k = kitti_mask(gt)
+    assert k.sum() == m.sum() - 3  # strict range: 80 and 1e-3 themselves are out
+
+
+def test_constant_baseline_is_the_median_everywhere():
+    gt = np.array([2.0, 4.0, 8.0, np.nan])
+    m = constant_baseline(gt)
+    assert m["scale"] == pytest.approx(4.0) and m["n_valid"] == 3
+    assert m["abs_rel"] == pytest.approx((1.0 + 0.0 + 0.5) / 3)
+    assert constant_baseline(gt, mask=np.array([True, False, False, False]))["abs_rel"] == 0.0
