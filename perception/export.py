@@ -39,60 +39,9 @@ import numpy as np
 
 from flights.common.errors import UserError
 from perception.card import ModelCard, onnx_metadata
+from perception.checkpoints import load_checkpoint, load_encoder_init  # noqa: F401  (re-exported)
 
 PARITY_TOL = 1e-4
-
-
-def load_checkpoint(net, path: str | Path) -> None:
-    """Load weights strictly into ``net`` (an encoder/decoder model or PoseNet).
-
-    Accepted: a folder holding the official Lite-Mono ``encoder.pth`` and
-    ``depth.pth`` (their extra ``height``/``width`` entries are ignored); a file
-    with ``{"encoder": sd, "decoder": sd}``; or a file holding the whole
-    model's state dict (optionally under ``"state_dict"`` or ``"model"``).
-    """
-    import torch
-
-    p = Path(path)
-
-    def read(f: Path) -> dict:
-        try:
-            sd = torch.load(f, map_location="cpu", weights_only=True)
-        except FileNotFoundError:
-            raise UserError(f"{f}: no such checkpoint file") from None
-        except Exception as exc:  # pickle/zip errors: not a checkpoint
-            raise UserError(f"{f}: not a readable PyTorch checkpoint ({type(exc).__name__}: {exc})") from None
-        if not isinstance(sd, dict):
-            raise UserError(f"{f}: expected a state dict, got {type(sd).__name__}")
-        for key in ("state_dict", "model"):
-            if key in sd and isinstance(sd[key], dict):
-                sd = sd[key]
-        return {k: v for k, v in sd.items() if k not in ("height", "width", "use_stereo")}
-
-    def strict(module, sd: dict, where: Path) -> None:
-        result = module.load_state_dict(sd, strict=False)
-        if result.missing_keys or result.unexpected_keys:
-            missing = ", ".join(result.missing_keys[:5])
-            extra = ", ".join(result.unexpected_keys[:5])
-            raise UserError(
-                f"{where}: does not match this architecture ({len(result.missing_keys)} missing keys"
-                f"{': ' + missing if missing else ''}; {len(result.unexpected_keys)} unexpected"
-                f"{': ' + extra if extra else ''}); check the model name"
-            )
-
-    if p.is_dir():
-        enc, dec = p / "encoder.pth", p / "depth.pth"
-        if not enc.exists() or not dec.exists():
-            raise UserError(f"{p}: a checkpoint folder needs encoder.pth and depth.pth (the official Lite-Mono layout)")
-        strict(net.encoder, read(enc), enc)
-        strict(net.decoder, read(dec), dec)
-        return
-    sd = read(p)
-    if "encoder" in sd and "decoder" in sd and isinstance(sd["encoder"], dict):
-        strict(net.encoder, sd["encoder"], p)
-        strict(net.decoder, sd["decoder"], p)
-    else:
-        strict(net, sd, p)
 
 
 def deploy_module(card: ModelCard, checkpoint: str | Path | None = None):

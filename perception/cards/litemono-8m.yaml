@@ -5,7 +5,7 @@ version: 0.1.0
 task: depth
 architecture: litemono-8m
 description: 'Lite-Mono 8M: encoder [64,128,224]x[4,4,10] with Lite-Mono''s decoder'
-params: 8770667
+params: 8775851
 gflops: 11.197
 input:
   size: [640, 192]

@@ -5,7 +5,7 @@ version: 0.1.0
 task: depth
 architecture: litemono-small
 description: 'Lite-Mono small: encoder [48,80,128]x[4,4,7] with Lite-Mono''s decoder'
-params: 2474555
+params: 2476859
 gflops: 4.73
 input:
   size: [640, 192]

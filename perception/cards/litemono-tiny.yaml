@@ -5,7 +5,7 @@ version: 0.1.0
 task: depth
 architecture: litemono-tiny
 description: 'Lite-Mono tiny: CDC + LGFI encoder [32,64,128]x[4,4,7] with Lite-Mono''s decoder'
-params: 2145547
+params: 2147659
 gflops: 2.829
 input:
   size: [640, 192]

@@ -5,7 +5,7 @@ version: 0.1.0
 task: depth
 architecture: litemono
 description: 'Lite-Mono (base): encoder [48,80,128]x[4,4,10] with Lite-Mono''s decoder'
-params: 3071675
+params: 3074747
 gflops: 5.015
 input:
   size: [640, 192]

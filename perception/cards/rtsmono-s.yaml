@@ -5,7 +5,7 @@ version: 0.1.0
 task: depth
 architecture: rtsmono-s
 description: 'RTS-Mono S: Lite-Mono base encoder + sparse-fusion decoder (SDecoder)'
-params: 3023929
+params: 3027001
 gflops: 6.03
 input:
   size: [640, 192]

@@ -5,7 +5,7 @@ version: 0.1.0
 task: depth
 architecture: rtsmono-xs
 description: 'RTS-Mono XS: Lite-Mono-small encoder + sparse-fusion decoder (SDecoder)'
-params: 2426809
+params: 2429113
 gflops: 5.745
 input:
   size: [640, 192]

@@ -9,13 +9,17 @@ the published checkpoints' state-dict layout (it is an interface: official
 * ``stem2.0.conv`` — 3x3 stride-2 conv on concat(stem, avg-pooled image) -> H/4;
 * ``downsample_layers.{1,2}.0.conv`` — 3x3 stride-2 convs on concat(stage input,
   stage output, avg-pooled image);
-* ``stages.{s}.{j}`` — CDC blocks (``ddwconv.conv``, ``bn1``, ``pwconv1``,
-  ``pwconv2``, ``gamma``) and one closing LGFI block (``norm_xca``, ``gamma_xca``,
-  ``xca.{temperature,qkv,proj}``, ``norm``, ``pwconv1``, ``pwconv2``, ``gamma``,
-  and in stage 0 ``pos_embd.token_projection``).
+* ``stages.{s}.{j}`` — CDC blocks (``ddwconv.conv``, ``bn1``, ``norm`` (unused, see
+  :class:`CDCBlock`), ``pwconv1``, ``pwconv2``, ``gamma``) and one closing LGFI
+  block (``norm_xca``, ``gamma_xca``, ``xca.{temperature,qkv,proj}``, ``norm``,
+  ``pwconv1``, ``pwconv2``, ``gamma``, and in stage 0 ``pos_embd.token_projection``).
 * decoder: ``decoder.{k}.conv.conv`` (3x3 reflect-padded conv + ELU blocks, ordered
   upconv(2,0), upconv(2,1), upconv(1,0), upconv(1,1), upconv(0,0), upconv(0,1))
   then ``decoder.{6,7,8}.conv`` (disparity heads for scales 0, 1, 2).
+
+Initialisation follows the official code: encoder convs and linears Kaiming normal
+(fan_out, ReLU gain) with PyTorch's default biases, norms weight 1 / bias 0; decoder
+convs truncated normal std 0.02 with zero bias (:func:`init_decoder_weights`).
 
 Input is RGB in [0, 1], normalised inside as (x - 0.45) / 0.225 like the original
 (``normalise=False`` skips it: the ONNX export does the normalisation in the
@@ -35,13 +39,15 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-# name -> (dims, depths); the official variant names in brackets.
+# name -> (dims, depths)
 VARIANTS = {
-    "tiny": ((32, 64, 128), (4, 4, 7)),  # lite-mono-tiny
-    "small": ((48, 80, 128), (4, 4, 7)),  # lite-mono-small
-    "base": ((48, 80, 128), (4, 4, 10)),  # lite-mono
-    "8m": ((64, 128, 224), (4, 4, 10)),  # lite-mono-8m
+    "tiny": ((32, 64, 128), (4, 4, 7)),
+    "small": ((48, 80, 128), (4, 4, 7)),
+    "base": ((48, 80, 128), (4, 4, 10)),
+    "8m": ((64, 128, 224), (4, 4, 10)),
 }
+# our variant name -> the official ``--model`` name
+OFFICIAL_NAMES = {"tiny": "lite-mono-tiny", "small": "lite-mono-small", "base": "lite-mono", "8m": "lite-mono-8m"}
 
 # Dilations of the CDC blocks per stage (the LGFI block closing each stage has none).
 _DILATIONS = {
@@ -118,11 +124,25 @@ class CDCBlock(nn.Module):
         super().__init__()
         self.ddwconv = ConvBN(dim, dim, 3, 1, dilation, dilation=dilation, groups=dim)
         self.bn1 = nn.BatchNorm2d(dim)
+        # Unused in forward, on purpose: the official DilatedConv creates a LayerNorm it never
+        # applies, so every published checkpoint carries ``stages.{s}.{j}.norm.weight/bias``
+        # for each CDC block.  It is kept only so the state-dict layout is the published one
+        # and official files load with strict key matching.  Frozen (requires_grad False):
+        # it never gets a gradient, and DDP refuses trainable parameters that get none.  It
+        # is counted in the parameter count, as the paper's counts do (the base encoder is
+        # 2.848 M with it).
+        self.norm = ChannelLayerNorm(dim)
+        self.norm.requires_grad_(False)
         self.pwconv1 = nn.Linear(dim, expansion * dim)
         self.act = nn.GELU()
         self.pwconv2 = nn.Linear(expansion * dim, dim)
         self.gamma = nn.Parameter(layer_scale * torch.ones(dim))
         self.drop_path = DropPath(drop_path)
+
+    def set_dilation(self, dilation: int) -> None:
+        """Change the dilation (and the matching padding) of the depthwise conv; no weights change."""
+        self.ddwconv.conv.dilation = (dilation, dilation)
+        self.ddwconv.conv.padding = (dilation, dilation)
 
     def forward(self, x):
         y = self.bn1(self.ddwconv(x)).permute(0, 2, 3, 1)  # NCHW -> NHWC for the channel MLP
@@ -246,9 +266,7 @@ class LiteMonoEncoder(nn.Module):
         self.num_ch_enc = list(dims)
         self.normalise = normalise
         self.dilations = tuple(tuple(d) for d in (dilations or default_dilations(variant, width, height)))
-        for s, (d, n) in enumerate(zip(self.dilations, depths)):
-            if len(d) != n - 1:
-                raise ValueError(f"stage {s} has {n - 1} CDC blocks but {len(d)} dilations were given")
+        self._check_dilations(self.dilations)
         d0 = dims[0]
         self.downsample_layers = nn.ModuleList(
             [
@@ -270,7 +288,23 @@ class LiteMonoEncoder(nn.Module):
             blocks.append(LGFIBlock(dims[s], heads, use_pos=(s == 0), drop_path=rates[k + depths[s] - 1]))
             self.stages.append(nn.Sequential(*blocks))
             k += depths[s]
-        self.apply(_init_weights)
+        self.apply(init_encoder_weights)
+
+    def _check_dilations(self, dilations) -> None:
+        if len(dilations) != 3:
+            raise ValueError(f"{len(dilations)} dilation stages were given; the encoder has 3")
+        for s, (d, n) in enumerate(zip(dilations, self.depths)):
+            if len(d) != n - 1:
+                raise ValueError(f"stage {s} has {n - 1} CDC blocks but {len(d)} dilations were given")
+
+    def set_dilations(self, dilations) -> None:
+        """Use other dilations (e.g. those a checkpoint was trained with); the weights stay as they are."""
+        dilations = tuple(tuple(int(v) for v in d) for d in dilations)
+        self._check_dilations(dilations)
+        for stage, dils in zip(self.stages, dilations):
+            for block, d in zip(stage, dils):
+                block.set_dilation(d)
+        self.dilations = dilations
 
     def fix_input_size(self, height: int, width: int) -> None:
         """Precompute the positional encoding for this input size (folds it into a constant on export)."""
@@ -305,7 +339,18 @@ class LiteMonoEncoder(nn.Module):
         return [stem, *feats] if return_stem else feats
 
 
-def _init_weights(m: nn.Module) -> None:
+def init_encoder_weights(m: nn.Module) -> None:
+    """The official encoder's initialisation: convs and linears Kaiming normal (fan_out, ReLU gain),
+    their biases left at PyTorch's default; LayerNorm and BatchNorm weight 1, bias 0."""
+    if isinstance(m, (nn.Conv2d, nn.Linear)):
+        nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
+    elif isinstance(m, (ChannelLayerNorm, nn.LayerNorm, nn.BatchNorm2d)):
+        nn.init.ones_(m.weight)
+        nn.init.zeros_(m.bias)
+
+
+def init_decoder_weights(m: nn.Module) -> None:
+    """The official depth decoder's initialisation: conv/linear weights truncated normal std 0.02, zero bias."""
     if isinstance(m, (nn.Conv2d, nn.Linear)):
         nn.init.trunc_normal_(m.weight, std=0.02)
         if m.bias is not None:
@@ -359,6 +404,7 @@ class LiteMonoDecoder(nn.Module):
             blocks.append(ConvELU(dec[i] + (enc[i - 1] if i > 0 else 0), dec[i]))
         blocks += [Conv3x3(dec[s], 1) for s in self.scales]
         self.decoder = nn.ModuleList(blocks)
+        self.apply(init_decoder_weights)
 
     def forward(self, feats):
         out = {}

@@ -35,6 +35,9 @@ Choices where the paper is ambiguous (written down as the issue asks):
   parameters and 1.8 GFLOPs (multiply-accumulates, the papers' convention)
   at 640x192, matching the paper's "about 0.2 M / 2 G" within its precision.
 * One output scale (``("disp", 0)``), as the equation has one output.
+* Initialisation as Lite-Mono's official decoder (every conv and FC weight
+  truncated normal std 0.02, zero bias): the paper does not say, and the
+  encoder is Lite-Mono's, initialised as the official code does.
 """
 
 from __future__ import annotations
@@ -42,7 +45,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from perception.nets.litemono import LiteMonoEncoder, up2
+from perception.nets.litemono import LiteMonoEncoder, init_decoder_weights, up2
 
 
 class ZConv(nn.Module):
@@ -97,6 +100,7 @@ class SDecoder(nn.Module):
         self.att_shallow = FSE(c, c, c)
         self.conv_out = ZConv(d0 + c, head_width)
         self.disp_head = ZConv(head_width, 1, act=False)
+        self.apply(init_decoder_weights)
 
     def forward(self, feats):
         f0, f1, f2, f3 = feats
