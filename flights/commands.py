@@ -40,7 +40,7 @@ def register(subparsers) -> None:
     p.add_argument("--models", required=True, metavar="A,B", help="models to run, comma-separated (see `uavdepth models`)")  # fmt: skip
     p.add_argument("--out", metavar="NEW", help="new record (default: RECORD.replayed.mcap next to it)")
     p.add_argument("--batch", type=int, default=8, help="frames per inference call (default 8)")
-    p.add_argument("--input-size", default="640x192", metavar="WxH", help="network input size (default 640x192)")
+    p.add_argument("--input-size", default=None, metavar="WxH", help="network input size (default: each model's card size)")  # fmt: skip
     p.add_argument("--backend", default="auto", choices=("auto", "onnxruntime", "openvino"))
     p.add_argument("--threads", type=int, default=2)
     p.set_defaults(func=_cmd_replay)
@@ -93,9 +93,11 @@ def _cmd_spec(args) -> int:
     return 0
 
 
-def _size(text: str) -> tuple[int, int]:
+def _size(text: str | None) -> tuple[int, int] | None:
     from flights.common.errors import UserError
 
+    if text is None:
+        return None
     try:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError:

@@ -226,11 +226,12 @@ def compare(
 
 
 def _is_untrained(card) -> bool:
+    """Whether a recorded card says its weights are untrained (a card's weights.status is the last word)."""
     if not isinstance(card, dict):
         return False
     weights = card.get("weights")
-    if isinstance(weights, dict) and weights.get("status") == "untrained":
-        return True
+    if isinstance(weights, dict) and weights.get("status"):
+        return weights["status"] == "untrained"
     for key in ("weights", "weights_status", "status", "trained"):
         v = card.get(key)
         if key == "trained" and v is False:

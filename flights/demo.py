@@ -23,6 +23,7 @@ def run_demo(out: str | Path = "out/demo", speed: float | None = None, timeout_s
     from flights.fly import FlightOptions, fly
     from flights.replay import replay
     from flights.spec import load_demo_spec
+    from perception.registry import get_card
 
     out = Path(out)
     record, replayed, report = out / "record.mcap", out / "replayed.mcap", out / "report"
@@ -44,5 +45,7 @@ def run_demo(out: str | Path = "out/demo", speed: float | None = None, timeout_s
     print(f"replayed: {replayed}")
     print(f"report:   {html}")
     print(f"metrics:  {metrics}")
-    print("(the models run untrained weights for now; the report says so on every table)")
+    untrained = [m for m in (FLY_MODEL, REPLAY_MODEL) if get_card(m).weights.status == "untrained"]
+    if untrained:
+        print(f"({', '.join(untrained)}: untrained weights for now; the report marks them † on every table)")
     return 0

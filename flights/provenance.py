@@ -43,5 +43,10 @@ def card_dict(card) -> dict:
 
 
 def estimator_metadata(name: str, est) -> dict:
-    """The ``model/<name>`` metadata record of an estimator: its card and backend."""
-    return {"card": card_dict(getattr(est, "card", None)), "backend": getattr(est, "backend_label", "")}
+    """The ``model/<name>`` metadata record of an estimator: its card, the input size it ran at, and its backend."""
+    card = card_dict(getattr(est, "card", None))
+    size = (card.get("input") or {}).get("size")
+    meta = {"card": card, "backend": getattr(est, "backend_label", "")}
+    if size:
+        meta["input_size"] = "{}x{}".format(*size)
+    return meta

@@ -54,11 +54,12 @@ def parse_models(text: str) -> list[str]:
     return names
 
 
-def load_estimators(models: Iterable[str], input_size=(640, 192), backend="auto", threads=2) -> dict:
-    """Each model's estimator; an unknown name is a UserError from perception naming the known ones."""
+def load_estimators(models: Iterable[str], input_size=None, backend="auto", threads=2) -> dict:
+    """Each model's estimator, at ``input_size`` or (None) its card's own; unknown names are a UserError."""
     from perception import load_estimator
 
-    return {m: load_estimator(m, input_size=tuple(input_size), backend=backend, threads=threads) for m in models}
+    size = tuple(input_size) if input_size is not None else None
+    return {m: load_estimator(m, input_size=size, backend=backend, threads=threads) for m in models}
 
 
 def replay(
@@ -68,7 +69,7 @@ def replay(
     *,
     batch: int = 8,
     progress: bool = True,
-    input_size=(640, 192),
+    input_size=None,  # None: each model at its card's input size
     backend: str = "auto",
     threads: int = 2,
     estimators: dict | None = None,

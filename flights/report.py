@@ -115,7 +115,8 @@ def speed_table(result: dict) -> str:
         rows.append(
             "<tr>"
             f"<td>{_label(name, r)}</td><td>{_fmt(card.get('params_m') or _params_m(card), 2)}</td>"
-            f"<td>{_fmt(card.get('gflops'), 2)}</td><td>{_fmt(lat['mean'], 1)}</td><td>{_fmt(lat['p95'], 1)}</td>"
+            f"<td>{_input_size(card)}</td><td>{_fmt(card.get('gflops'), 2)}</td>"
+            f"<td>{_fmt(lat['mean'], 1)}</td><td>{_fmt(lat['p95'], 1)}</td>"
             f"<td>{_fmt(r['fps_model'], 1)}</td><td>{html.escape(r.get('measured_in', ''))}</td>"
             f"<td>{_fmt(r['fps_achieved'], 1)}</td>"
             f"<td>{_fmt(d.get('frames_dropped'))}/{_fmt(d.get('frames_in'))}</td>"
@@ -133,10 +134,17 @@ def speed_table(result: dict) -> str:
         f"recorded poses and occlusions). {_untrained_note(result)}"
     )
     return (
-        "<table><tr><th>Model</th><th>Params (M)</th><th>GFLOPs</th><th>latency ms</th><th>p95 ms</th>"
+        "<table><tr><th>Model</th><th>Params (M)</th><th>input</th><th>GFLOPs</th><th>latency ms</th><th>p95 ms</th>"
         "<th>FPS (model)</th><th>measured in</th><th>depth frames/s</th><th>dropped</th><th>TC Abs Rel ↓</th></tr>"
         f"{''.join(rows)}<caption>{caption}</caption></table>"
     )
+
+
+def _input_size(card: dict) -> str:
+    """The network input size a model ran at (models may run at different sizes: each at its card's)."""
+    inp = card.get("input")
+    size = inp.get("size") if isinstance(inp, dict) else None
+    return html.escape("{}x{}".format(*size)) if size and len(size) == 2 else "–"
 
 
 def _params_m(card: dict):

@@ -96,13 +96,17 @@ class PerceptionSpec:
     """Which depth models run on every frame; ``[]`` (or ``--models none``) records frames only."""
 
     models: tuple[str, ...] = ("rtsmono-xs",)
-    input_size: tuple[int, int] = (640, 192)  # width, height
+    # (width, height) every model runs at; null: each model at its card's input.size, which for a trained
+    # built-in is the size of its shipped ONNX (runs without torch; another size is exported, needing torch).
+    input_size: tuple[int, int] | None = None
     backend: Literal["auto", "onnxruntime", "openvino"] = "auto"
     providers: tuple[str, ...] = ()  # ONNX Runtime providers; empty = CPU
     threads: int = field(default=2, metadata={"range": (1, 256)})
     max_rate_hz: float | None = field(default=None, metadata={"range": (0.1, 1000)})
 
     def __post_init__(self) -> None:
+        if self.input_size is None:
+            return
         w, h = self.input_size
         if w % 16 or h % 16 or w <= 0 or h <= 0:
             raise ValueError(f"input_size {w}x{h} must be positive multiples of 16")

@@ -13,6 +13,12 @@ scaled to [0, 1] then ``(x - mean) / std``.  Output: ``(N, 1, H, W)`` (or
 convention), or ``depth`` in metres.  ``relative: true`` means the depth is
 right only up to an unknown scale (self-supervised monocular training); see
 :mod:`perception.metrics` for the scale policy.
+
+Weights: ``untrained`` built-ins are a seeded random initialisation; a
+``trained`` built-in ships its files in the repository (``weights.checkpoint``
+and/or ``weights.onnx``, paths relative to the perception package folder, see
+:mod:`perception.registry`) and says how it was trained (``training``) and how
+it scored on held-out frames (``heldout_metrics``); both are absent otherwise.
 """
 
 from __future__ import annotations
@@ -66,6 +72,39 @@ class WeightsSpec:
     status: Literal["untrained", "trained", "user"]
     seed: int = 0  # the seeded random initialisation of untrained built-ins
     checkpoint: str | None = None  # a PyTorch checkpoint the built-in is exported from, when trained
+    onnx: str | None = None  # a trained built-in's shipped ONNX file (its size is read from the file)
+
+    def __post_init__(self):
+        if self.onnx and self.status != "trained":
+            raise ValueError(f"weights.onnx: only trained weights ship an ONNX file (status is {self.status})")
+        if self.status == "trained" and not (self.checkpoint or self.onnx):
+            raise ValueError("weights: status trained needs a checkpoint, an onnx file, or both")
+
+
+@dataclass(frozen=True)
+class TrainingSpec:
+    """How a trained built-in's weights were made."""
+
+    data: str  # what it was trained on
+    recipe: str  # losses, schedule, augmentation: enough to train it again
+    resolution: tuple[int, int]  # (width, height) of the training input
+    steps: int = field(metadata={"range": (0, None)})
+    wall_time_s: float = field(metadata={"range": (0, None)})
+    hardware: str
+
+
+@dataclass(frozen=True)
+class HeldoutMetrics:
+    """Eigen metrics of the shipped weights on frames kept out of training (80 m cap, median scaling)."""
+
+    abs_rel: float = field(metadata={"range": (0, None)})
+    sq_rel: float = field(metadata={"range": (0, None)})
+    rmse: float = field(metadata={"range": (0, None)})
+    rmse_log: float = field(metadata={"range": (0, None)})
+    a1: float = field(metadata={"range": (0, 1)})
+    a2: float = field(metadata={"range": (0, 1)})
+    a3: float = field(metadata={"range": (0, 1)})
+    frames: int = field(metadata={"range": (1, None)})
 
 
 @dataclass(frozen=True)
@@ -83,6 +122,12 @@ class ModelCard:
     training_data: str
     architecture: str | None = None  # the perception.nets builder of a built-in; null for user models
     paper: str = ""
+    training: TrainingSpec | None = None  # trained weights only
+    heldout_metrics: HeldoutMetrics | None = None  # trained weights only
+
+    def __post_init__(self):
+        if self.weights.status == "untrained" and (self.training or self.heldout_metrics):
+            raise ValueError("training and heldout_metrics describe trained weights; weights.status is untrained")
 
     # The flat names callers read.
     @property
@@ -128,12 +173,21 @@ class ModelCard:
         return dataclasses.replace(self, input=inp, gflops=round(self.gflops * width * height / (w0 * h0), 3))
 
     def with_weights(self, status: str, checkpoint: str | None = None) -> ModelCard:
+        """The same network with other weights: no shipped ONNX; training facts kept only for the same checkpoint."""
+        same = checkpoint == self.weights.checkpoint
         return dataclasses.replace(
-            self, weights=dataclasses.replace(self.weights, status=status, checkpoint=checkpoint)
+            self,
+            weights=dataclasses.replace(self.weights, status=status, checkpoint=checkpoint, onnx=None),
+            training=self.training if same else None,
+            heldout_metrics=self.heldout_metrics if same else None,
         )
 
     def to_dict(self) -> dict:
-        return to_plain(self)
+        plain = to_plain(self)
+        for key in ("training", "heldout_metrics"):  # absent, not null, on untrained cards
+            if plain[key] is None:
+                del plain[key]
+        return plain
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), sort_keys=True)
@@ -169,4 +223,14 @@ def onnx_metadata(card: ModelCard) -> dict[str, str]:
     }
 
 
-__all__ = ["CARD_METADATA_KEY", "InputSpec", "ModelCard", "OutputSpec", "WeightsSpec", "card_from_dict", "load_card"]
+__all__ = [
+    "CARD_METADATA_KEY",
+    "HeldoutMetrics",
+    "InputSpec",
+    "ModelCard",
+    "OutputSpec",
+    "TrainingSpec",
+    "WeightsSpec",
+    "card_from_dict",
+    "load_card",
+]

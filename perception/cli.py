@@ -29,7 +29,7 @@ def register(subparsers) -> None:
     p = sub.add_parser("export", help="write a model as ONNX (opset >= 17, metadata embedded, parity-checked)")
     p.add_argument("name", help="a built-in model name (see `uavdepth models list`)")
     p.add_argument("--checkpoint", help="PyTorch weights: a file, or a folder with Lite-Mono's encoder.pth + depth.pth")
-    p.add_argument("--size", default=None, help="input WIDTHxHEIGHT (default: the card's, 640x192)")
+    p.add_argument("--size", default=None, help="input WIDTHxHEIGHT (default: the card's)")
     p.add_argument("--out", default=None, help="output .onnx (default: NAME-WxH[-fp16|-int8].onnx here)")
     p.add_argument("--opset", type=int, default=17)
     p.add_argument("--fp16", action="store_true", help="float16 weights and activations (float32 input/output)")
@@ -90,17 +90,38 @@ def _size(text: str | None):
     return parse_size(text) if text else None
 
 
+def _onnx_state(card) -> str:
+    """Where a model's ONNX at its card's size comes from, for the list."""
+    from perception.registry import onnx_input_size, onnx_present, shipped_onnx
+
+    shipped = shipped_onnx(card)
+    if shipped is not None:
+        if not shipped.exists():
+            return "shipped file missing"
+        if onnx_input_size(shipped) == card.input.size:
+            return "shipped"
+    if onnx_present(card):
+        return "present"
+    return "on first use" if card.architecture else "missing"
+
+
+def _heldout(card) -> str:
+    m = card.heldout_metrics
+    return f"AbsRel {m.abs_rel:.3f} δ1 {m.a1:.3f} ({m.frames} fr)" if m else "–"
+
+
 def cmd_list(args) -> int:
     from rich.table import Table
 
-    from perception.registry import list_models, onnx_present
+    from perception.registry import list_models
 
     cards = list_models()
     if args.json:
         print(json.dumps([c.to_dict() for c in cards], indent=1))
         return 0
     t = Table(title="uavdepth models")
-    for col in ("name", "task", "params M", "GFLOPs", "input", "output", "weights", "ONNX", "licence"):
+    cols = ("name", "task", "params M", "GFLOPs", "input", "output", "weights", "held-out", "ONNX", "licence")
+    for col in cols:
         t.add_column(col, justify="right" if col in ("params M", "GFLOPs") else "left")
     for c in cards:
         w, h = c.input.size
@@ -112,7 +133,8 @@ def cmd_list(args) -> int:
             f"{w}x{h}",
             c.output.kind + (" (relative)" if c.output.relative and c.task == "depth" else ""),
             c.weights.status,
-            "present" if onnx_present(c) else "on first use" if c.architecture else "missing",
+            _heldout(c),
+            _onnx_state(c),
             c.licence.split(" ")[0],
         )
     _console().print(t)
@@ -122,14 +144,19 @@ def cmd_list(args) -> int:
 def cmd_info(args) -> int:
     import yaml
 
-    from perception.registry import get_card
+    from perception.registry import get_card, shipped_checkpoint, shipped_onnx
 
-    print(yaml.safe_dump(get_card(args.name).to_dict(), sort_keys=False, default_flow_style=None), end="")
+    card = get_card(args.name)
+    print(yaml.safe_dump(card.to_dict(), sort_keys=False, default_flow_style=None), end="")
+    # Where the shipped files of a trained built-in are on this machine (comments: the output stays a valid card).
+    for key, path in (("weights.onnx", shipped_onnx(card)), ("weights.checkpoint", shipped_checkpoint(card))):
+        if path is not None:
+            print(f"# {key}: {path}{'' if path.exists() else ' (MISSING: reinstall uavdepth)'}")
     return 0
 
 
 def cmd_export(args) -> int:
-    from perception.registry import get_card, torch_available
+    from perception.registry import get_card, shipped_checkpoint, torch_available
 
     card = get_card(args.name)
     if not card.architecture:
@@ -142,18 +169,22 @@ def cmd_export(args) -> int:
     w, h = card.input.size
     suffix = "-fp16" if args.fp16 else "-int8" if args.int8 else ""
     out = args.out or f"{card.name}-{w}x{h}{suffix}.onnx"
+    # A trained built-in exports its shipped checkpoint unless told otherwise, never a random initialisation.
+    checkpoint = args.checkpoint or shipped_checkpoint(card)
+    if card.weights.status == "trained" and checkpoint is None:
+        raise UserError(f"model {card.name} ships only its ONNX file; pass --checkpoint to export other weights")
     from perception.export import export_model
 
     report = export_model(
         card,
         out,
-        checkpoint=args.checkpoint,
+        checkpoint=checkpoint,
         opset=args.opset,
         fp16=args.fp16,
         int8=args.int8,
         calibrate=args.calibrate,
     )
-    status = "trained" if args.checkpoint else card.weights.status
+    status = "trained" if checkpoint else card.weights.status
     print(
         f"wrote {report['path']}: {card.name} {w}x{h} {report['precision']} opset {report['opset']}, weights {status}; "
         f"max |ONNX - PyTorch| = {report['max_abs_diff']:.2e}"

@@ -1,17 +1,24 @@
 """The model registry: built-in cards, imported user models, and where each model's .onnx comes from.
 
 No torch here.  Built-in cards live in ``perception/cards/*.yaml``.  Where the
-ONNX of a model comes from:
+ONNX of a model comes from (:func:`resolve_onnx`):
 
-* **built-in, untrained** (every built-in until trained weights exist): exported
-  once from the seeded PyTorch definition by ``python -m perception.export`` run
-  in a *subprocess* (so the calling process never imports torch), into the
-  cache ``$UAVDEPTH_MODEL_CACHE`` (default ``~/.cache/uavdepth/models``) as
-  ``NAME-VERSION-WxH-seedS.onnx``.  Export takes a few seconds; it is done
-  once per model and input size, under a file lock (parallel processes wait
-  for one export).  Without torch installed this is a :class:`UserError` that
-  says to install the ``train`` extra or import an exported file.  Nothing is
-  downloaded and the repository ships no weight files.
+* **built-in, trained**: the card names files shipped in the repository
+  (``weights.onnx``, ``weights.checkpoint``; paths relative to the perception
+  package folder, e.g. ``weights/rtsmono-xs.pt`` = ``perception/weights/``).
+  At the shipped ONNX's own input size (read from the file) that file is used
+  as it is, without torch.  At any other size the shipped checkpoint is
+  exported into the cache like an untrained model (below), which needs torch.
+  A shipped file that is missing is a :class:`UserError` (a broken install).
+* **built-in, untrained**: exported once from the seeded PyTorch definition by
+  ``python -m perception.export`` run in a *subprocess* (so the calling
+  process never imports torch), into the cache ``$UAVDEPTH_MODEL_CACHE``
+  (default ``~/.cache/uavdepth/models``) as ``NAME-VERSION-WxH-seedS.onnx``
+  (``...-ckpt-HASH.onnx`` when exported from a checkpoint, keyed by its path
+  and mtime).  Export takes a few seconds; it is done once per model and input
+  size, under a file lock (parallel processes wait for one export).  Without
+  torch installed this is a :class:`UserError` that says to install the
+  ``train`` extra or import an exported file.  Nothing is ever downloaded.
 * **user models**: ``uavdepth models import FILE.onnx --card CARD.yaml`` checks
   the file against its card and copies both into ``$UAVDEPTH_MODELS`` (default
   ``~/.local/share/uavdepth/models``) as ``NAME/model.onnx`` + ``NAME/card.yaml``;
@@ -24,6 +31,7 @@ import contextlib
 import dataclasses
 import difflib
 import fcntl
+import functools
 import hashlib
 import importlib.util
 import os
@@ -103,12 +111,65 @@ def is_user_model(card: ModelCard) -> bool:
     return card.architecture is None or card.weights.status == "user"
 
 
+def _shipped(rel: str | None) -> Path | None:
+    """A path written in a built-in card, relative to the perception package folder (the one holding cards/)."""
+    if not rel:
+        return None
+    return (CARDS_DIR.parent / Path(rel).expanduser()).resolve()  # an absolute path stays as it is
+
+
+def shipped_onnx(card: ModelCard) -> Path | None:
+    """Where a built-in's shipped ONNX file should be (it may be missing), or None if it ships none."""
+    return None if is_user_model(card) else _shipped(card.weights.onnx)
+
+
+def shipped_checkpoint(card: ModelCard) -> Path | None:
+    """Where a built-in's checkpoint should be (it may be missing), or None if its card names none."""
+    return None if is_user_model(card) else _shipped(card.weights.checkpoint)
+
+
+@functools.lru_cache(maxsize=32)
+def _input_size_of(path: str, mtime_ns: int) -> tuple[int, int] | None:
+    import onnx  # not torch; imported here because only trained built-ins need it
+
+    try:
+        model = onnx.load(path, load_external_data=False)
+    except Exception:
+        return None
+    dims = [d.dim_value if d.HasField("dim_value") else None for d in model.graph.input[0].type.tensor_type.shape.dim]
+    if len(dims) == 4 and dims[2] and dims[3]:
+        return dims[3], dims[2]
+    meta = {p.key: p.value for p in model.metadata_props}
+    return parse_size(meta["input_size"]) if "input_size" in meta else None
+
+
+def onnx_input_size(path: Path) -> tuple[int, int]:
+    """(width, height) an ONNX file runs at, from its input shape (or our ``input_size`` metadata)."""
+    size = _input_size_of(str(path), path.stat().st_mtime_ns)
+    if size is None:
+        raise UserError(f"{path}: not a readable ONNX file with a fixed (N, C, H, W) input; reinstall uavdepth")
+    return size
+
+
+def _shipped_onnx_for(card: ModelCard) -> Path | None:
+    """The shipped ONNX if it runs at ``card``'s input size; a shipped file that is missing is a UserError."""
+    path = shipped_onnx(card)
+    if path is None:
+        return None
+    if not path.exists():
+        raise UserError(
+            f"model {card.name}: its shipped ONNX file {path} is missing (the card names weights.onnx: "
+            f"{card.weights.onnx}); this installation is incomplete: reinstall uavdepth"
+        )
+    return path if onnx_input_size(path) == card.input.size else None
+
+
 def cached_onnx_path(card: ModelCard) -> Path:
     """``NAME-VERSION-WxH-seedS.onnx``; a card with a checkpoint gets a tag of the checkpoint's path and mtime."""
     w, h = card.input.size
     tag = f"seed{card.weights.seed}"
-    if card.weights.checkpoint:
-        ckpt = Path(card.weights.checkpoint).expanduser().resolve()
+    ckpt = shipped_checkpoint(card)
+    if ckpt is not None:
         stamp = f"{ckpt}:{ckpt.stat().st_mtime_ns if ckpt.exists() else 0}"
         tag = "ckpt-" + hashlib.sha1(stamp.encode()).hexdigest()[:10]
     return model_cache() / f"{card.name}-{card.version}-{w}x{h}-{tag}.onnx"
@@ -117,6 +178,9 @@ def cached_onnx_path(card: ModelCard) -> Path:
 def onnx_present(card: ModelCard) -> bool:
     if is_user_model(card):
         return (user_models_dir() / card.name / "model.onnx").exists()
+    shipped = shipped_onnx(card)
+    if shipped is not None and shipped.exists() and onnx_input_size(shipped) == card.input.size:
+        return True
     return cached_onnx_path(card).exists()
 
 
@@ -139,29 +203,40 @@ def _locked(path: Path):
 
 
 def resolve_onnx(card: ModelCard) -> Path:
-    """The .onnx file of ``card`` (at its input size), exporting an untrained built-in into the cache if needed."""
+    """The .onnx file of ``card`` at its input size: the shipped one, the user's, or one exported into the cache."""
     if is_user_model(card):
         path = user_models_dir() / card.name / "model.onnx"
         if not path.exists():
             raise UserError(f"model {card.name}: {path} is missing; import it again with `uavdepth models import`")
         return path
+    shipped = _shipped_onnx_for(card)
+    if shipped is not None:
+        return shipped
+    w, h = card.input.size
+    ckpt = shipped_checkpoint(card)
+    if card.weights.status == "trained":
+        if ckpt is None:
+            raise UserError(
+                f"model {card.name} ships trained weights at {_shipped_sizes(card)} only, with no checkpoint to "
+                f"export {w}x{h} from; leave perception.input_size / --input-size unset to run it at its own size"
+            )
+        if not ckpt.exists():
+            raise UserError(
+                f"model {card.name}: its shipped checkpoint {ckpt} is missing (the card names weights.checkpoint: "
+                f"{card.weights.checkpoint}); this installation is incomplete: reinstall uavdepth"
+            )
     path = cached_onnx_path(card)
     if path.exists():
         return path
     if not torch_available():
-        raise UserError(
-            f"model {card.name} ({card.weights.status}) has no ONNX file in {model_cache()} yet, and making one "
-            "needs PyTorch: install the train extra (pip install 'uavdepth[train]'), or export it elsewhere with "
-            f"`uavdepth models export {card.name}` and load that file"
-        )
+        raise UserError(_needs_torch(card))
     with _locked(path):
         if path.exists():  # another process exported it while we waited
             return path
         tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        w, h = card.input.size
         cmd = [sys.executable, "-m", "perception.export", card.name, "--size", f"{w}x{h}", "--out", str(tmp)]
-        if card.weights.checkpoint:
-            cmd += ["--checkpoint", card.weights.checkpoint]
+        if ckpt is not None:
+            cmd += ["--checkpoint", str(ckpt)]  # absolute: the child's working folder is not the package's
         try:
             proc = subprocess.run(cmd, capture_output=True, text=True, timeout=EXPORT_TIMEOUT_S)
         except subprocess.TimeoutExpired:
@@ -173,6 +248,33 @@ def resolve_onnx(card: ModelCard) -> Path:
             raise UserError(f"exporting {card.name} to ONNX failed: {tail}")
         os.replace(tmp, path)
     return path
+
+
+def _needs_torch(card: ModelCard) -> str:
+    w, h = card.input.size
+    install = "install the train extra (pip install 'uavdepth[train]')"
+    if card.weights.status != "trained":
+        return (
+            f"model {card.name} ({card.weights.status}) has no ONNX file in {model_cache()} yet, and making one "
+            f"needs PyTorch: {install}, or export it elsewhere with `uavdepth models export {card.name}` and load "
+            "that file"
+        )
+    sizes = _shipped_sizes(card)
+    if sizes == "none":
+        return f"model {card.name} ships only a PyTorch checkpoint; exporting it at {w}x{h} needs PyTorch: {install}"
+    return (
+        f"model {card.name} at {w}x{h}: its trained weights ship as ONNX at {sizes} only; any other size is exported "
+        f"from the shipped checkpoint, which needs PyTorch: {install}, or run it at {sizes} (leave "
+        "perception.input_size / --input-size unset)"
+    )
+
+
+def _shipped_sizes(card: ModelCard) -> str:
+    """The sizes a trained built-in runs at without torch, for messages: '320x96' or 'none'."""
+    path = shipped_onnx(card)
+    if path is None or not path.exists():
+        return "none"
+    return "{}x{}".format(*onnx_input_size(path))
 
 
 def import_model(onnx_path: str | Path, card_path: str | Path | None = None, name: str | None = None) -> ModelCard:
@@ -210,6 +312,9 @@ __all__ = [
     "list_models",
     "model_cache",
     "parse_size",
+    "onnx_input_size",
     "resolve_onnx",
+    "shipped_checkpoint",
+    "shipped_onnx",
     "user_models_dir",
 ]

@@ -48,7 +48,7 @@ camera:
 
 perception:
   models: [rtsmono-xs]
-  input_size: [640, 192]
+  # input_size: [640, 192]   # each model runs at its card's input size (`uavdepth models list`) unless set here
   backend: auto              # onnxruntime, or openvino on Intel CPUs
   threads: 2
 

@@ -52,6 +52,7 @@ def test_replay_adds_depth_and_carries_everything_over(source, estimator, tmp_pa
     assert new.topics[f"/depth/{MODEL}"] == 10 and new.topics[f"/depth/{MODEL}/stats"] == 10
     assert set(new.models) == {"old", MODEL}
     assert new.meta_json(f"model/{MODEL}", "card")["weights"]["status"] == "untrained"
+    assert new.metadata[f"model/{MODEL}"]["input_size"] == "640x192"  # the card's size: none was asked for
     assert new.metadata["camera"] == src.metadata["camera"]
     frames = list(new.frames())
     assert all(MODEL in f.depths and f.depths[MODEL].shape == (64, 96) for f in frames)

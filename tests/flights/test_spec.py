@@ -76,3 +76,9 @@ def test_invalid_yaml_and_input_size():
         parse_spec("mission: [unclosed\n", "y.yaml")
     with pytest.raises(ConfigError, match="multiples of 16"):
         parse_spec(MINIMAL + "perception: {input_size: [641, 192]}\n", "y.yaml")
+
+
+def test_input_size_defaults_to_each_models_card_size():
+    assert load_demo_spec().perception.input_size is None  # demo.yaml leaves it to the cards
+    assert parse_spec(MINIMAL).perception.input_size is None
+    assert parse_spec(MINIMAL + "perception: {input_size: [320, 96]}\n").perception.input_size == (320, 96)
