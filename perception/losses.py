@@ -11,11 +11,24 @@ Written from the papers (Monodepth2: Godard et al. 2019; RA-Depth: He et al.
   objects moving with the camera then do not pull depth to infinity;
 * edge-aware smoothness on mean-normalised disparity,
   ``|dx d*| exp(-|dx I|) + |dy d*| exp(-|dy I|)``, per scale divided by 2^s;
-* cross-scale depth consistency (RA-Depth): the same frame at a low scale
-  (resized by U(0.7, 0.9), zero-padded back to the input size), as is, and at a
-  high scale (resized by U(1.1, 2.0), cropped); the overlapping regions of
-  their disparities must agree, by the same SSIM/L1 mix;
-* ``Loss = gamma * Lp + beta * Ls + lambda * Ld`` with 1, 1e-3, 1.
+* cross-scale depth consistency (RA-Depth; RTS-Mono eq. 8): the same frame at a
+  low scale (shrunk by U(0.7, 0.9) onto a canvas of image content at a random
+  offset), as is, and at a high scale (enlarged by U(1.1, 2.0), cropped at a
+  random offset); the overlapping regions of their disparities must agree, by
+  the same SSIM/L1 mix; ``Ld = L_low + L_high`` (the sum, eq. 8), over the
+  pixels the photometric term used (RA-Depth's consistency mask);
+* ``Loss = gamma * Lp + beta * Ls + lambda * Ld`` with 1, 1e-3, 1 (RTS-Mono's
+  total loss).
+
+Which paper line each function follows: :func:`photometric_error` is
+Monodepth2's pe (sec. 3, the SSIM/L1 mix with alpha = 0.85; RTS-Mono's Lp);
+:func:`min_reprojection` Monodepth2's per-pixel minimum reprojection and its
+auto-masking ``mu`` (sec. 3.1, the identity errors in the same minimum);
+:func:`smoothness` Monodepth2's edge-aware smoothness on mean-normalised
+disparity (sec. 3; the 1/2^s scale weighting is in the trainer; RTS-Mono's Ls);
+:func:`cross_scale_consistency` RTS-Mono's eq. 8 / RA-Depth's cross-scale
+consistency with its mask and scale augmentation; :func:`warp` Monodepth2's
+``proj`` and sampler.
 
 Geometry: pixels are back-projected with the inverse intrinsics and the
 predicted depth, moved by the pose ``T_source<-target`` and projected into the
@@ -128,28 +141,64 @@ def _resize(x, h, w):
     return F.interpolate(x, size=(h, w), mode="bilinear", align_corners=False)
 
 
-def cross_scale_consistency(disp_fn, image: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
-    """RA-Depth's cross-scale consistency for one batch; ``disp_fn(image) -> (B,1,H,W)`` full-resolution disparity.
+def masked_mean(x: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+    """Mean of ``x`` over the pixels where ``mask`` (broadcastable bool) is true; 0 when none is."""
+    if mask is None:
+        return x.mean()
+    m = mask.to(x.dtype).expand_as(x)
+    return (x * m).sum() / m.sum().clamp_min(1.0)
 
-    Returns the mean SSIM/L1 mix between the mid-scale disparity and the low-
-    and high-scale ones over their overlapping regions.
+
+def cross_scale_consistency(
+    disp_fn,
+    image: torch.Tensor,
+    generator: torch.Generator | None = None,
+    mid: torch.Tensor | None = None,
+    mask: torch.Tensor | None = None,
+    return_terms: bool = False,
+):
+    """RA-Depth's cross-scale depth consistency (RTS-Mono eq. 8): ``L_low + L_high``.
+
+    ``disp_fn(image) -> (B,1,H,W)`` is the network's full-resolution disparity;
+    ``mid`` is its output on ``image`` when the caller already has it (it is
+    computed otherwise); ``mask`` (B,1,H,W bool) marks the pixels the
+    photometric loss used: where an un-warped source won (auto-masking), the
+    mid-scale disparity is no target and those pixels are left out.
+
+    * low scale: the frame shrunk by s ~ U(0.7, 0.9) and pasted at a random
+      offset onto a canvas of image content (the frame itself), so the network
+      never sees black borders; its disparity inside the pasted window must match
+      the mid-scale disparity shrunk the same way;
+    * high scale: the frame enlarged by s ~ U(1.1, 2.0) and cropped back to the
+      input size at a random offset; its disparity must match the mid-scale
+      disparity enlarged and cropped the same way.
+
+    Each term is the SSIM/L1 mix of :func:`photometric_error`, averaged over the
+    overlapping, unmasked pixels.  ``return_terms`` also returns the two terms.
     """
     b, _, h, w = image.shape
-    r = torch.rand(4, generator=generator).tolist()
-    mid = disp_fn(image)
-    # low: shrink, paste at a random offset into a zero canvas
+    r = torch.rand(6, generator=generator).tolist()
+    if mid is None:
+        mid = disp_fn(image)
+    keep = torch.ones_like(mid, dtype=torch.bool) if mask is None else mask
+    # low scale: shrink, paste at a random offset onto the frame itself
     s_lo = 0.7 + 0.2 * r[0]
-    hl, wl = max(8, int(h * s_lo)), max(8, int(w * s_lo))
+    hl, wl = max(8, round(h * s_lo)), max(8, round(w * s_lo))
     y0, x0 = int((h - hl) * r[1]), int((w - wl) * r[2])
-    canvas = torch.zeros_like(image)
+    canvas = image.clone()
     canvas[:, :, y0 : y0 + hl, x0 : x0 + wl] = _resize(image, hl, wl)
     low = disp_fn(canvas)[:, :, y0 : y0 + hl, x0 : x0 + wl]
-    loss_lo = photometric_error(low, _resize(mid, hl, wl)).mean()
-    # high: enlarge, crop an input-sized window
+    keep_lo = _resize(keep.to(mid.dtype), hl, wl) > 0.5
+    loss_lo = masked_mean(photometric_error(low, _resize(mid, hl, wl)), keep_lo)
+    # high scale: enlarge, crop an input-sized window at a random offset
     s_hi = 1.1 + 0.9 * r[3]
-    hh, wh = int(h * s_hi), int(w * s_hi)
-    yc, xc = (hh - h) // 2, (wh - w) // 2
-    high = disp_fn(_resize(image, hh, wh)[:, :, yc : yc + h, xc : xc + w])
-    mid_up = _resize(mid, hh, wh)[:, :, yc : yc + h, xc : xc + w]
-    loss_hi = photometric_error(high, mid_up).mean()
-    return (loss_lo + loss_hi) / 2
+    hh, wh = max(h + 1, round(h * s_hi)), max(w + 1, round(w * s_hi))
+    yc, xc = int((hh - h) * r[4]), int((wh - w) * r[5])
+
+    def crop(x):
+        return _resize(x, hh, wh)[:, :, yc : yc + h, xc : xc + w]
+
+    high = disp_fn(crop(image))
+    loss_hi = masked_mean(photometric_error(high, crop(mid)), crop(keep.to(mid.dtype)) > 0.5)
+    total = loss_lo + loss_hi
+    return (total, loss_lo, loss_hi) if return_terms else total
