@@ -21,6 +21,7 @@ from flights.common.errors import UserError
 COMMAND_MODULES = (
     "flights.commands",  # fly, replay, compare, demo, import
     "flights.evaluate",  # eval
+    "flights.training",  # train
     "mission.cli",  # plan, mission
     "sim.cli",  # sim, render
     "perception.cli",  # models

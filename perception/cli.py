@@ -37,22 +37,6 @@ def register(subparsers) -> None:
     p.add_argument("--calibrate", metavar="RECORD", help="images for int8 calibration: a folder, a video or an .mcap")
     p.set_defaults(func=cmd_export)
 
-    p = sub.add_parser("train", help="self-supervised training on a frame sequence (needs torch); writes a checkpoint")
-    p.add_argument("name", help="a built-in depth model")
-    p.add_argument("--frames", required=True, help="consecutive frames: a folder of images, a video or an .mcap record")
-    p.add_argument(
-        "--intrinsics",
-        default=None,
-        help="fx,fy,cx,cy in pixels of the frames (default: Monodepth2's normalised KITTI intrinsics)",
-    )
-    p.add_argument("--size", default=None, help="network input WIDTHxHEIGHT (default: the card's)")
-    p.add_argument("--steps", type=int, default=1000)
-    p.add_argument("--batch", type=int, default=12)
-    p.add_argument("--lr", type=float, default=1e-4)
-    p.add_argument("--threads", type=int, default=None)
-    p.add_argument("--out", default="checkpoint.pt")
-    p.set_defaults(func=cmd_train)
-
     p = sub.add_parser("import", help="add your own ONNX depth model after checking it against its card")
     p.add_argument("file", help="the .onnx file")
     p.add_argument("--card", help="its card (YAML); default: the card embedded by `uavdepth models export`")
@@ -188,45 +172,6 @@ def cmd_export(args) -> int:
     print(
         f"wrote {report['path']}: {card.name} {w}x{h} {report['precision']} opset {report['opset']}, weights {status}; "
         f"max |ONNX - PyTorch| = {report['max_abs_diff']:.2e}"
-    )
-    return 0
-
-
-def cmd_train(args) -> int:
-    from rich.progress import Progress
-
-    from perception.registry import torch_available
-
-    if not torch_available():
-        raise UserError("training needs PyTorch: pip install 'uavdepth[train]'")
-    import numpy as np
-
-    from flights.common.frames import intrinsics_matrix as pinhole
-    from perception.train import TrainConfig, intrinsics_matrix, sequence_frames, train
-
-    if args.steps < 1 or args.batch < 1 or not args.lr > 0:
-        raise UserError("--steps and --batch must be at least 1 and --lr positive")
-    frames = sequence_frames(args.frames)
-    h, w = frames[0].shape[:2]
-    if args.intrinsics:
-        try:
-            fx, fy, cx, cy = (float(v) for v in args.intrinsics.split(","))
-        except ValueError:
-            raise UserError(f"--intrinsics {args.intrinsics!r}: expected fx,fy,cx,cy in pixels") from None
-        K = pinhole(fx, fy, cx, cy).astype(np.float32)
-    else:
-        K = intrinsics_matrix(w, h)
-    cfg = TrainConfig(steps=args.steps, batch=args.batch, lr=args.lr, threads=args.threads)
-    with Progress(transient=True) as progress:
-        task = progress.add_task(f"training {args.name}", total=args.steps)
-
-        def log(row):
-            progress.update(task, completed=row["step"], description=f"training {args.name} loss {row['loss']:.4f}")
-
-        last = train(args.name, frames, K, _size(args.size), cfg, args.out, log)
-    print(
-        f"wrote {args.out} after {last['step']} steps (loss {last['loss']:.4f}); export it with "
-        f"`uavdepth models export {args.name} --checkpoint {args.out}`"
     )
     return 0
 

@@ -1,27 +1,41 @@
-"""Self-supervised monocular training (PyTorch; the ``train`` extra): depth network + PoseNet on frame triplets.
+"""Self-supervised monocular training (PyTorch; the ``train`` extra): the paper's recipe on frame triplets.
 
-``train(name, frames, K, ...)`` fits a built-in depth network on a video-like
-sequence (a folder of images in name order, a video, or an MCAP record's
-camera frames) with the losses of :mod:`perception.losses`: for each frame t,
-its neighbours t-1 and t+1 are warped into t through the predicted depth and
-the PoseNet's motion, and ``gamma Lp + beta Ls + lambda Ld`` is minimised
-(Adam, cosine learning-rate schedule; the paper's lr 1e-4, batch 12).
+:func:`fit` trains a built-in depth network on a :class:`perception.data.FrameCache`:
+for each target frame t, its neighbours t-1 and t+1 are warped into t through
+the predicted depth and the relative camera motion, and
+``gamma Lp + beta Ls + lambda Ld`` (:mod:`perception.losses`) is minimised with
+Adam (lr 1e-4, batch 12, cosine schedule: the paper's settings).
 
-Choices: PoseNet takes (target, source) and outputs ``T_source<-target``
-directly for both neighbours (no inversion trick); multi-scale decoders
-(Lite-Mono, ResNet) are supervised at every scale, each upsampled to the input
-resolution (Monodepth2), RTS-Mono at its single scale; no augmentation besides
-a random horizontal flip of the whole triplet.
-
-The checkpoint (``torch.save``) holds ``{"encoder", "decoder", "pose"}`` state
-dicts plus ``model``, ``size``, ``steps`` and the last losses; export it with
-``uavdepth models export NAME --checkpoint FILE`` (weights status ``trained``).
+* **Motion** (``poses``): ``posenet`` (the paper's way) learns it with a
+  ResNet-18 PoseNet on (target, source) pairs that outputs ``T_source<-target``;
+  ``record`` takes it from the cache's camera poses (telemetry, or truth in the
+  sim), which also fixes the metric scale.
+* **Supervision**: ``self`` (the recipe above) or ``truth``, a scale-invariant
+  log loss on the cache's truth depth (Eigen et al. 2014, lambda = 0.5) for users
+  who pre-train in the sim; the shipped defaults are self-supervised.
+* Multi-scale decoders (Lite-Mono, ResNet) are supervised at every scale, each
+  upsampled to the input resolution (Monodepth2), RTS-Mono at its single scale.
+* bf16 autocast for the networks on CPUs that support it (AMX/AVX-512), AMP
+  (fp16 + grad scaling) on CUDA; the losses run in float32.
+* ``out/`` holds ``checkpoint.pt`` (everything needed to resume: weights,
+  optimiser, schedule, step, random states; written atomically every
+  ``checkpoint_every_s`` and at exit, also on SIGTERM/SIGINT), ``weights.pt``
+  (``{"encoder", "decoder"}`` for ``uavdepth models export --checkpoint``),
+  ``train.csv`` (loss terms per logged step), ``val.csv`` (Eigen metrics on the
+  validation frames) and TensorBoard scalars in ``tb/`` when tensorboard is
+  installed.  ``resume=True`` continues a run from its ``checkpoint.pt``;
+  random seeds are fixed, so a run is repeatable.
 """
 
 from __future__ import annotations
 
+import csv
+import json
+import math
+import os
+import signal
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -41,28 +55,28 @@ class TrainConfig:
     gamma: float = 1.0  # photometric
     beta: float = 1e-3  # smoothness
     lam: float = 1.0  # cross-scale consistency
+    consistency_batch: int | None = None  # frames of each batch the consistency term runs on (None: all)
     min_depth: float = 0.1
     max_depth: float = 100.0
+    poses: str = "posenet"  # or "record"
+    supervision: str = "self"  # or "truth"
+    warmup_steps: int = 0  # linear learning-rate warm-up before the cosine decay
     seed: int = 0
     threads: int | None = None  # torch intra-op threads (None: torch's default)
+    device: str = "cpu"
+    precision: str = "auto"  # auto (bf16 on capable CPUs, AMP on CUDA), fp32, bf16
+    checkpoint_every_s: float = 300.0
+    log_every: int = 10
+    val_every: int = 500
+    val_frames: int = 200
 
-
-def sequence_frames(source: str | Path, limit: int = 100000) -> list[np.ndarray]:
-    """Every frame of a folder / video / MCAP record, in order, as RGB uint8."""
-    from perception import calibration
-
-    p = Path(source)
-    if not p.exists():
-        raise UserError(f"--frames {p}: no such file or folder")
-    if p.is_dir():
-        frames = calibration._from_folder(p, limit)
-    elif p.suffix.lower() == ".mcap":
-        frames = calibration._from_mcap(p, limit // 50 + 1)
-    else:
-        frames = calibration._from_video(p, limit // 50 + 1)
-    if len(frames) < 3:
-        raise UserError(f"--frames {p}: training needs at least 3 consecutive frames, found {len(frames)}")
-    return frames
+    def __post_init__(self):
+        if self.poses not in ("posenet", "record"):
+            raise UserError(f"--poses {self.poses!r}: expected posenet or record")
+        if self.supervision not in ("self", "truth"):
+            raise UserError(f"--supervision {self.supervision!r}: expected self or truth")
+        if self.steps < 1 or self.batch < 1 or not self.lr > 0:
+            raise UserError("--steps and --batch must be at least 1 and --lr positive")
 
 
 def intrinsics_matrix(width: int, height: int, normalised=KITTI_NORMALISED) -> np.ndarray:
@@ -70,100 +84,340 @@ def intrinsics_matrix(width: int, height: int, normalised=KITTI_NORMALISED) -> n
     return pinhole(fx * width, fy * height, cx * width, cy * height).astype(np.float32)
 
 
-def train(
-    name: str,
-    frames: list[np.ndarray],
-    K: np.ndarray,
-    size: tuple[int, int] | None = None,
-    config: TrainConfig = TrainConfig(),
-    out: str | Path = "checkpoint.pt",
-    log=None,
-) -> dict:
-    """Train ``name`` on ``frames`` (camera intrinsics ``K`` in pixels of the frames); returns the last losses."""
-    import cv2
+def _autocast(cfg: TrainConfig):
+    import contextlib
+
     import torch
 
-    from perception import losses
-    from perception.nets import build
-    from perception.registry import get_card
+    if cfg.precision == "fp32":
+        return contextlib.nullcontext()
+    if cfg.device.startswith("cuda"):
+        return torch.autocast("cuda", dtype=torch.float16)
+    if cfg.precision == "bf16" or torch.ops.mkldnn._is_mkldnn_bf16_supported():
+        return torch.autocast("cpu", dtype=torch.bfloat16)
+    return contextlib.nullcontext()
 
-    card = get_card(name)
-    if card.task != "depth" or not card.architecture:
-        raise UserError(f"model {name}: only built-in depth networks can be trained")
-    if size:
-        card = card.at_size(*size)
-    w, h = card.input.size
-    if config.threads:
-        torch.set_num_threads(config.threads)
-    torch.manual_seed(config.seed)
-    rng = np.random.default_rng(config.seed)
-    depth_net = build(card.architecture, h, w, seed=card.weights.seed).train()
-    pose_net = build("posenet", seed=card.weights.seed + 1).train()
-    params = list(depth_net.parameters()) + list(pose_net.parameters())
-    opt = torch.optim.Adam(params, lr=config.lr)
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(1, config.steps))
 
-    fh, fw = frames[0].shape[:2]
-    Kn = np.asarray(K, dtype=np.float32).copy()
-    Kn[0] *= w / fw
-    Kn[1] *= h / fh
-    K_t = torch.from_numpy(Kn)[None]
-    images = torch.from_numpy(
-        np.stack([cv2.resize(f, (w, h), interpolation=cv2.INTER_AREA) for f in frames]).astype(np.float32) / 255.0
-    ).permute(0, 3, 1, 2)
-    n = images.shape[0]
-    gen = torch.Generator().manual_seed(config.seed)
-    last: dict = {}
-    t0 = time.perf_counter()
-    for step in range(config.steps):
-        idx = rng.integers(1, n - 1, size=config.batch)
-        prev, cur, nxt = images[idx - 1], images[idx], images[idx + 1]
-        Kb = K_t.expand(len(idx), 3, 3).clone()
-        if rng.random() < 0.5:  # mirror the triplet; the principal point mirrors with it
-            prev, cur, nxt = prev.flip(3), cur.flip(3), nxt.flip(3)
-            Kb[:, 0, 2] = (w - 1) - Kb[:, 0, 2]
-        outputs = depth_net(cur)
-        T_prev = losses.pose_to_matrix(pose_net(torch.cat([cur, prev], 1)))
-        T_next = losses.pose_to_matrix(pose_net(torch.cat([cur, nxt], 1)))
-        lp, ls = 0.0, 0.0
-        scales = sorted(s for (_, s) in outputs)
-        for s in scales:
-            disp = outputs[("disp", s)]
-            disp_full = torch.nn.functional.interpolate(disp, (h, w), mode="bilinear", align_corners=False)
-            _, depth = losses.disp_to_depth(disp_full, config.min_depth, config.max_depth)
-            warped = [losses.warp(prev, depth, T_prev, Kb), losses.warp(nxt, depth, T_next, Kb)]
-            loss_s, _ = losses.min_reprojection(cur, warped, [prev, nxt])
-            lp = lp + loss_s / len(scales)
-            img_s = torch.nn.functional.interpolate(cur, disp.shape[-2:], mode="bilinear", align_corners=False)
-            ls = ls + losses.smoothness(disp, img_s) / (2**s) / len(scales)
-        ld = losses.cross_scale_consistency(lambda x: depth_net(x)[("disp", 0)], cur, gen) if config.lam else 0.0
-        total = config.gamma * lp + config.beta * ls + config.lam * ld
-        if not torch.isfinite(total):
-            raise UserError(f"training {name}: the loss became {float(total)} at step {step}; lower --lr")
-        opt.zero_grad()
-        total.backward()
-        opt.step()
-        sched.step()
-        last = {
-            "step": step + 1,
-            "loss": total.item(),
-            "photometric": float(lp.detach()),
-            "smooth": float(ls.detach()),
-            "consistency": float(ld.detach()) if torch.is_tensor(ld) else 0.0,
+class Trainer:
+    """The networks, optimiser and schedule of one run, and one training step."""
+
+    def __init__(self, name: str, size: tuple[int, int], cfg: TrainConfig):
+        import torch
+
+        from perception.nets import build
+        from perception.registry import get_card
+
+        card = get_card(name)
+        if card.task != "depth" or not card.architecture:
+            raise UserError(f"model {name}: only built-in depth networks can be trained")
+        self.name, self.cfg = name, cfg
+        self.w, self.h = size
+        self.device = torch.device(cfg.device)
+        if cfg.threads:
+            torch.set_num_threads(cfg.threads)
+        torch.manual_seed(cfg.seed)
+        self.net = build(card.architecture, self.h, self.w, seed=cfg.seed).train().to(self.device)
+        params = [p for p in self.net.parameters() if p.requires_grad]  # not the frozen layout-only norms
+        self.pose_net = None
+        if cfg.poses == "posenet" and cfg.supervision == "self":
+            self.pose_net = build("posenet", seed=cfg.seed + 1).train().to(self.device)
+            params += list(self.pose_net.parameters())
+        self.opt = torch.optim.Adam(params, lr=cfg.lr)
+        self.sched = torch.optim.lr_scheduler.LambdaLR(self.opt, self._lr_factor)
+        self.scaler = torch.amp.GradScaler("cuda") if self.device.type == "cuda" else None
+        self.gen = torch.Generator().manual_seed(cfg.seed)
+        self.step = 0
+
+    def _lr_factor(self, step: int) -> float:
+        warm = self.cfg.warmup_steps
+        if step < warm:
+            return (step + 1) / warm
+        t = (step - warm) / max(1, self.cfg.steps - warm)
+        return 0.5 * (1 + math.cos(math.pi * min(1.0, t)))
+
+    # -- state -----------------------------------------------------------------
+    def state_dict(self) -> dict:
+        import torch
+
+        return {
+            "model": self.name,
+            "size": [self.w, self.h],
+            "config": asdict(self.cfg),
+            "step": self.step,
+            "net": self.net.state_dict(),
+            "pose": self.pose_net.state_dict() if self.pose_net is not None else None,
+            "opt": self.opt.state_dict(),
+            "sched": self.sched.state_dict(),
+            "gen": self.gen.get_state(),
+            "torch_rng": torch.get_rng_state(),
         }
-        if log:
-            log(last)
-    ckpt = {
-        "encoder": depth_net.encoder.state_dict(),
-        "decoder": depth_net.decoder.state_dict(),
-        "pose": pose_net.state_dict(),
-        "model": name,
-        "size": [w, h],
-        "steps": config.steps,
-        "losses": last,
-        "seconds": round(time.perf_counter() - t0, 1),
-    }
+
+    def load_state_dict(self, state: dict) -> None:
+        import torch
+
+        if state["model"] != self.name or list(state["size"]) != [self.w, self.h]:
+            raise UserError(
+                f"--resume: the checkpoint is {state['model']} at {state['size'][0]}x{state['size'][1]}, "
+                f"not {self.name} at {self.w}x{self.h}"
+            )
+        self.net.load_state_dict(state["net"])
+        if self.pose_net is not None and state.get("pose") is not None:
+            self.pose_net.load_state_dict(state["pose"])
+        self.opt.load_state_dict(state["opt"])
+        self.sched.load_state_dict(state["sched"])
+        self.gen.set_state(state["gen"])
+        torch.set_rng_state(state["torch_rng"])
+        self.step = int(state["step"])
+
+    def weights(self) -> dict:
+        """Encoder + decoder state dicts in float32: what export and ``--checkpoint`` take."""
+        return {"encoder": self.net.encoder.state_dict(), "decoder": self.net.decoder.state_dict()}
+
+    # -- one step ----------------------------------------------------------------
+    def train_step(self, batch: dict) -> dict:
+        import torch
+
+        from perception import losses
+
+        cfg = self.cfg
+        images = batch["images"].to(self.device)  # (B, 3, 3, H, W): prev, target, next
+        prev, cur, nxt = images[:, 0], images[:, 1], images[:, 2]
+        net_in = batch["net_input"].to(self.device)
+        K = batch["K"].to(self.device)
+        with _autocast(cfg):
+            outputs = self.net(net_in)
+        outputs = {k: v.float() for k, v in outputs.items()}
+        scales = sorted(s for (_, s) in outputs)
+        terms = {}
+        if cfg.supervision == "truth":
+            total = terms["silog"] = self._silog(outputs[("disp", 0)], batch["truth"].to(self.device))
+        else:
+            if self.pose_net is not None:
+                with _autocast(cfg):
+                    T_prev = losses.pose_to_matrix(self.pose_net(torch.cat([cur, prev], 1)).float())
+                    T_next = losses.pose_to_matrix(self.pose_net(torch.cat([cur, nxt], 1)).float())
+            else:
+                poses = batch["poses"].to(self.device)
+                T_prev, T_next = poses[:, 0], poses[:, 1]
+            lp, ls, used0 = 0.0, 0.0, None
+            for s in scales:
+                disp = outputs[("disp", s)]
+                disp_full = disp if s == 0 else torch.nn.functional.interpolate(disp, (self.h, self.w), mode="bilinear", align_corners=False)  # fmt: skip
+                _, depth = losses.disp_to_depth(disp_full, cfg.min_depth, cfg.max_depth)
+                warped = [losses.warp(prev, depth, T_prev, K), losses.warp(nxt, depth, T_next, K)]
+                loss_s, used = losses.min_reprojection(cur, warped, [prev, nxt])
+                used0 = used if s == 0 else used0
+                lp = lp + loss_s / len(scales)
+                img_s = torch.nn.functional.interpolate(cur, disp.shape[-2:], mode="bilinear", align_corners=False)
+                ls = ls + losses.smoothness(disp, img_s) / (2**s) / len(scales)
+            ld = torch.zeros((), device=self.device)
+            if cfg.lam:
+
+                def disp_fn(x):
+                    with _autocast(cfg):
+                        return self.net(x)[("disp", 0)].float()
+
+                n = cfg.consistency_batch or len(net_in)  # the term is a mean: a sub-batch estimates it unbiased
+                ld = losses.cross_scale_consistency(
+                    disp_fn, net_in[:n], self.gen, mid=outputs[("disp", 0)][:n], mask=used0[:n]
+                )
+            total = cfg.gamma * lp + cfg.beta * ls + cfg.lam * ld
+            terms = {"photometric": float(lp.detach()), "smooth": float(ls.detach()), "consistency": float(ld.detach())}
+        if not torch.isfinite(total):
+            raise UserError(f"training {self.name}: the loss became {float(total)} at step {self.step}; lower --lr")
+        self.opt.zero_grad(set_to_none=True)
+        if self.scaler is not None:
+            self.scaler.scale(total).backward()
+            self.scaler.step(self.opt)
+            self.scaler.update()
+        else:
+            total.backward()
+            self.opt.step()
+        self.sched.step()
+        self.step += 1
+        return {"step": self.step, "loss": float(total.detach()), **terms, "lr": self.opt.param_groups[0]["lr"]}
+
+    def _silog(self, disp, truth):
+        import torch
+
+        from perception import losses
+
+        _, depth = losses.disp_to_depth(disp[:, 0], self.cfg.min_depth, self.cfg.max_depth)
+        ok = torch.isfinite(truth) & (truth > self.cfg.min_depth) & (truth < self.cfg.max_depth)
+        if not bool(ok.any()):
+            return (disp * 0).sum()
+        d = torch.log(depth[ok]) - torch.log(truth[ok])
+        return (d**2).mean() - 0.5 * d.mean() ** 2
+
+    # -- validation --------------------------------------------------------------
+    def predict_depth(self, images01) -> np.ndarray:
+        """(N, 3, H, W) float tensor in [0, 1] -> (N, H, W) depth in metres, eval mode."""
+        import torch
+
+        from perception import losses
+
+        self.net.eval()
+        try:
+            with torch.no_grad(), _autocast(self.cfg):
+                disp = self.net(images01.to(self.device))[("disp", 0)].float()
+            _, depth = losses.disp_to_depth(disp, self.cfg.min_depth, self.cfg.max_depth)
+        finally:
+            self.net.train()
+        return depth[:, 0].cpu().numpy()
+
+
+def validate(trainer: Trainer, cache, frames: np.ndarray) -> dict:
+    """Median-scaled Eigen metrics (80 m cap) over ``frames`` of ``cache``, and the constant-depth baseline's Abs Rel."""
+    import torch
+
+    from perception.metrics import eigen_metrics, mean_metrics
+
+    rows, const = [], []
+    for i in range(0, len(frames), 8):
+        ids = frames[i : i + 8]
+        x = torch.from_numpy(np.stack([cache.images[j] for j in ids]).astype(np.float32) / 255).permute(0, 3, 1, 2)
+        for j, depth in zip(ids, trainer.predict_depth(x)):
+            gt = np.asarray(cache.truth[j], dtype=np.float32)
+            m = eigen_metrics(depth, gt)
+            if m["n_valid"]:
+                rows.append(m)
+                const.append(eigen_metrics(np.ones_like(gt), gt)["abs_rel"])
+    if not rows:
+        return {}
+    out = mean_metrics(rows)
+    out["constant_abs_rel"] = float(np.mean(const))
+    out["frames"] = len(rows)
+    return out
+
+
+def _atomic_save(obj, path: Path) -> None:
+    import torch
+
+    tmp = path.with_name(f".{path.name}.tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+class _Logs:
+    """train.csv, val.csv and (when tensorboard is installed) TensorBoard scalars under ``out/tb``."""
+
+    def __init__(self, out: Path):
+        self.out = out
+        self.tb = None
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self.tb = SummaryWriter(str(out / "tb"))
+        except ImportError:  # tensorboard is optional: the CSV files hold the same numbers
+            pass
+
+    def write(self, name: str, row: dict) -> None:
+        path = self.out / name
+        new = not path.exists()
+        with open(path, "a", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=list(row))
+            if new:
+                w.writeheader()
+            w.writerow(row)
+        if self.tb is not None:
+            for k, v in row.items():
+                if k != "step" and isinstance(v, (int, float)):
+                    self.tb.add_scalar(f"{name.split('.')[0]}/{k}", v, row["step"])
+
+    def close(self) -> None:
+        if self.tb is not None:
+            self.tb.close()
+
+
+def fit(
+    name: str,
+    cache,
+    out: str | Path,
+    config: TrainConfig = TrainConfig(),
+    val_cache=None,
+    resume: bool = False,
+    init: str | Path | None = None,
+    log=None,
+    min_baseline: float = 1.0,
+    run_args: dict | None = None,
+) -> dict:
+    """Train ``name`` on ``cache`` into ``out/``; returns the last training row and validation metrics."""
+    import torch
+
+    from perception.data import TripletDataset, select_triplets
+
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    torch.save(ckpt, out)
-    return last
+    out.mkdir(parents=True, exist_ok=True)
+    if config.poses == "record" and not cache.has_poses:
+        raise UserError("--poses record: some training frames have no pose; use --poses posenet")
+    if config.supervision == "truth" and cache.truth is None:
+        raise UserError("--supervision truth: the training data has no truth depth (only sim records have it)")
+    triplets = select_triplets(cache, min_baseline=min_baseline)
+    if len(triplets) < 1:
+        raise UserError("the training data has no usable triplets (a moving camera is needed: min baseline "
+                        f"{min_baseline} m)")  # fmt: skip
+    trainer = Trainer(name, tuple(cache.size), config)
+    ckpt_path = out / "checkpoint.pt"
+    if resume:
+        if not ckpt_path.exists():
+            raise UserError(f"--resume {out}: no checkpoint.pt there")
+        trainer.load_state_dict(torch.load(ckpt_path, map_location="cpu", weights_only=False))
+    elif init:
+        from perception.export import load_encoder_init
+
+        load_encoder_init(trainer.net, init)
+    run = {"model": name, "size": list(cache.size), "config": asdict(config), "args": run_args or {},
+           "train_sources": cache.sources, "triplets": len(triplets),
+           "val_sources": val_cache.sources if val_cache else []}  # fmt: skip
+    if not resume or not (out / "run.json").exists():
+        (out / "run.json").write_text(json.dumps(run, indent=1))
+    val_frames = None
+    if val_cache is not None and val_cache.truth is not None:
+        val_frames = np.linspace(0, len(val_cache) - 1, min(config.val_frames, len(val_cache))).round().astype(int)
+    dataset = TripletDataset(cache, triplets, augment=True, seed=config.seed)
+    logs = _Logs(out)
+    stop = {"signal": None}
+
+    def on_signal(signum, _frame):
+        stop["signal"] = signum
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    per_epoch = max(1, len(dataset) // config.batch)
+    last, val = {}, {}
+    t_last_ckpt = t0 = time.monotonic()
+
+    def save():
+        _atomic_save(trainer.state_dict(), ckpt_path)
+        _atomic_save(trainer.weights(), out / "weights.pt")
+
+    try:
+        while trainer.step < config.steps and stop["signal"] is None:
+            epoch, k = divmod(trainer.step, per_epoch)
+            dataset.epoch = epoch
+            order = np.random.default_rng((config.seed, epoch)).permutation(len(dataset))
+            ids = order[k * config.batch : (k + 1) * config.batch]
+            items = [dataset[int(i)] for i in ids]
+            batch = {key: torch.stack([it[key] for it in items]) for key in items[0] if key != "truth"}
+            if "truth" in items[0]:
+                batch["truth"] = torch.stack([it["truth"] for it in items])
+            t_step = time.monotonic()
+            last = trainer.train_step(batch)
+            last["samples_per_s"] = round(len(ids) / (time.monotonic() - t_step), 3)
+            if trainer.step % config.log_every == 0 or trainer.step == config.steps:
+                logs.write("train.csv", {**last, "elapsed_s": round(time.monotonic() - t0, 1)})
+            if val_frames is not None and (trainer.step % config.val_every == 0 or trainer.step == config.steps):
+                val = validate(trainer, val_cache, val_frames)
+                logs.write("val.csv", {"step": trainer.step, **val})
+            if log:
+                log({**last, "val": val})
+            if time.monotonic() - t_last_ckpt > config.checkpoint_every_s:
+                save()
+                t_last_ckpt = time.monotonic()
+    finally:
+        save()
+        logs.close()
+        for s, h in old.items():
+            signal.signal(s, h)
+    if stop["signal"] is not None:
+        raise KeyboardInterrupt
+    return {**last, "val": val}

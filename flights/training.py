@@ -1,0 +1,143 @@
+"""``uavdepth train``: fit a built-in depth network on flight records, image folders or KITTI raw.
+
+The data are decoded once into a frame cache (:mod:`flights.datasets`), the
+run is :func:`perception.train.fit`, and ``--out DIR`` receives its
+checkpoints, CSV and TensorBoard logs (``DIR/weights.pt`` is what
+``uavdepth models export NAME --checkpoint DIR/weights.pt`` and ``uavdepth eval``
+take).  ``--resume DIR`` continues a run where it stopped (a killed run
+included), with the data and settings it started with.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from flights.common.errors import UserError
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "train",
+        help="train a depth network self-supervised on flight records / image folders / KITTI raw (needs torch)",
+        description="Train a built-in depth network by the RTS-Mono recipe; resumable, with CSV/TensorBoard logs.",
+    )
+    p.add_argument("--model", help="a built-in depth model (see `uavdepth models list`)")
+    p.add_argument("--data", nargs="+", metavar="SRC", help="records (.mcap or folders of them), image folders, KITTI raw")  # fmt: skip
+    p.add_argument("--val", nargs="+", metavar="REC", help="records with truth depth for validation (held out)")
+    p.add_argument("--steps", type=int, help="optimiser steps (default 20000)")
+    p.add_argument("--epochs", type=float, help="passes over the training triplets (instead of --steps)")
+    p.add_argument("--batch", type=int, default=12)
+    p.add_argument("--lr", type=float, default=1e-4)
+    p.add_argument("--size", metavar="WxH", help="training (and network input) size (default: the model card's)")
+    p.add_argument("--poses", choices=("posenet", "record"), default="posenet",
+                   help="relative motion from a PoseNet (the paper's way) or the record's poses (fixes metric scale)")  # fmt: skip
+    p.add_argument("--supervision", choices=("self", "truth"), default="self",
+                   help="self-supervised (default) or a scale-invariant loss on the sim's truth depth")  # fmt: skip
+    p.add_argument("--consistency-batch", type=int, metavar="N",
+                   help="frames of each batch the cross-scale consistency runs on (default: all)")  # fmt: skip
+    p.add_argument("--min-baseline", type=float, default=1.0, metavar="M", help="least camera motion in a triplet")
+    p.add_argument("--intrinsics", metavar="FX,FY,CX,CY", help="pixel intrinsics of image-folder data")
+    p.add_argument("--split", metavar="FILE", help="KITTI: an Eigen split file of the frames to train on")
+    p.add_argument("--init", metavar="CKPT", help="encoder weights to start from (an official Lite-Mono checkpoint)")
+    p.add_argument("--resume", metavar="DIR", help="continue the run in DIR")
+    p.add_argument("--out", metavar="DIR", help="run folder (default runs/MODEL)")
+    p.add_argument("--device", default="cpu", help="cpu or cuda[:N]")
+    p.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto")
+    p.add_argument("--threads", type=int, help="torch threads (default: torch's choice)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--checkpoint-every", type=float, default=300.0, metavar="S", help="seconds between checkpoints")
+    p.add_argument("--val-every", type=int, default=500, metavar="STEPS")
+    p.add_argument("--cache", metavar="DIR", help="frame cache folder (default ~/.cache/uavdepth/train)")
+    p.set_defaults(func=_cmd_train)
+
+
+def _resolve(args) -> dict:
+    """The run's settings: from the command line, or from DIR/run.json with --resume."""
+    if args.resume:
+        run = Path(args.resume) / "run.json"
+        if not run.exists():
+            raise UserError(f"--resume {args.resume}: no run.json there (not a training run folder)")
+        saved = json.loads(run.read_text())
+        s = dict(saved["args"])
+        if args.steps:
+            s["steps"] = args.steps  # extending a finished run is allowed
+        s["out"], s["resume"] = args.resume, True
+        return s
+    if not args.model or not args.data:
+        raise UserError("train needs --model and --data (or --resume DIR)")
+    from perception.registry import get_card, parse_size
+
+    card = get_card(args.model)
+    size = parse_size(args.size) if args.size else card.input.size
+    if size[0] % 16 or size[1] % 16:
+        raise UserError(f"--size {size[0]}x{size[1]}: both sides must be multiples of 16")
+    intrinsics = None
+    if args.intrinsics:
+        try:
+            intrinsics = [float(v) for v in args.intrinsics.split(",")]
+            assert len(intrinsics) == 4
+        except (ValueError, AssertionError):
+            raise UserError(f"--intrinsics {args.intrinsics!r}: expected fx,fy,cx,cy in pixels") from None
+    return {
+        "model": args.model, "data": args.data, "val": args.val or [], "size": list(size), "steps": args.steps,
+        "epochs": args.epochs, "batch": args.batch, "lr": args.lr, "poses": args.poses,
+        "supervision": args.supervision, "consistency_batch": args.consistency_batch,
+        "min_baseline": args.min_baseline, "intrinsics": intrinsics, "split": args.split, "init": args.init,
+        "out": args.out or f"runs/{args.model}", "device": args.device, "precision": args.precision,
+        "threads": args.threads, "seed": args.seed, "checkpoint_every": args.checkpoint_every,
+        "val_every": args.val_every, "cache": args.cache, "resume": False,
+    }  # fmt: skip
+
+
+def _cmd_train(args) -> int:
+    from perception.registry import torch_available
+
+    if not torch_available():
+        raise UserError("training needs PyTorch: pip install 'uavdepth[train]'")
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    from flights.datasets import build_cache
+    from perception.data import select_triplets
+    from perception.train import TrainConfig, fit
+
+    s = _resolve(args)
+    err = Console(stderr=True)
+    size = tuple(s["size"])
+    cache = build_cache(s["data"], size, s["cache"], s["intrinsics"], s["split"], log=err.print)
+    val = build_cache(s["val"], size, s["cache"], log=err.print) if s["val"] else None
+    if val is not None and val.truth is None:
+        raise UserError(f"--val {' '.join(s['val'])}: has no truth depth to validate against")
+    steps = s["steps"]
+    if not steps:
+        n = len(select_triplets(cache, min_baseline=s["min_baseline"]))
+        steps = max(1, round((s["epochs"] or 0) * n / s["batch"])) if s["epochs"] else 20000
+    cfg = TrainConfig(
+        steps=steps, batch=s["batch"], lr=s["lr"], poses=s["poses"], supervision=s["supervision"],
+        consistency_batch=s.get("consistency_batch"), seed=s["seed"], threads=s["threads"], device=s["device"],
+        precision=s["precision"], checkpoint_every_s=s["checkpoint_every"], val_every=s["val_every"],
+    )  # fmt: skip
+    out = Path(s["out"])
+    out.mkdir(parents=True, exist_ok=True)
+    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                  TimeElapsedColumn(), TimeRemainingColumn(), console=err, transient=False) as progress:  # fmt: skip
+        task = progress.add_task(f"training {s['model']}", total=steps)
+
+        def log(row):
+            val_txt = f" val AbsRel {row['val']['abs_rel']:.3f}" if row.get("val") else ""
+            progress.update(task, completed=row["step"],
+                            description=f"training {s['model']} loss {row['loss']:.4f}{val_txt}")  # fmt: skip
+
+        try:
+            last = fit(s["model"], cache, out, cfg, val_cache=val, resume=s["resume"], init=s["init"], log=log,
+                       min_baseline=s["min_baseline"], run_args=s)  # fmt: skip
+        except KeyboardInterrupt:
+            err.print(f"stopped; checkpoint saved: resume with `uavdepth train --resume {out}`")
+            return 130
+    v = last.get("val") or {}
+    val_txt = f"; validation Abs Rel {v['abs_rel']:.3f}, d1 {v['a1']:.3f}" if v else ""
+    print(
+        f"trained {s['model']} for {last['step']} steps (loss {last['loss']:.4f}{val_txt}); weights: {out / 'weights.pt'}"
+    )
+    return 0
