@@ -901,6 +901,9 @@ def _build_city(seed: int, size_m: float, home: GeoPoint) -> World:
         "trees": len(city.trees),
         "roads_ns": len(xc),
         "roads_ew": len(yc),
+        # road centre lines (m east of home for north-south roads, m north for east-west ones), for route planners
+        "road_centres_east_m": [round(float(c), 2) for c in xc],
+        "road_centres_north_m": [round(float(c), 2) for c in yc],
     }
     return city.b.build(texture_layers(seed), home, seed, size_m, info=info)
 
