@@ -36,6 +36,11 @@ def register(subparsers) -> None:
                    help="self-supervised (default) or a scale-invariant loss on the sim's truth depth")  # fmt: skip
     p.add_argument("--consistency-batch", type=int, metavar="N",
                    help="frames of each batch the cross-scale consistency runs on (default: all)")  # fmt: skip
+    p.add_argument(
+        "--depth-range", metavar="MIN,MAX", help="disparity range in metres (default: the card's output range)"
+    )
+    p.add_argument("--init-depth", type=float, metavar="M",
+                   help="depth the untrained network starts at (default with --poses record: twice the median height)")  # fmt: skip
     p.add_argument("--min-baseline", type=float, default=1.0, metavar="M", help="least camera motion in a triplet")
     p.add_argument("--intrinsics", metavar="FX,FY,CX,CY", help="pixel intrinsics of image-folder data")
     p.add_argument("--split", metavar="FILE", help="KITTI: an Eigen split file of the frames to train on")
@@ -79,7 +84,15 @@ def _resolve(args) -> dict:
             assert len(intrinsics) == 4
         except (ValueError, AssertionError):
             raise UserError(f"--intrinsics {args.intrinsics!r}: expected fx,fy,cx,cy in pixels") from None
+    depth_range = None
+    if args.depth_range:
+        try:
+            depth_range = [float(v) for v in args.depth_range.split(",")]
+            assert len(depth_range) == 2 and 0 < depth_range[0] < depth_range[1]
+        except (ValueError, AssertionError):
+            raise UserError(f"--depth-range {args.depth_range!r}: expected MIN,MAX metres with 0 < MIN < MAX") from None
     return {
+        "depth_range": depth_range, "init_depth": args.init_depth,
         "model": args.model, "data": args.data, "val": args.val or [], "size": list(size), "steps": args.steps,
         "epochs": args.epochs, "batch": args.batch, "lr": args.lr, "poses": args.poses,
         "supervision": args.supervision, "consistency_batch": args.consistency_batch,
@@ -117,6 +130,8 @@ def _cmd_train(args) -> int:
         steps=steps, batch=s["batch"], lr=s["lr"], poses=s["poses"], supervision=s["supervision"],
         consistency_batch=s.get("consistency_batch"), seed=s["seed"], threads=s["threads"], device=s["device"],
         precision=s["precision"], checkpoint_every_s=s["checkpoint_every"], val_every=s["val_every"],
+        min_depth=(s.get("depth_range") or [None, None])[0], max_depth=(s.get("depth_range") or [None, None])[1],
+        init_depth=s.get("init_depth"),
     )  # fmt: skip
     out = Path(s["out"])
     out.mkdir(parents=True, exist_ok=True)

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -37,7 +38,7 @@ import yaml
 
 from flights.common.errors import UserError
 
-TRAIN_WORLDS = (1, 2, 3, 4, 5)
+TRAIN_WORLDS = (1, 2, 3)
 HELDOUT_WORLD = 7
 HOME = {"lat": 47.397742, "lon": 8.545594, "alt": 488.0}
 CAMERA = {"source": "sim", "width": 480, "height": 270, "hfov_deg": 90, "rate_hz": 5}
@@ -240,6 +241,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{spec_path}", flush=True)
         if args.plan_only:
             continue
+        shutil.rmtree(folder / "partial", ignore_errors=True)  # what an interrupted run left
         cmd = [sys.executable, "-m", "flights.cli", "fly", str(spec_path), "--sim", "--models", "none", "--lockstep",
                "--out", str(folder / "partial")]  # fmt: skip
         subprocess.run(cmd, check=True)

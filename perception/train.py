@@ -35,7 +35,7 @@ import math
 import os
 import signal
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -56,10 +56,11 @@ class TrainConfig:
     beta: float = 1e-3  # smoothness
     lam: float = 1.0  # cross-scale consistency
     consistency_batch: int | None = None  # frames of each batch the consistency term runs on (None: all)
-    min_depth: float = 0.1
-    max_depth: float = 100.0
+    min_depth: float | None = None  # the disparity range, metres (None: the model card's output range)
+    max_depth: float | None = None
     poses: str = "posenet"  # or "record"
     supervision: str = "self"  # or "truth"
+    init_depth: float | None = None  # metres the untrained network starts at (None: from the poses, or as built)
     warmup_steps: int = 0  # linear learning-rate warm-up before the cosine decay
     seed: int = 0
     threads: int | None = None  # torch intra-op threads (None: torch's default)
@@ -110,6 +111,11 @@ class Trainer:
         card = get_card(name)
         if card.task != "depth" or not card.architecture:
             raise UserError(f"model {name}: only built-in depth networks can be trained")
+        if cfg.min_depth is None or cfg.max_depth is None:
+            cfg = replace(cfg, min_depth=cfg.min_depth or card.output.min_depth,
+                          max_depth=cfg.max_depth or card.output.max_depth)  # fmt: skip
+        if not 0 < cfg.min_depth < cfg.max_depth:
+            raise UserError(f"depth range {cfg.min_depth}..{cfg.max_depth} m: need 0 < min < max")
         self.name, self.cfg = name, cfg
         self.w, self.h = size
         self.device = torch.device(cfg.device)
@@ -122,11 +128,29 @@ class Trainer:
         if cfg.poses == "posenet" and cfg.supervision == "self":
             self.pose_net = build("posenet", seed=cfg.seed + 1).train().to(self.device)
             params += list(self.pose_net.parameters())
+        if cfg.init_depth:
+            self.start_at_depth(cfg.init_depth)
         self.opt = torch.optim.Adam(params, lr=cfg.lr)
         self.sched = torch.optim.lr_scheduler.LambdaLR(self.opt, self._lr_factor)
         self.scaler = torch.amp.GradScaler("cuda") if self.device.type == "cuda" else None
         self.gen = torch.Generator().manual_seed(cfg.seed)
         self.step = 0
+
+    def start_at_depth(self, depth_m: float) -> None:
+        """Set the disparity heads' bias so the untrained network predicts ``depth_m`` everywhere.
+
+        With known (metric) poses this matters: a network that starts at 0.2 m
+        (sigmoid 0.5 with min/max 0.1/100) warps every pixel worse than the
+        un-warped source, auto-masking then rejects them all, and no gradient
+        ever reaches the depth.
+        """
+        import torch
+
+        lo, hi = 1.0 / self.cfg.max_depth, 1.0 / self.cfg.min_depth
+        s = min(max((1.0 / depth_m - lo) / (hi - lo), 1e-4), 1 - 1e-4)
+        with torch.no_grad():
+            for conv in self.net.decoder.disp_heads():
+                conv.bias.fill_(math.log(s / (1 - s)))
 
     def _lr_factor(self, step: int) -> float:
         warm = self.cfg.warmup_steps
@@ -290,6 +314,13 @@ def validate(trainer: Trainer, cache, frames: np.ndarray) -> dict:
     return out
 
 
+def typical_depth(cache) -> float:
+    """Twice the median camera height above the world origin (home), at least 5 m: where a UAV's scene starts."""
+    heights = -cache.T[:, 2, 3]  # NED: down is +z
+    heights = heights[np.isfinite(heights) & (heights > 2.0)]
+    return float(max(5.0, 2.0 * np.median(heights))) if len(heights) else 20.0
+
+
 def _atomic_save(obj, path: Path) -> None:
     import torch
 
@@ -356,6 +387,8 @@ def fit(
     if len(triplets) < 1:
         raise UserError("the training data has no usable triplets (a moving camera is needed: min baseline "
                         f"{min_baseline} m)")  # fmt: skip
+    if config.poses == "record" and config.init_depth is None and not resume and not init:
+        config = replace(config, init_depth=typical_depth(cache))
     trainer = Trainer(name, tuple(cache.size), config)
     ckpt_path = out / "checkpoint.pt"
     if resume:

@@ -406,6 +406,10 @@ class LiteMonoDecoder(nn.Module):
         self.decoder = nn.ModuleList(blocks)
         self.apply(init_decoder_weights)
 
+    def disp_heads(self) -> list[nn.Conv2d]:
+        """The convs whose outputs the sigmoid turns into disparity (their bias sets the initial depth)."""
+        return [head.conv for head in self.decoder[6:]]
+
     def forward(self, feats):
         out = {}
         x = feats[-1]

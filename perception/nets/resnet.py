@@ -97,6 +97,10 @@ class MultiScaleDecoder(nn.Module):
             self.upconv1.append(ConvELU(dec[i] + (enc[i - 1] if i > 0 else 0), dec[i]))
         self.dispconv = nn.ModuleList([Conv3x3(dec[s], 1) for s in self.scales])
 
+    def disp_heads(self) -> list[nn.Conv2d]:
+        """The convs whose outputs the sigmoid turns into disparity (their bias sets the initial depth)."""
+        return [head.conv for head in self.dispconv]
+
     def forward(self, feats):
         out = {}
         x = feats[-1]

@@ -102,6 +102,10 @@ class SDecoder(nn.Module):
         self.disp_head = ZConv(head_width, 1, act=False)
         self.apply(init_decoder_weights)
 
+    def disp_heads(self) -> list[nn.Conv2d]:
+        """The convs whose outputs the sigmoid turns into disparity (their bias sets the initial depth)."""
+        return [self.disp_head.conv]
+
     def forward(self, feats):
         f0, f1, f2, f3 = feats
         f1p = self.conv_f1(f1)
