@@ -41,6 +41,7 @@ def register(subparsers) -> None:
     )
     p.add_argument("--init-depth", type=float, metavar="M",
                    help="depth the untrained network starts at (default with --poses record: twice the median height)")  # fmt: skip
+    p.add_argument("--warmup", type=int, default=0, metavar="STEPS", help="linear learning-rate warm-up steps")
     p.add_argument("--min-baseline", type=float, default=1.0, metavar="M", help="least camera motion in a triplet")
     p.add_argument("--intrinsics", metavar="FX,FY,CX,CY", help="pixel intrinsics of image-folder data")
     p.add_argument("--split", metavar="FILE", help="KITTI: an Eigen split file of the frames to train on")
@@ -92,7 +93,7 @@ def _resolve(args) -> dict:
         except (ValueError, AssertionError):
             raise UserError(f"--depth-range {args.depth_range!r}: expected MIN,MAX metres with 0 < MIN < MAX") from None
     return {
-        "depth_range": depth_range, "init_depth": args.init_depth,
+        "depth_range": depth_range, "init_depth": args.init_depth, "warmup": args.warmup,
         "model": args.model, "data": args.data, "val": args.val or [], "size": list(size), "steps": args.steps,
         "epochs": args.epochs, "batch": args.batch, "lr": args.lr, "poses": args.poses,
         "supervision": args.supervision, "consistency_batch": args.consistency_batch,
@@ -131,7 +132,7 @@ def _cmd_train(args) -> int:
         consistency_batch=s.get("consistency_batch"), seed=s["seed"], threads=s["threads"], device=s["device"],
         precision=s["precision"], checkpoint_every_s=s["checkpoint_every"], val_every=s["val_every"],
         min_depth=(s.get("depth_range") or [None, None])[0], max_depth=(s.get("depth_range") or [None, None])[1],
-        init_depth=s.get("init_depth"),
+        init_depth=s.get("init_depth"), warmup_steps=s.get("warmup", 0),
     )  # fmt: skip
     out = Path(s["out"])
     out.mkdir(parents=True, exist_ok=True)
