@@ -214,7 +214,8 @@ class Trainer:
         scales = sorted(s for (_, s) in outputs)
         terms = {}
         if cfg.supervision == "truth":
-            total = terms["silog"] = self._silog(outputs[("disp", 0)], batch["truth"].to(self.device))
+            total = self._silog(outputs[("disp", 0)], batch["truth"].to(self.device))
+            terms = {"silog": float(total.detach())}
         else:
             if self.pose_net is not None:
                 with _autocast(cfg):

@@ -128,3 +128,16 @@ def test_resume_without_a_checkpoint_is_a_clear_error(tmp_path):
     cache = _cache(tmp_path, [0.0, 1.2, 2.4])
     with pytest.raises(UserError, match="no checkpoint.pt"):
         _fit(tmp_path, cache, 2, resume=True, out="nothing")
+
+
+def test_truth_supervision_fits_the_scale_invariant_loss_and_needs_truth(tmp_path):
+    from flights.common.errors import UserError
+    from perception.train import TrainConfig, fit
+
+    cfg = TrainConfig(steps=2, batch=2, supervision="truth", threads=1, log_every=1, precision="fp32")
+    with pytest.raises(UserError, match="no truth depth"):
+        fit("litemono-tiny", _cache(tmp_path / "a", [0.0, 1.2, 2.4]), tmp_path / "r1", cfg)
+    rows = []
+    fit("litemono-tiny", _cache(tmp_path / "b", [0.0, 1.2, 2.4], truth=True), tmp_path / "r2", cfg, log=rows.append)
+    assert [r["step"] for r in rows] == [1, 2] and all(np.isfinite(r["silog"]) for r in rows)
+    assert "photometric" not in rows[0]  # no view synthesis, no PoseNet
