@@ -26,6 +26,17 @@ from flights.common.frames import GeoPoint
 
 AltMode = Literal["relative", "amsl"]
 
+# The most items a route (or a spec's route list) may have.  MAVLink counts mission items in a uint16
+# and a route item is at most 3 of them (ROI, waypoint, speed), so 10,000 always fits the protocol;
+# real autopilots hold far fewer (PX4 stores 500 on flight-controller boards, 65,534 in SITL).
+MAX_ROUTE_ITEMS = 10_000
+# (lat, lon) pairs: each is range-checked where it is written.
+LATLON = {"pairs_range": ((-90, 90), (-180, 180))}
+# Metres north/east of home: beyond 1000 km a local frame means nothing (1e9 m wraps round the Earth to
+# some valid-looking latitude), and no geofence reaches further.
+LOCAL = {"range": (-1e6, 1e6)}
+LOCAL_PAIRS = {"pairs_range": ((-1e6, 1e6), (-1e6, 1e6))}
+
 
 @dataclass(frozen=True)
 class Home:
@@ -43,8 +54,8 @@ class _Positioned:
 
     lat: float | None = field(default=None, metadata={"range": (-90, 90)})
     lon: float | None = field(default=None, metadata={"range": (-180, 180)})
-    north: float | None = None
-    east: float | None = None
+    north: float | None = field(default=None, metadata=LOCAL)
+    east: float | None = field(default=None, metadata=LOCAL)
     alt: float = field(default=30.0, metadata={"range": (-500, 10000)})
     alt_mode: AltMode = "relative"
 
@@ -101,8 +112,8 @@ class WaypointItem(_Positioned):
     hold: float = field(default=0.0, metadata={"range": (0, 3600)})
     yaw_mode: Literal["next", "fixed", "poi"] = "next"
     heading_deg: float | None = field(default=None, metadata={"range": (-360, 360)})  # with yaw_mode: fixed
-    poi_north: float | None = None  # with yaw_mode: poi
-    poi_east: float | None = None
+    poi_north: float | None = field(default=None, metadata=LOCAL)  # with yaw_mode: poi
+    poi_east: float | None = field(default=None, metadata=LOCAL)
     poi_lat: float | None = field(default=None, metadata={"range": (-90, 90)})
     poi_lon: float | None = field(default=None, metadata={"range": (-180, 180)})
     poi_alt: float = 0.0
@@ -170,8 +181,8 @@ class LandItem:
     TYPE: ClassVar[str] = "land"
     lat: float | None = field(default=None, metadata={"range": (-90, 90)})
     lon: float | None = field(default=None, metadata={"range": (-180, 180)})
-    north: float | None = None
-    east: float | None = None
+    north: float | None = field(default=None, metadata=LOCAL)
+    east: float | None = field(default=None, metadata=LOCAL)
 
     def __post_init__(self) -> None:
         _check_position(self, required=False)
@@ -242,8 +253,8 @@ class SurveyItem(_CameraSweep):
     """
 
     TYPE: ClassVar[str] = "survey"
-    polygon: tuple[tuple[float, float], ...] | None = None
-    polygon_ne: tuple[tuple[float, float], ...] | None = None
+    polygon: tuple[tuple[float, float], ...] | None = field(default=None, metadata=LATLON)
+    polygon_ne: tuple[tuple[float, float], ...] | None = field(default=None, metadata=LOCAL_PAIRS)
     angle_deg: float = field(default=0.0, metadata={"range": (-360, 360)})
     crosshatch: bool = False
 
@@ -284,8 +295,8 @@ class CorridorItem(_CameraSweep):
     """
 
     TYPE: ClassVar[str] = "corridor"
-    path: tuple[tuple[float, float], ...] | None = None
-    path_ne: tuple[tuple[float, float], ...] | None = None
+    path: tuple[tuple[float, float], ...] | None = field(default=None, metadata=LATLON)
+    path_ne: tuple[tuple[float, float], ...] | None = field(default=None, metadata=LOCAL_PAIRS)
     width: float = field(default=40.0, metadata={"range": (0, 10000)})
     passes: int | None = field(default=None, metadata={"range": (1, 100)})
 
@@ -317,7 +328,7 @@ PLANNER_TYPES = (SurveyItem, OrbitItem, CorridorItem)
 
 @dataclass(frozen=True)
 class FencePolygon:
-    points: tuple[tuple[float, float], ...] = field(metadata={"min_len": 3})  # (lat, lon) pairs
+    points: tuple[tuple[float, float], ...] = field(metadata={"min_len": 3, **LATLON})  # (lat, lon) pairs
     inclusion: bool = True
 
 
@@ -343,8 +354,8 @@ class RallyPoint:
 
     lat: float | None = field(default=None, metadata={"range": (-90, 90)})
     lon: float | None = field(default=None, metadata={"range": (-180, 180)})
-    north: float | None = None
-    east: float | None = None
+    north: float | None = field(default=None, metadata=LOCAL)
+    east: float | None = field(default=None, metadata=LOCAL)
     alt: float = field(default=30.0, metadata={"range": (-500, 10000)})  # metres above home
 
     def __post_init__(self) -> None:
@@ -369,7 +380,7 @@ class MissionSpec:
     """
 
     home: Home
-    route: tuple[RouteItemSpec, ...] = field(default=(), metadata={"min_len": 0})
+    route: tuple[RouteItemSpec, ...] = field(default=(), metadata={"min_len": 0, "max_len": MAX_ROUTE_ITEMS})
     cruise_speed: float = field(default=8.0, metadata={"range": (0.5, 40)})
     max_speed: float = field(default=15.0, metadata={"range": (0.5, 40)})
     min_alt: float = field(default=2.0, metadata={"range": (-500, 10000)})  # metres above home, items in flight

@@ -44,3 +44,32 @@ def test_demo_spec_validates(cli):
     out = cli("spec")
     assert out.returncode == 0, out.stderr
     assert "valid" in out.stdout and "rtsmono-xs" in out.stdout
+
+
+def test_spec_with_nan_is_not_called_valid(cli, tmp_path):
+    spec = tmp_path / "nan.yaml"
+    spec.write_text(
+        "mission:\n"
+        "  home: {lat: 47.0, lon: 8.0}\n"
+        "  route:\n"
+        "    - {type: takeoff, alt: 20}\n"
+        "    - {type: waypoint, lat: .nan, lon: 8.001, alt: 30}\n"
+    )
+    out = cli("spec", str(spec))
+    assert out.returncode == 2
+    assert "valid" not in out.stdout and "Traceback" not in out.stderr
+    assert out.stderr.strip() == (
+        f"uavdepth spec: error: {spec}:5: mission.route[1].lat: expected a finite number, got nan"
+    )
+
+
+def test_spec_alias_bomb_is_one_line_and_quick(cli, tmp_path):
+    lines = ['a0: &a0 ["lol","lol","lol","lol","lol","lol","lol","lol","lol"]']
+    lines += [f"a{k}: &a{k} [" + ",".join([f"*a{k - 1}"] * 9) + "]" for k in range(1, 9)]
+    lines.append("mission: {home: {lat: 1, lon: 2}, route: *a8}")
+    bomb = tmp_path / "bomb.yaml"
+    bomb.write_text("\n".join(lines) + "\n")
+    assert bomb.stat().st_size < 1024
+    out = cli("spec", str(bomb), timeout=60)
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert out.stderr.count("\n") == 1 and "values once aliases are expanded" in out.stderr
