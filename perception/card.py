@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -51,6 +52,8 @@ class InputSpec:
             raise ValueError(f"input.size must be positive, got {w}x{h}")
         if w % self.multiple or h % self.multiple:
             raise ValueError(f"input.size {w}x{h}: both sides must be divisible by {self.multiple}")
+        if not all(math.isfinite(v) for v in (*self.mean, *self.std)):
+            raise ValueError("input.mean and input.std must be finite numbers")
         if any(s <= 0 for s in self.std):
             raise ValueError("input.std must be positive")
 
@@ -63,6 +66,12 @@ class OutputSpec:
     relative: bool = True
 
     def __post_init__(self):
+        # NaN would pass the comparison below and turn every depth map into NaN.
+        if not (math.isfinite(self.min_depth) and math.isfinite(self.max_depth)):
+            raise ValueError(
+                "output.min_depth and output.max_depth must be finite numbers (metres), "
+                f"got {self.min_depth} and {self.max_depth}"
+            )
         if self.max_depth <= self.min_depth:
             raise ValueError(f"output.max_depth ({self.max_depth}) must exceed output.min_depth ({self.min_depth})")
 
