@@ -546,10 +546,12 @@ class Autopilot:
                 )
             except (MavsdkError, asyncio.TimeoutError):
                 pass
-        items = from_mavlink(_from_raw(raw), home)
-        return Route(
-            home, tuple(items), geofence=Geofence(polygons=polygons, circles=circles), rally=points, name="downloaded"
-        )
+        try:
+            items = from_mavlink(_from_raw(raw), home)
+            fence_ = Geofence(polygons=polygons, circles=circles)
+            return Route(home, tuple(items), geofence=fence_, rally=points, name="downloaded")
+        except ValueError as exc:  # e.g. a NaN position: never shown or saved as a route (mission.route_checks)
+            raise UserError(f"{self.url}: the vehicle's mission is not a route that can be flown: {exc}") from None
 
     # -- flying ------------------------------------------------------------
 

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 from flights.common.frames import GeoPoint
 from mission.spec import (
+    MAX_ROUTE_ITEMS,
     CameraItem,
     FenceCircle,
     FencePolygon,
@@ -56,6 +57,9 @@ FENCE_CIRCLE_INCLUSION, FENCE_CIRCLE_EXCLUSION, RALLY_POINT = 5003, 5004, 5100
 FRAME_GLOBAL, FRAME_MISSION, FRAME_GLOBAL_RELATIVE_ALT = 0, 2, 3
 # MAV_MISSION_TYPE values
 MISSION, FENCE, RALLY = 0, 1, 2
+# A route item is at most 3 MAVLink items (ROI, waypoint, speed): a file with more than this many
+# cannot be a route of MAX_ROUTE_ITEMS, however they group.
+MAX_MAV_ITEMS = 3 * MAX_ROUTE_ITEMS
 
 GLOBAL_FRAMES = {0, 3, 5, 6, 10, 11}  # frames whose x/y are lat/lon (degE7 in MISSION_ITEM_INT)
 MODELLED = {
@@ -244,7 +248,14 @@ def from_mavlink(mav: list[MavItem], home: GeoPoint | None = None) -> list:
                 kw["speed"] = nxt.params[1]
                 k += 1
             out.append(WaypointItem(**kw))
-        elif m.command in (NAV_LOITER_TIME, NAV_LOITER_TURNS) and positioned and p2 == 0.0 and math.isnan(p4):
+        elif (
+            m.command in (NAV_LOITER_TIME, NAV_LOITER_TURNS)
+            and positioned
+            and p2 == 0.0
+            and math.isnan(p4)
+            and math.isfinite(p1)  # an unset (NaN) time, turns or radius stays a raw item, never a NaN field
+            and math.isfinite(p3)
+        ):
             kw = dict(
                 lat=m.x, lon=m.y, alt=m.z, alt_mode=alt_mode, radius=abs(p3), clockwise=math.copysign(1.0, p3) > 0
             )
@@ -252,7 +263,12 @@ def from_mavlink(mav: list[MavItem], home: GeoPoint | None = None) -> list:
             out.append(LoiterItem(**kw))
         elif _is_speed(m):
             out.append(SpeedItem(speed=p2))
-        elif plain and m.command == DO_SET_CAM_TRIGG_DIST and m.params[1:] == (0.0, 1.0 if p1 > 0 else 0.0, 0.0):
+        elif (
+            plain
+            and m.command == DO_SET_CAM_TRIGG_DIST
+            and math.isfinite(p1)
+            and m.params[1:] == (0.0, 1.0 if p1 > 0 else 0.0, 0.0)
+        ):
             out.append(CameraItem("distance", p1))
         elif plain and m.command == IMAGE_START_CAPTURE and (p1, p3, p4) == (0.0, 0.0, 0.0) and p2 > 0:
             out.append(CameraItem("interval", p2))

@@ -37,7 +37,9 @@ from shapely.validation import explain_validity
 from flights.common.errors import UserError
 from flights.common.frames import GeoPoint, enu_to_geodetic, geodetic_to_enu
 from mission.route import Route
+from mission.route_checks import RouteError
 from mission.spec import (
+    MAX_ROUTE_ITEMS,
     CameraItem,
     CorridorItem,
     LandItem,
@@ -96,6 +98,13 @@ def trigger_distance(alt: float, vfov_deg: float, front_overlap: float) -> float
     return footprint(alt, vfov_deg) * (1.0 - front_overlap)
 
 
+def _check_count(n: int, what: str) -> None:
+    """Refuse, before making them, more waypoints than a route may hold (a hang or an out-of-memory otherwise)."""
+    if n > MAX_ROUTE_ITEMS:
+        limit = f"more than the {MAX_ROUTE_ITEMS} items a route may have"
+        raise PlanError(f"{what}: {limit} — fly higher, overlap less or split the area")
+
+
 def checked_polygon(points_en, what: str) -> Polygon:
     """A valid shapely polygon, or a PlanError that says what is wrong with it."""
     poly = Polygon(points_en)
@@ -125,6 +134,7 @@ def survey_lines(poly: Polygon, spacing: float, angle_deg: float) -> list[np.nda
     lo, hi = across.min(), across.max()
     width = hi - lo
     count = max(1, math.ceil(width / spacing - 1e-9))
+    _check_count(count * 2, f"survey: {count} lines {spacing:.3g} m apart")
     # Centre the lines: the outer ones are at most half a spacing inside the edges.
     offsets = lo + (width - (count - 1) * spacing) / 2 + spacing * np.arange(count) if count > 1 else [lo + width / 2]
     reach = along.max() - along.min() + 10.0
@@ -230,6 +240,7 @@ def _plan_orbit(item: OrbitItem, home: GeoPoint) -> tuple[list, np.ndarray]:
     centre = to_local(home, [(item.lat, item.lon)])[0] if item.lat is not None else np.array([item.east, item.north])
     per_lap = orbit_vertices_per_lap(item.radius, item.max_chord_error)
     steps = max(1, math.ceil(per_lap * item.laps - 1e-9))
+    _check_count(steps + 1, f"orbit: {steps + 1} waypoints ({per_lap} a lap to keep within max_chord_error)")
     sign = 1.0 if item.direction == "cw" else -1.0
     bearings = math.radians(item.start_deg) + sign * np.linspace(0.0, 2 * math.pi * item.laps, steps + 1)
     en = centre + item.radius * np.stack([np.sin(bearings), np.cos(bearings)], axis=1)
@@ -257,6 +268,7 @@ def corridor_offsets(item: CorridorItem) -> np.ndarray:
     else:
         spacing = line_spacing(item.alt, item.hfov_deg, item.side_overlap)
         n = max(1, math.ceil(item.width / spacing - 1e-9))
+        _check_count(n, f"corridor: {n} passes {spacing:.3g} m apart")  # before np.arange(10**9)
     if n == 1:
         return np.zeros(1)
     step = item.width / n
@@ -268,12 +280,17 @@ def _plan_corridor(item: CorridorItem, home: GeoPoint, start_en: np.ndarray) -> 
     centre = LineString(pts)
     if not centre.is_simple:
         raise PlanError("corridor: the path crosses itself")
+    offsets = corridor_offsets(item)
+    _check_count(len(offsets) * len(pts), f"corridor: {len(offsets)} passes of {len(pts)} points")
     out: list = []
     if item.trigger:
         out.append(CameraItem("distance", round(trigger_distance(item.alt, item.vfov_deg, item.front_overlap), 3)))
     passes = []
-    for off in corridor_offsets(item):
+    for off in offsets:
         line = centre if abs(off) < 1e-9 else shapely.offset_curve(centre, float(off), join_style="mitre")
+        if line.geom_type != "LineString":  # a sharp turn can split an offset line into pieces
+            at = f"a pass at {off:.1f} m from the centre line"
+            raise PlanError(f"corridor: {at} breaks apart at a sharp turn; smooth the path or narrow the corridor")
         coords = np.asarray(line.coords)
         if len(coords) < 2:
             raise PlanError(f"corridor: a pass at {off:.1f} m from the centre line vanishes; the corridor is too wide")
@@ -356,8 +373,19 @@ def _finish(spec: MissionSpec, items: list) -> list:
 
 
 def route_from_spec(spec: MissionSpec, name: str = "") -> Route:
-    """Plan a :class:`Route` from a mission spec: planners expanded, positions resolved to lat/lon."""
+    """Plan a :class:`Route` from a mission spec: planners expanded, positions resolved to lat/lon.
+
+    A planned route that no route may be (too many items; a coordinate out of range, e.g. ``north``
+    metres beyond the pole) is a :class:`PlanError`.
+    """
     items = expand(spec)
+    try:
+        return _route(spec, items, name)
+    except RouteError as exc:
+        raise PlanError(f"{name + ': ' if name else ''}the planned route cannot be flown: {exc}") from None
+
+
+def _route(spec: MissionSpec, items: list, name: str) -> Route:
     return Route(
         home=spec.home.geo(),
         items=tuple(items),

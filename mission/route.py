@@ -3,8 +3,9 @@
 A :class:`Route` holds only the one-MAVLink-command items of
 :mod:`mission.spec` (planners are expanded by :mod:`mission.plan`) with every
 position resolved to lat/lon, plus the geofence, rally points and the limits
-validation checks against.  Altitudes stay as written: metres above home
-(``alt_mode: relative``) or AMSL.
+validation checks against; one that holds a NaN, an infinity or a
+coordinate out of range cannot be made (:mod:`mission.route_checks`).
+Altitudes stay as written: metres above home (``alt_mode: relative``) or AMSL.
 
 Normalisations make every route have exactly one MAVLink form (so file
 round trips are lossless): ``north``/``east`` positions become lat/lon, a
@@ -28,8 +29,10 @@ from typing import NamedTuple
 import numpy as np
 
 from flights.common.frames import GeoPoint, enu_to_geodetic, geodetic_to_enu, geodetic_to_ned
+from mission.route_checks import RouteError, check_route
 from mission.spec import (
     ITEM_TYPES,
+    MAX_ROUTE_ITEMS,
     CameraItem,
     Geofence,
     LandItem,
@@ -89,11 +92,14 @@ class Route:
     name: str = field(default="", compare=False)
 
     def __post_init__(self) -> None:
+        if len(self.items) > MAX_ROUTE_ITEMS:  # before normalising a million items
+            raise RouteError(f"{len(self.items)} items; a route may have at most {MAX_ROUTE_ITEMS}")
         for item in self.items:
             if not isinstance(item, ITEM_TYPES):
                 raise TypeError(f"{type(item).__name__} is not a route item; expand planners with mission.plan")
         object.__setattr__(self, "items", tuple(_normalise(self.home, self.items)))
         object.__setattr__(self, "rally", tuple(_resolve(self.home, r) for r in self.rally))
+        check_route(self)  # NaN, inf or lat 91 anywhere: a RouteError, so no such route ever exists
 
     # -- positions ---------------------------------------------------------
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from flights.common.errors import UserError
+from mission.spec import MAX_ROUTE_ITEMS
 
 READ_SUFFIXES = {
     ".plan": "plan",
@@ -16,6 +17,10 @@ READ_SUFFIXES = {
     ".yml": "yaml",
 }
 WRITE_SUFFIXES = {**READ_SUFFIXES, ".geojson": "geojson", ".png": "png"}
+# The most a route file (.plan, WPL) may be: QGC writes a 10,000-item route with speeds and points of
+# interest as ~15 MB of indented JSON.  Anything bigger is refused before it is read.
+MAX_ROUTE_FILE_BYTES = 32 * 2**20
+TOO_MANY_ITEMS = f"a route may have at most {MAX_ROUTE_ITEMS} items (PX4 boards store 500 MAVLink items)"
 
 
 def load_route(path: str | Path):
@@ -60,4 +65,4 @@ def save_route(route, path: str | Path, violations=()) -> None:
     return write(route, p)
 
 
-__all__ = ["READ_SUFFIXES", "WRITE_SUFFIXES", "load_route", "save_route"]
+__all__ = ["MAX_ROUTE_FILE_BYTES", "TOO_MANY_ITEMS", "READ_SUFFIXES", "WRITE_SUFFIXES", "load_route", "save_route"]

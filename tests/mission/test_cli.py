@@ -131,3 +131,56 @@ def test_unreachable_url_is_one_message_and_exit_2(cli, tmp_path):
     assert bogus.returncode == 2
     _no_traceback(bogus)
     assert "cannot open bogus://nowhere" in bogus.stderr
+
+
+def _null_coordinate_plan(tmp_path, cli):
+    def edit(doc):
+        wp = next(it for it in doc["mission"]["items"] if it["command"] == 16)
+        wp["params"][4] = wp["params"][5] = None  # what QGC writes for a NaN latitude/longitude
+
+    return _plan_text(tmp_path, cli, edit)
+
+
+def test_plan_refuses_a_route_with_null_coordinates_and_exports_nothing(cli, tmp_path):
+    bad = _null_coordinate_plan(tmp_path, cli)
+    doc = json.loads(bad.read_text())
+    k = next(i for i, it in enumerate(doc["mission"]["items"]) if it["command"] == 16)
+    exports = [tmp_path / n for n in ("never.plan", "never.waypoints", "never.yaml", "never.geojson")]
+    args = ["plan", str(bad), "--png", str(tmp_path / "never.png")]
+    for f in exports:
+        args += ["--export", str(f)]
+    out = cli(*args)
+    assert out.returncode == 2
+    _no_traceback(out)
+    assert "check" not in out.stdout  # no summary of a route that cannot exist
+    assert out.stderr.strip() == (
+        f"uavdepth plan: error: {bad}: mission.items[{k}].params[4]: latitude is null "
+        "— every item in a global frame needs a position"
+    )
+    assert not any(f.exists() for f in exports) and not (tmp_path / "never.png").exists()
+
+
+def test_mission_upload_of_a_nan_route_fails_on_the_route_before_connecting(cli, tmp_path):
+    url = f"udpin://127.0.0.1:{free_udp_port()}"
+    bad = _null_coordinate_plan(tmp_path, cli)
+    out = cli("mission", "upload", str(bad), "--connect", url, "--timeout", "1")
+    assert out.returncode == 2
+    _no_traceback(out)
+    assert out.stderr.strip().count("\n") == 0
+    assert f"{bad}: mission.items[" in out.stderr and "latitude is null" in out.stderr
+    assert "heartbeat" not in out.stderr and url not in out.stderr  # refused on the route, not the link
+
+    wpl = tmp_path / "nan.waypoints"
+    good = tmp_path / "good.waypoints"
+    spec = tmp_path / "field.yaml"
+    assert cli("plan", str(spec), "--export", str(good)).returncode == 0
+    lines = good.read_text().splitlines()
+    n = max(i for i, ln in enumerate(lines) if ln.split("\t")[3:4] == ["16"])  # the last waypoint
+    fields = lines[n].split("\t")
+    fields[8] = "nan"
+    lines[n] = "\t".join(fields)
+    wpl.write_text("\n".join(lines) + "\n")
+    out = cli("mission", "upload", str(wpl), "--connect", url, "--timeout", "1")
+    assert out.returncode == 2
+    _no_traceback(out)
+    assert f"{wpl}:{n + 1}: latitude is nan" in out.stderr and "heartbeat" not in out.stderr
