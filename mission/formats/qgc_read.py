@@ -91,7 +91,7 @@ class _Reader:
         """``[lat, lon]`` (``n`` 2) or ``[lat, lon, alt]`` (``n`` 3), each checked."""
         shape = "[lat, lon]" if n == 2 else "[lat, lon, alt]"
         if not isinstance(pair, list) or len(pair) != n:
-            got = f"{len(pair)} values" if isinstance(pair, list) else _show(pair)
+            got = f"{len(pair)} value{'s' * (len(pair) != 1)}" if isinstance(pair, list) else _show(pair)
             raise self.fail(where, f"expected {shape}, got {got}")
         out = (
             self.coordinate(pair[0], f"{where}[0]", "latitude", _LAT),
