@@ -48,7 +48,7 @@ class _Source:
     samples: Callable[[], Iterator[tuple[np.ndarray, np.ndarray, np.ndarray | None]]]
 
 
-def _record_source(path: Path, every: int) -> _Source:
+def _record_source(path: Path, every: int, min_height: float = 0.0) -> _Source:
     from flights.record import RecordReader
 
     reader = RecordReader(path)
@@ -61,8 +61,12 @@ def _record_source(path: Path, every: int) -> _Source:
 
     def samples() -> Iterator:
         for frame in reader.frames(models=[], every=every, truth=True):
-            if frame.truth_depth is not None:
-                yield frame.image, frame.truth_depth, None
+            if frame.truth_depth is None:
+                continue
+            pose = frame.truth_pose or frame.pose
+            if min_height and (pose is None or -float(pose[0][2]) < min_height):
+                continue  # on the ground, taking off or landing: not what a flight's depth is judged on
+            yield frame.image, frame.truth_depth, None
 
     return _Source(str(reader.path), math.ceil(reader.frame_count / every), samples)
 
@@ -84,7 +88,7 @@ def _kitti_source(root: Path, split: Path | None, every: int) -> _Source:
     return _Source(str(root), len(frames), samples)
 
 
-def _sources(data, split, every: int) -> list[_Source]:
+def _sources(data, split, every: int, min_height: float = 0.0) -> list[_Source]:
     from flights import kitti
 
     paths = [Path(p) for p in ([data] if isinstance(data, (str, Path)) else data)]
@@ -108,7 +112,9 @@ def _sources(data, split, every: int) -> list[_Source]:
             )
     if split is not None and len(kitti_roots) != 1:
         raise UserError(f"--split {split}: names KITTI frames; give exactly one KITTI raw folder as --data")
-    return [_record_source(r, every) for r in records] + [_kitti_source(k, split, every) for k in kitti_roots]
+    return [_record_source(r, every, min_height) for r in records] + [
+        _kitti_source(k, split, every) for k in kitti_roots
+    ]
 
 
 def _resize_to(depth: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
@@ -131,6 +137,7 @@ def evaluate(
     threads: int | None = None,
     precision: str = "fp32",
     progress: bool = True,
+    min_height: float = 0.0,
 ) -> dict:
     """The Eigen table of ``model`` on ``data`` (one path or a list); see the module docstring.
 
@@ -143,7 +150,7 @@ def evaluate(
 
     if every < 1:
         raise UserError(f"--every {every}: must be at least 1")
-    sources = _sources(data, split, every)
+    sources = _sources(data, split, every, min_height)
     est = model if isinstance(model, DepthEstimator) else load_estimator(
         model, input_size=input_size, backend=backend, threads=threads, precision=precision
     )  # fmt: skip
@@ -174,6 +181,7 @@ def evaluate(
         "data": [s.label for s in sources],
         "scaling": "metric" if metric else "median",
         "every": every,
+        "min_height_m": min_height,
         "cap_m": CAP_M,
         "min_depth_m": MIN_DEPTH_M,
         "frames": len(scored),
@@ -270,6 +278,8 @@ def register(subparsers) -> None:
     p.add_argument("--split", metavar="FILE", help="KITTI: the frames to score, e.g. Monodepth2's eigen test_files.txt (default: every frame with a scan)")  # fmt: skip
     p.add_argument("--metric", action="store_true", help="score depth as it is (no per-frame median scaling)")
     p.add_argument("--every", type=int, default=1, metavar="N", help="score every Nth frame (default 1)")
+    p.add_argument("--min-height", type=float, default=0.0, metavar="M",
+                   help="records: score only frames with the vehicle at least M above home (skips take-off and landing)")  # fmt: skip
     p.add_argument("--json", action="store_true", help="also print the result as one JSON line, last")
     p.add_argument("--backend", default="auto", choices=("auto", "onnxruntime", "openvino"))
     p.add_argument("--precision", default="fp32", choices=("auto", "fp32", "bf16"), help="default fp32")
@@ -288,7 +298,7 @@ def _cmd_eval(args) -> int:
         size = (w, h)
     result = evaluate(
         args.model, args.data, metric=args.metric, every=args.every, split=args.split, backend=args.backend,
-        input_size=size, threads=args.threads, precision=args.precision,
+        input_size=size, threads=args.threads, precision=args.precision, min_height=args.min_height,
     )  # fmt: skip
     print_table(result)
     if args.json:

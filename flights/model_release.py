@@ -31,6 +31,7 @@ from flights.common.errors import UserError
 
 PERCEPTION = Path(__file__).resolve().parents[1] / "perception"
 HELDOUT_EVERY = 5  # every 5th held-out frame: ~950 frames, enough for numbers stable to 1e-3
+HELDOUT_MIN_HEIGHT_M = 10.0  # frames in flight only (take-off and landing frames see the grass at 0.7 m)
 
 
 def _hardware() -> str:
@@ -101,8 +102,9 @@ def release(name: str, run: Path, heldout: list[Path], every: int = HELDOUT_EVER
     export_model(card, weights_dir / onnx_name, checkpoint=pt)
 
     est = load_estimator(str(weights_dir / onnx_name), card=card, backend="onnxruntime", threads=2)
-    pooled = evaluate(est, [str(p) for p in heldout], every=every, progress=False)
-    per_record = {p.parent.name: evaluate(est, str(p), every=every, progress=False) for p in heldout}
+    kw = {"every": every, "progress": False, "min_height": HELDOUT_MIN_HEIGHT_M}
+    pooled = evaluate(est, [str(p) for p in heldout], **kw)
+    per_record = {p.parent.name: evaluate(est, str(p), **kw) for p in heldout}
     report = {"every": every, "pooled": pooled, "per_record": per_record}
     (weights_dir / f"{name}.heldout.json").write_text(json.dumps(report, indent=1, default=str))
 
@@ -118,7 +120,8 @@ def release(name: str, run: Path, heldout: list[Path], every: int = HELDOUT_EVER
     sources = sorted({Path(s).parent.name for s in info["train_sources"]})
     doc["training"] = {
         "data": f"uavdepth sim flights (python -m flights.training_data): {', '.join(sources)}; "
-        f"held out: world 7 ({', '.join(p.parent.name for p in heldout)}, every {every}th frame)",
+        f"held out: world 7 ({', '.join(p.parent.name for p in heldout)}, every {every}th frame "
+        f"at least {HELDOUT_MIN_HEIGHT_M:g} m above home)",
         "recipe": recipe,
         "resolution": [w, h],
         "steps": int(state["step"]),

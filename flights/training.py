@@ -42,7 +42,8 @@ def register(subparsers) -> None:
     p.add_argument("--init-depth", type=float, metavar="M",
                    help="depth the untrained network starts at (default with --poses record: twice the median height)")  # fmt: skip
     p.add_argument("--warmup", type=int, default=0, metavar="STEPS", help="linear learning-rate warm-up steps")
-    p.add_argument("--min-baseline", type=float, default=1.0, metavar="M", help="least camera motion in a triplet")
+    p.add_argument("--min-baseline", type=float, metavar="M",
+                   help="least camera motion between a triplet's frames (default 1.0 m; UAV heights want more)")  # fmt: skip
     p.add_argument("--intrinsics", metavar="FX,FY,CX,CY", help="pixel intrinsics of image-folder data")
     p.add_argument("--split", metavar="FILE", help="KITTI: an Eigen split file of the frames to train on")
     p.add_argument("--init", metavar="CKPT", help="encoder weights to start from (an official Lite-Mono checkpoint)")
@@ -65,9 +66,11 @@ def _resolve(args) -> dict:
         if not run.exists():
             raise UserError(f"--resume {args.resume}: no run.json there (not a training run folder)")
         saved = json.loads(run.read_text())
-        s = dict(saved["args"])
+        s = dict((saved.get("sessions") or [saved])[-1]["args"])  # the latest session's settings
         if args.steps:
             s["steps"] = args.steps  # extending a finished run is allowed
+        if args.min_baseline:
+            s["min_baseline"] = args.min_baseline  # triplets chosen anew from here on (run.json's sessions say when)
         s["out"], s["resume"] = args.resume, True
         return s
     if not args.model or not args.data:
@@ -97,7 +100,7 @@ def _resolve(args) -> dict:
         "model": args.model, "data": args.data, "val": args.val or [], "size": list(size), "steps": args.steps,
         "epochs": args.epochs, "batch": args.batch, "lr": args.lr, "poses": args.poses,
         "supervision": args.supervision, "consistency_batch": args.consistency_batch,
-        "min_baseline": args.min_baseline, "intrinsics": intrinsics, "split": args.split, "init": args.init,
+        "min_baseline": args.min_baseline or 1.0, "intrinsics": intrinsics, "split": args.split, "init": args.init,
         "out": args.out or f"runs/{args.model}", "device": args.device, "precision": args.precision,
         "threads": args.threads, "seed": args.seed, "checkpoint_every": args.checkpoint_every,
         "val_every": args.val_every, "cache": args.cache, "resume": False,

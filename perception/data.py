@@ -142,15 +142,20 @@ class FrameCache:
 
 
 def select_triplets(
-    cache: FrameCache, min_baseline: float = 1.0, max_baseline: float = 8.0, max_gap: int = 4, min_change: float = 2.0
+    cache: FrameCache,
+    min_baseline: float = 1.0,
+    max_baseline: float | None = None,
+    max_gap: int = 8,
+    min_change: float = 2.0,
 ) -> np.ndarray:
     """(prev, target, next) frame indices, (M, 3), within one sequence each.
 
     With poses: for each target, the nearest earlier and later frames (at most
     ``max_gap`` frames away) whose camera moved ``min_baseline``..``max_baseline``
-    metres.  Without: the adjacent frames, if each differs from the target by at
+    metres (default: 3 x the minimum, at least 8 m).  Without: the adjacent frames, if each differs from the target by at
     least ``min_change`` grey levels on average (a static camera has none).
     """
+    max_baseline = max_baseline or max(8.0, 3 * min_baseline)
     out = []
     positions = cache.T[:, :3, 3]
     for s in np.unique(cache.seq):

@@ -43,6 +43,9 @@ import numpy as np
 from flights.common.errors import UserError
 from flights.common.frames import intrinsics_matrix as pinhole
 
+# Validation skips frames below this height above home (take-off, landing): a camera 0.3 m over the grass
+# has truth at 0.7 m, and such frames would swamp the per-frame Abs Rel of every model alike.
+VAL_MIN_HEIGHT_M = 10.0
 # Monodepth2's normalised KITTI intrinsics (fx, fy, cx, cy as fractions of width/height).
 KITTI_NORMALISED = (0.58, 1.92, 0.5, 0.5)
 
@@ -403,11 +406,17 @@ def fit(
     run = {"model": name, "size": list(cache.size), "config": asdict(config), "args": run_args or {},
            "train_sources": cache.sources, "triplets": len(triplets),
            "val_sources": val_cache.sources if val_cache else []}  # fmt: skip
-    if not resume or not (out / "run.json").exists():
-        (out / "run.json").write_text(json.dumps(run, indent=1))
+    if resume and (out / "run.json").exists():  # keep the first session's record; add this one
+        first = json.loads((out / "run.json").read_text())
+        first.setdefault("sessions", []).append({"resumed_at_step": trainer.step, "args": run_args or {},
+                                                 "triplets": len(triplets)})  # fmt: skip
+        run = first
+    (out / "run.json").write_text(json.dumps(run, indent=1))
     val_frames = None
     if val_cache is not None and val_cache.truth is not None:
-        val_frames = np.linspace(0, len(val_cache) - 1, min(config.val_frames, len(val_cache))).round().astype(int)
+        flying = np.flatnonzero(~(-val_cache.T[:, 2, 3] < VAL_MIN_HEIGHT_M))  # unknown poses count as flying
+        pick = np.linspace(0, len(flying) - 1, min(config.val_frames, len(flying))).round().astype(int)
+        val_frames = flying[pick]
     dataset = TripletDataset(cache, triplets, augment=True, seed=config.seed)
     logs = _Logs(out)
     stop = {"signal": None}

@@ -282,3 +282,24 @@ def test_missing_folder_record_without_truth_and_bad_split(tmp_path, kitti, caps
     assert "split.txt:1: no image" in _fails(capsys, "--model", model, "--data", str(kitti), "--split", str(split))
     with pytest.raises(UserError, match="--every 0"):
         evaluate(model, kitti, every=0, progress=False)
+
+
+def test_min_height_scores_only_frames_in_flight(tmp_path):
+    from flights.record import TOPIC_TRUTH_POSE
+
+    path = tmp_path / "r.mcap"
+    rng = np.random.default_rng(5)
+    heights = [0.3, 5.0, 20.0, 35.0]  # on the ground, climbing, cruising, cruising
+    with RecordWriter(path, image_encoding="png", depth_mantissa_bits=None, block_when_full=True) as rec:
+        for i, h in enumerate(heights):
+            t = 1_000_000_000 + i * 100_000_000
+            g = rng.integers(120, 256, (RH, RW)).astype(np.uint8)
+            rec.log_image(t, np.repeat(g[:, :, None], 3, axis=2))
+            rec.log_truth_depth(t, rng.uniform(1.0, 60.0, (RH, RW)).astype(np.float32))
+            rec.log_pose(t, [0.0, 0.0, -h], [1.0, 0.0, 0.0, 0.0], topic=TOPIC_TRUTH_POSE)
+    model = probe_model(tmp_path)
+    assert evaluate(model, path, progress=False)["frames"] == 4
+    flying = evaluate(model, path, progress=False, min_height=10.0)
+    assert flying["frames"] == 2 and flying["min_height_m"] == 10.0
+    with pytest.raises(UserError, match="no frame"):
+        evaluate(model, path, progress=False, min_height=100.0)
