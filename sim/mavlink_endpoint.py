@@ -53,6 +53,7 @@ from sim.autopilot import (  # noqa: E402
     NAV_SPLINE_WAYPOINT,
     NAV_TAKEOFF,
     NAV_WAYPOINT,
+    PX4_MODES,
     RALLY_COMMANDS,
     RELATIVE_FRAMES,
     MissionItem,
@@ -180,6 +181,7 @@ class MavlinkEndpoint:
     def __init__(self, sim, bind: str, api_port: int | None, gcs_port: int | None):
         self.sim = sim
         self.ap = sim.autopilot
+        self.status = sim.autopilot.status  # read it, drain its outbox; commands go through self.ap
         self.links: list[_Link] = []
         if api_port is not None:
             self.links.append(_Link("api", bind, api_port, API_RATES))
@@ -237,23 +239,22 @@ class MavlinkEndpoint:
                     self._handle(lk, msg)
                 except Exception:  # noqa: BLE001 - a bad message must not stop the vehicle
                     self.errors += 1
-        ap = self.ap
+        st = self.status
         events = []
         # A mode, arming or status change is told at once, not at the next 1 Hz beat: at --speed 10 a mode
         # that lasts 5 s of sim time would otherwise never reach MAVSDK's flight_mode stream.
         if self._heartbeat_fields() != self._last_heartbeat_fields:
             events.append(self._heartbeat())
-        while ap.statustext:
-            sev, text = ap.statustext.pop(0)
+        while st.statustext:
+            sev, text = st.statustext.pop(0)
             events.append(M.MAVLink_statustext_message(sev, text.encode()[:50], 0, 0))
-        while ap.reached:
-            events.append(M.MAVLink_mission_item_reached_message(ap.reached.pop(0)))
+        while st.reached:
+            events.append(M.MAVLink_mission_item_reached_message(st.reached.pop(0)))
         mc = self._mission_current_key()
         if mc != self._last_mission_current:
             self._last_mission_current = mc
             events.append(self._message(M.MAVLINK_MSG_ID_MISSION_CURRENT))
-        if ap.home_changed:
-            ap.home_changed = False
+        if st.take_home_changed():
             events.append(self._message(M.MAVLINK_MSG_ID_HOME_POSITION))
         t = self.sim.time_s
         cache: dict = {}
@@ -455,7 +456,7 @@ class MavlinkEndpoint:
             else:
                 alt = float(p[6])
                 if frame in RELATIVE_FRAMES and not math.isnan(alt):
-                    alt += ap.home.alt
+                    alt += self.status.home.alt
                 result = verdict(ap.reposition(lat, lon, alt, float(p[0]), float(p[3])))
         elif cmd == M.MAV_CMD_MISSION_START:
             first = 0 if math.isnan(p[0]) else int(p[0])
@@ -469,8 +470,7 @@ class MavlinkEndpoint:
         elif cmd == M.MAV_CMD_DO_SET_HOME:
             result = M.MAV_RESULT_ACCEPTED if p[0] == 1 else M.MAV_RESULT_UNSUPPORTED
             if p[0] == 1:
-                ap.home_ned = tuple(ap.est.p)
-                ap.home_changed = True
+                ap.set_home_here()
         elif cmd == M.MAV_CMD_REQUEST_MESSAGE:
             mid = -1 if math.isnan(p[0]) else int(p[0])
             if mid in API_RATES or mid in ON_REQUEST:
@@ -614,41 +614,28 @@ class MavlinkEndpoint:
 
     def _heartbeat_fields(self) -> tuple[int, int, int]:
         """HEARTBEAT's base_mode, custom_mode (PX4 main/sub mode) and system_status for the autopilot's state."""
-        ap = self.ap
-        main, sub = ap.px4_mode()
+        st = self.status
+        main, sub = PX4_MODES[st.mode]
         base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-        if ap.armed:
+        if st.armed:
             base |= M.MAV_MODE_FLAG_SAFETY_ARMED
         if main == 4:
             base |= M.MAV_MODE_FLAG_AUTO_ENABLED | M.MAV_MODE_FLAG_GUIDED_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
         else:
             base |= M.MAV_MODE_FLAG_STABILIZE_ENABLED | M.MAV_MODE_FLAG_GUIDED_ENABLED
-        if not ap.armed:
+        if not st.armed:
             status = M.MAV_STATE_STANDBY
-        elif ap.gcs_lost or not ap.est.gps_valid or ap.failed_motors or ap.battery_level:
+        elif st.gcs_lost or not self.ap.est.gps_valid or st.failed_motors or st.battery_level:
             status = M.MAV_STATE_CRITICAL
         else:
             status = M.MAV_STATE_ACTIVE
         return base, (main << 16) | (sub << 24), status
 
     def _mission_current_key(self):
-        ap = self.ap
-        return (ap.mission_seq, len(ap.missions[0]), self._mission_state())
-
-    def _mission_state(self) -> int:
-        ap = self.ap
-        if not ap.missions[0]:
-            return M.MISSION_STATE_NO_MISSION
-        if ap.mission_done:
-            return M.MISSION_STATE_COMPLETE
-        if ap.mode == "MISSION" and ap.armed:
-            return M.MISSION_STATE_ACTIVE
-        if ap.exec.seq > 0:
-            return M.MISSION_STATE_PAUSED
-        return M.MISSION_STATE_NOT_STARTED
+        return self.ap.mission_current()
 
     def _message(self, mid: int):
-        sim, ap = self.sim, self.ap
+        sim, ap, st = self.sim, self.ap, self.status
         est = ap.est
         t_ms = sim.time_ns // 1_000_000
         t_us = sim.time_ns // 1000
@@ -717,13 +704,13 @@ class MavlinkEndpoint:
             health = bits
             if not (est.initialised and est.gps_valid):
                 health &= ~M.MAV_SYS_STATUS_SENSOR_GPS
-            if ap.failed_motors:
+            if st.failed_motors:
                 health &= ~M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
-            if ap.battery_level:
+            if st.battery_level:
                 health &= ~M.MAV_SYS_STATUS_SENSOR_BATTERY
-            if ap.fence_breached:
+            if st.fence_breached:
                 health &= ~M.MAV_SYS_STATUS_GEOFENCE
-            if not ap.armed and ap.arming_check():
+            if not st.armed and ap.arming_check():
                 health &= ~M.MAV_SYS_STATUS_PREARM_CHECK
             b = sim.battery
             return M.MAVLink_sys_status_message(
@@ -747,22 +734,25 @@ class MavlinkEndpoint:
                 int(b.consumed_mah), -1, int(round(b.remaining * 100)), left, state, [0, 0, 0, 0], 0, 0,
             )  # fmt: skip
         if mid == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
-            return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, ap.landed_state if ap.armed else 1)
+            return M.MAVLink_extended_sys_state_message(
+                M.MAV_VTOL_STATE_UNDEFINED, st.landed_state if st.armed else M.MAV_LANDED_STATE_ON_GROUND
+            )
         if mid == M.MAVLINK_MSG_ID_HOME_POSITION:
-            h = ap.home
-            hn, he, hd = ap.home_ned
+            h = st.home
+            hn, he, hd = st.home_ned
             return M.MAVLink_home_position_message(
                 int(round(h.lat * 1e7)), int(round(h.lon * 1e7)), int(round(h.alt * 1000)), hn, he, hd,
                 [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, t_us,
             )  # fmt: skip
         if mid == M.MAVLINK_MSG_ID_MISSION_CURRENT:
-            return M.MAVLink_mission_current_message(ap.mission_seq, len(ap.missions[0]), self._mission_state(), 0)
+            seq, total, state = ap.mission_current()
+            return M.MAVLink_mission_current_message(seq, total, state, 0)
         if mid == M.MAVLINK_MSG_ID_VFR_HUD:
             v = est.v
             gs = math.hypot(v[0], v[1])
             thr = int(min(max(sim.controller.thrust / (8 * sim.vehicle.af.thrust_max), 0), 1) * 100)
             return M.MAVLink_vfr_hud_message(
-                gs, gs, int(math.degrees(est.yaw()) % 360), thr, ap.home.alt + ap.height(), -v[2]
+                gs, gs, int(math.degrees(est.yaw()) % 360), thr, st.home.alt + ap.height(), -v[2]
             )
         if mid == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             caps = (

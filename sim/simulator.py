@@ -33,7 +33,7 @@ import numpy as np
 
 from flights.common.errors import UserError
 from flights.common.frames import GeoPoint, geodetic_to_ned, quat_from_euler
-from sim.autopilot import Autopilot
+from sim.autopilot import Autopilot, Motors
 from sim.battery import Battery
 from sim.control import FlightController
 from sim.estimator import Estimator
@@ -46,6 +46,7 @@ TICK_HZ = 250
 DIVIDER = 5  # the 50 Hz loops run every 5th tick
 TICK_NS = 1_000_000_000 // TICK_HZ
 ESC_DETECT_S = 0.1  # how long until a stopped motor is reported by its ESC
+_FLY, _IDLE = Motors.FLY, Motors.IDLE  # module-level: an enum member read through its class costs ~0.1 us a tick
 FAULTS = ("gps-loss", "motor-failure", "battery-drop", "link-loss")
 
 
@@ -157,6 +158,7 @@ class Simulator:
         self.wind = Wind(w[0], w[1], config.gusts, config.seed)
         self.controller = FlightController(OCTO_X)
         self.autopilot = Autopilot(params, config.home, self.estimator, self.battery)
+        self.vehicle_status = self.autopilot.status  # what the loop reads every tick
         self._ticks = 0
         self._faults = sorted((parse_fault(f) for f in config.faults), key=lambda f: f.at_s or 0.0)
         self._fault_queue: queue.Queue = queue.Queue()
@@ -292,7 +294,7 @@ class Simulator:
         k = self._ticks
         v = self.vehicle
         est = self.estimator
-        ap = self.autopilot
+        st = self.vehicle_status
         dt = self.dt
         gyro, acc = self.sensors.imu(v.rates(), v.specific_force())
         if est.initialised:
@@ -300,9 +302,9 @@ class Simulator:
         slow = k % DIVIDER == 0
         if slow:
             self._slow_tick(gyro, acc)
-        if ap.motors == "fly":
-            cmds = self.controller.update_rates(est, dt, integrate=ap.in_air)
-        elif ap.motors == "idle":
+        if st.motors is _FLY:
+            cmds = self.controller.update_rates(est, dt, integrate=st.in_air)
+        elif st.motors is _IDLE:
             cmds = [0.15] * 8
         else:
             cmds = [0.0] * 8
@@ -367,18 +369,19 @@ class Simulator:
                 for i in v.failed:
                     ap.motor_failed(i)
         # link loss (the fault) is handled by the endpoint dropping traffic; the autopilot sees its verdict
+        st = self.vehicle_status
         if self.endpoint is not None:
-            ap.gcs_lost = self.endpoint.gcs_link_lost()
+            st.gcs_lost = self.endpoint.gcs_link_lost()
         else:  # nobody drains the outgoing queues: keep only the latest (tests read them in-process)
-            del ap.statustext[:-200], ap.reached[:-200]
+            del st.statustext[:-200], st.reached[:-200]
         hover = af.mass * 9.80665
-        ap.thrust_ratio = self.controller.thrust / hover if ap.motors == "fly" else 0.0
-        was_flying = ap.motors == "fly"
+        ap.thrust_ratio = self.controller.thrust / hover if st.motors is _FLY else 0.0
+        was_flying = st.motors is _FLY
         ap.update(t, self.wall_s(), sdt)
-        if ap.motors == "fly":
+        if st.motors is _FLY:
             if not was_flying:
                 self.controller.reset()
-            self.controller.update_position(ap.setpoint, est, sdt)
+            self.controller.update_position(st.setpoint, est, sdt)
         else:
             self.controller.reset()
 
@@ -419,8 +422,8 @@ class Simulator:
 
     def _raw_state(self) -> tuple:
         """An immutable snapshot, cheap to take; :func:`_truth_from` turns it into a TruthState when asked."""
-        ap = self.autopilot
-        return (self.time_ns, tuple(self.vehicle.state), ap.armed, ap.in_air, ap.mode)
+        st = self.vehicle_status
+        return (self.time_ns, tuple(self.vehicle.state), st.armed, st.in_air, st.mode)
 
 
 def _truth_from(raw: tuple, home: GeoPoint) -> TruthState:
