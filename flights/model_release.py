@@ -103,8 +103,8 @@ def release(name: str, run: Path, heldout: list[Path], every: int = HELDOUT_EVER
 
     est = load_estimator(str(weights_dir / onnx_name), card=card, backend="onnxruntime", threads=2)
     kw = {"every": every, "progress": False, "min_height": HELDOUT_MIN_HEIGHT_M}
-    pooled = evaluate(est, [str(p) for p in heldout], **kw)
     per_record = {p.parent.name: evaluate(est, str(p), **kw) for p in heldout}
+    pooled = _pool(per_record.values())
     report = {"every": every, "pooled": pooled, "per_record": per_record}
     (weights_dir / f"{name}.heldout.json").write_text(json.dumps(report, indent=1, default=str))
 
@@ -132,6 +132,18 @@ def release(name: str, run: Path, heldout: list[Path], every: int = HELDOUT_EVER
     doc["training_data"] = "simulated city flights of uavdepth's own sim; see training.data"
     card_path.write_text(_card_text(name, doc))
     return report
+
+
+def _pool(results) -> dict:
+    """Per-record results -> the pooled one: every metric is a mean over frames, so weight by frame count."""
+    results = list(results)
+    n = sum(r["frames"] for r in results)
+    out = {**results[0], "data": [d for r in results for d in r["data"]], "frames": n,
+           "frames_without_truth": sum(r["frames_without_truth"] for r in results)}  # fmt: skip
+    for key in ("metrics", "constant_baseline"):
+        out[key] = {k: sum(r[key][k] * r["frames"] for r in results) / n for k in results[0][key]}
+    out["scale_ratio"] = None  # a per-record statistic; see per_record
+    return out
 
 
 def _card_text(name: str, doc: dict) -> str:

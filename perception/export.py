@@ -44,6 +44,18 @@ from perception.checkpoints import load_checkpoint, load_encoder_init  # noqa: F
 PARITY_TOL = 1e-4
 
 
+def own_checkpoint(card: ModelCard, checkpoint: str | Path | None) -> str | Path | None:
+    """``checkpoint``, or for a trained built-in its shipped one: never a random initialisation labelled trained."""
+    if checkpoint is not None or card.weights.status != "trained":
+        return checkpoint
+    from perception.registry import shipped_checkpoint
+
+    shipped = shipped_checkpoint(card)
+    if shipped is None or not shipped.exists():
+        raise UserError(f"model {card.name}: trained, but its checkpoint {shipped} is missing; pass one")
+    return shipped
+
+
 def deploy_module(card: ModelCard, checkpoint: str | Path | None = None):
     """The network of ``card`` wrapped for export: normalised input -> scale-0 disparity (or pose)."""
     import torch
@@ -54,6 +66,7 @@ def deploy_module(card: ModelCard, checkpoint: str | Path | None = None):
         raise UserError(f"model {card.name} is a user ONNX model; it has no PyTorch definition to export")
     w, h = card.input.size
     net = build(card.architecture, h, w, seed=card.weights.seed)
+    checkpoint = own_checkpoint(card, checkpoint)
     if checkpoint:
         load_checkpoint(net, checkpoint)
     encoder = getattr(net, "encoder", None)
@@ -121,6 +134,7 @@ def export_model(
         raise UserError("choose one of --fp16 and --int8")
     if int8 and not calibrate:
         raise UserError("--int8 needs --calibrate RECORD (a folder of images, a video or an .mcap flight record)")
+    checkpoint = own_checkpoint(card, checkpoint)
     if checkpoint:
         card = card.with_weights("trained", str(checkpoint))
     out = Path(out)

@@ -5,6 +5,7 @@ import json
 import pytest
 
 from flights.synthetic import write_synthetic_record
+from perception.registry import get_card
 
 
 @pytest.fixture(scope="module")
@@ -24,13 +25,15 @@ def test_compare_writes_report_and_metrics(cli, record, tmp_path):
 
 def test_replay_then_compare(cli, record, tmp_path):
     out = tmp_path / "new.mcap"
-    r = cli("replay", str(record), "--models", "rtsmono-xs", "--out", str(out), "--batch", "3")
+    r = cli("replay", str(record), "--models", "rtsmono-xs,rtsmono-s", "--out", str(out), "--batch", "3")
     assert r.returncode == 0, r.stderr
     r = cli("compare", str(out), "--out", str(tmp_path / "rep"))
     assert r.returncode == 0, r.stderr
     data = json.loads((tmp_path / "rep" / "metrics.json").read_text())
-    assert set(data["models"]) == {"a", "rtsmono-xs"}
-    assert data["models"]["rtsmono-xs"]["untrained"] is True
+    assert set(data["models"]) == {"a", "rtsmono-xs", "rtsmono-s"}
+    for name in ("rtsmono-xs", "rtsmono-s"):  # the shipped default, and a built-in with no weights
+        assert data["models"][name]["untrained"] is (get_card(name).weights.status == "untrained")
+    assert data["models"]["rtsmono-s"]["untrained"] is True
     assert "untrained" in (tmp_path / "rep" / "report.html").read_text()
 
 

@@ -10,6 +10,7 @@ from flights.compare import compare
 from flights.record import RecordReader
 from flights.replay import load_estimators, replay
 from flights.synthetic import write_synthetic_record
+from perception.registry import get_card
 
 MODEL = "rtsmono-xs"
 
@@ -51,8 +52,9 @@ def test_replay_adds_depth_and_carries_everything_over(source, estimator, tmp_pa
         assert new.topics[topic] == n, topic
     assert new.topics[f"/depth/{MODEL}"] == 10 and new.topics[f"/depth/{MODEL}/stats"] == 10
     assert set(new.models) == {"old", MODEL}
-    assert new.meta_json(f"model/{MODEL}", "card")["weights"]["status"] == "untrained"
-    assert new.metadata[f"model/{MODEL}"]["input_size"] == "640x192"  # the card's size: none was asked for
+    card = get_card(MODEL)
+    assert new.meta_json(f"model/{MODEL}", "card")["weights"]["status"] == card.weights.status
+    assert new.metadata[f"model/{MODEL}"]["input_size"] == "{}x{}".format(*card.input.size)  # none was asked for
     assert new.metadata["camera"] == src.metadata["camera"]
     frames = list(new.frames())
     assert all(MODEL in f.depths and f.depths[MODEL].shape == (64, 96) for f in frames)
@@ -60,7 +62,7 @@ def test_replay_adds_depth_and_carries_everything_over(source, estimator, tmp_pa
     res = compare(out, progress=False)  # metrics for each model against truth
     assert set(res["models"]) == {"old", MODEL}
     assert res["models"]["old"]["overall"]["abs_rel"] == pytest.approx(0.0, abs=1e-6)  # 0.5×truth, median-scaled
-    assert res["models"][MODEL]["untrained"] is True
+    assert res["models"][MODEL]["untrained"] is (get_card(MODEL).weights.status == "untrained")
 
 
 def test_interrupted_replay_resumes_without_redoing_frames(source, estimator, tmp_path):

@@ -6,6 +6,7 @@ import os
 import onnx
 import pytest
 
+from perception.registry import get_card
 from tests.conftest import run_cli
 
 
@@ -35,7 +36,8 @@ def test_export_then_import_then_bench(tmp_path):
     target = tmp_path / "xs.onnx"
     out = run_cli("models", "export", "rtsmono-xs", "--size", "192x64", "--out", str(target), env=env())
     assert out.returncode == 0, out.stderr
-    assert "fp32 opset 17" in out.stdout and "untrained" in out.stdout and target.exists()
+    status = get_card("rtsmono-xs").weights.status
+    assert "fp32 opset 17" in out.stdout and f"weights {status};" in out.stdout and target.exists()
     meta = {p.key: p.value for p in onnx.load(str(target)).metadata_props}
     assert meta["input_size"] == "192x64"
     # its embedded card is enough to import it

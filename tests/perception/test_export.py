@@ -51,7 +51,8 @@ def test_metadata_opset_and_folded_positional_encoding(exported):
     meta = {p.key: p.value for p in model.metadata_props}
     for key in ("name", "version", "input_size", "normalisation", "output_kind", "min_depth", "max_depth"):
         assert key in meta
-    assert meta["input_size"] == "192x64" and meta["output_kind"] == "disparity" and meta["weights"] == "untrained"
+    assert meta["input_size"] == "192x64" and meta["output_kind"] == "disparity"
+    assert meta["weights"] == card.weights.status  # a trained built-in exports its shipped weights, labelled so
     assert json.loads(meta["normalisation"])["mean"] == [0.45, 0.45, 0.45]
     assert json.loads(meta[CARD_METADATA_KEY])["name"] == "rtsmono-xs"
     assert "training_data" in meta and "licence" in meta

@@ -9,10 +9,12 @@ from perception.registry import cached_onnx_path, get_card
 
 from .conftest import SMALL
 
+UNTRAINED = "rtsmono-s"  # a built-in that ships no weights: exported from its seeded definition on first use
+
 
 @pytest.fixture(scope="module")
 def est():
-    return load_estimator("rtsmono-xs", input_size=SMALL, backend="onnxruntime", threads=2)
+    return load_estimator(UNTRAINED, input_size=SMALL, backend="onnxruntime", threads=2)
 
 
 def camera_image(w=240, h=135, seed=0):
@@ -33,7 +35,8 @@ def test_infer_gives_depth_at_camera_resolution(est):
     assert res.depth_m.shape == (135, 240) and res.depth_m.dtype == np.float32
     assert res.relative is True
     finite = res.depth_m[np.isfinite(res.depth_m)]
-    assert finite.size == res.depth_m.size and (finite >= 0.1).all() and (finite <= 100.0).all()
+    lo, hi = est.card.min_depth, est.card.max_depth
+    assert finite.size == res.depth_m.size and (finite >= lo).all() and (finite <= hi).all()
     assert set(res.latency_ms) == {"pre", "infer", "post", "total"}
     assert res.latency_ms["total"] >= res.latency_ms["infer"] > 0
 
@@ -53,7 +56,7 @@ def test_unknown_model_lists_known_names():
     assert "unknown model 'rtsmono-xxl'" in msg and "rtsmono-xs" in msg and "litemono-8m" in msg
 
 
-def test_every_builtin_is_listed_untrained():
+def test_every_builtin_is_listed_trained_exactly_when_it_ships_weights():
     names = [c.name for c in list_models()]
     for n in (
         "rtsmono-xs",
@@ -66,7 +69,9 @@ def test_every_builtin_is_listed_untrained():
         "posenet",
     ):
         assert n in names
-        assert get_card(n).weights_status == "untrained"
+        card = get_card(n)
+        assert card.weights_status == ("trained" if card.weights.onnx else "untrained")
+    assert get_card(UNTRAINED).weights_status == "untrained"
 
 
 @pytest.mark.parametrize("bad", [np.zeros((64, 64, 3), np.float32), np.zeros((64, 64), np.uint8), [[1, 2, 3]]])
@@ -79,12 +84,12 @@ def test_openvino_backend_agrees_with_onnxruntime(est):
     pytest.importorskip("openvino")
     img = camera_image(seed=3)
     ref = est.infer(img).depth_m
-    f32 = load_estimator("rtsmono-xs", input_size=SMALL, backend="openvino", precision="fp32", threads=2)
+    f32 = load_estimator(UNTRAINED, input_size=SMALL, backend="openvino", precision="fp32", threads=2)
     assert f32.backend_label == "openvino:CPU:fp32"
     np.testing.assert_allclose(f32.infer(img).depth_m, ref, rtol=1e-4)
     batch = f32.infer_batch([img, camera_image(seed=4)])
     np.testing.assert_allclose(batch[0].depth_m, ref, rtol=1e-4)
-    auto = load_estimator("rtsmono-xs", input_size=SMALL, backend="auto", threads=2)
+    auto = load_estimator(UNTRAINED, input_size=SMALL, backend="auto", threads=2)
     assert auto.backend.name == "openvino"  # an x86 CPU with openvino installed and no GPU provider
     rel = np.nanmean(np.abs(auto.infer(img).depth_m - ref) / ref)
     assert rel < 0.02  # bf16 (where the CPU has it) changes depth by well under 2 %

@@ -85,7 +85,7 @@ def test_trained_card_states_how_it_was_trained(pkg):
     assert card.heldout_metrics.a1 == pytest.approx(0.861) and card.heldout_metrics.frames == 697
     plain = card.to_dict()
     assert plain["training"]["data"] == "synthetic test frames" and plain["heldout_metrics"]["abs_rel"] == 0.125
-    untrained = registry.get_card("litemono").to_dict()
+    untrained = registry.get_card("rtsmono-s").to_dict()
     assert "training" not in untrained and "heldout_metrics" not in untrained
 
 
@@ -150,7 +150,7 @@ def test_other_size_is_exported_from_the_shipped_checkpoint(pkg, tmp_path):
     got = sess.run(None, {sess.get_inputs()[0].name: x})[0]
     with torch.no_grad():
         want = deploy_module(card, ckpt)(torch.from_numpy(x)).numpy()
-        seeded = deploy_module(card)(torch.from_numpy(x)).numpy()
+        seeded = deploy_module(card.with_weights("untrained", None))(torch.from_numpy(x)).numpy()
     np.testing.assert_allclose(got, want, atol=1e-4)
     assert np.abs(got - seeded).max() > 1e-3
 
@@ -200,9 +200,9 @@ def test_untrained_label_only_on_untrained_models(pkg, capsys):
     rows = {ln.split("│")[1].strip(): ln for ln in capsys.readouterr().out.splitlines() if ln.count("│") > 5}
     assert "untrained" not in rows[NAME] and "trained" in rows[NAME]
     assert "shipped" in rows[NAME] and "AbsRel 0.125" in rows[NAME]
-    for other in ("rtsmono-xs", "litemono", "posenet"):
+    for other in ("rtsmono-s", "litemono-small", "posenet"):  # built-ins that ship no weights
         assert "untrained" in rows[other]
-    trained, untrained = registry.get_card(NAME).to_dict(), registry.get_card("litemono").to_dict()
+    trained, untrained = registry.get_card(NAME).to_dict(), registry.get_card("rtsmono-s").to_dict()
     assert not _is_untrained(trained) and _is_untrained(untrained)
     result = {"models": {NAME: {"untrained": _is_untrained(trained)}, "litemono": {"untrained": True}}}
     assert _label(NAME, result["models"][NAME]) == NAME and _label("litemono", result["models"]["litemono"]).endswith(

@@ -43,8 +43,8 @@ def test_exported_onnx_runs_without_torch_and_matches_pytorch(tmp_path):
     from perception.registry import get_card
     from perception.runtime import Postprocessor, Preprocessor
 
-    card = get_card("rtsmono-xs").at_size(192, 64)
-    onnx_path = tmp_path / "xs.onnx"
+    card = get_card("rtsmono-s").at_size(192, 64)  # untrained: the seeded definition on both sides
+    onnx_path = tmp_path / "s.onnx"
     export_model(card, onnx_path)
     img = synthetic_scene(300, 200, seed=5)
     np.save(tmp_path / "img.npy", img)
@@ -67,7 +67,7 @@ def test_exported_onnx_runs_without_torch_and_matches_pytorch(tmp_path):
     )
     assert out.returncode == 0, out.stderr
     info = json.loads(out.stdout.strip().splitlines()[-1])
-    assert info == {"torch_loaded": False, "blocked": True, "card": "rtsmono-xs", "weights": "untrained"}
+    assert info == {"torch_loaded": False, "blocked": True, "card": "rtsmono-s", "weights": "untrained"}
     # the same frame through PyTorch, with the runtime's own pre/post-processing
     x, geo = Preprocessor(card)(img)
     with torch.no_grad():
