@@ -23,6 +23,7 @@ import csv
 import json
 import platform
 import sys
+import tempfile
 from pathlib import Path
 
 import yaml
@@ -70,6 +71,7 @@ def release(name: str, run: Path, heldout: list[Path], every: int = HELDOUT_EVER
     import torch
 
     from flights.evaluate import evaluate
+    from flights.heldout import render_record
     from perception.card import load_card
     from perception.export import export_model
     from perception.nets import build, count_gflops
@@ -104,8 +106,15 @@ def release(name: str, run: Path, heldout: list[Path], every: int = HELDOUT_EVER
     est = load_estimator(str(weights_dir / onnx_name), card=card, backend="onnxruntime", threads=2)
     kw = {"every": every, "progress": False, "min_height": HELDOUT_MIN_HEIGHT_M}
     per_record = {p.parent.name: evaluate(est, str(p), **kw) for p in heldout}
-    pooled = _pool(per_record.values())
-    report = {"every": every, "pooled": pooled, "per_record": per_record}
+    # the card's numbers: the same frames rendered at their shipped poses (flights.heldout), which reproduce
+    with tempfile.TemporaryDirectory() as tmp:
+        pooled = evaluate(est, str(render_record(Path(tmp) / "heldout.mcap")), progress=False)
+    report = {
+        "every": every,
+        "pooled": pooled,
+        "per_record": per_record,
+        "per_record_pooled": _pool(per_record.values()),
+    }
     (weights_dir / f"{name}.heldout.json").write_text(json.dumps(report, indent=1, default=str))
 
     m = pooled["metrics"]
