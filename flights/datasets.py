@@ -88,8 +88,9 @@ def build_cache(
     kinds = [_kind(p) for p in paths]
     if "folder" in kinds and intrinsics is None:
         raise UserError("--data: an image folder needs --intrinsics fx,fy,cx,cy (pixels of its images)")
-    capacity = sum(_count(p, k, split) for p, k in zip(paths, kinds))
-    with_truth = any(k == "record" and _has_truth(p) for p, k in zip(paths, kinds))
+    sizes = [_inspect(p, k, split) for p, k in zip(paths, kinds)]
+    capacity = sum(n for n, _ in sizes)
+    with_truth = any(truth for _, truth in sizes)
     writer = CacheWriter(root.with_name(root.name + ".part"), size, capacity, with_truth)
     seq = 0
     for p, kind in zip(paths, kinds):
@@ -122,20 +123,16 @@ def _kind(p: Path) -> str:
     return "kitti" if _is_kitti_root(p) else "folder"
 
 
-def _count(p: Path, kind: str, split) -> int:
+def _inspect(p: Path, kind: str, split) -> tuple[int, bool]:
+    """(frames, has truth depth) of one source, reading a record's index once."""
     if kind == "record":
         from flights.record import RecordReader
 
-        return RecordReader(p).frame_count
+        reader = RecordReader(p)
+        return reader.frame_count, reader.has_truth
     if kind == "folder":
-        return len(_images_in(p))
-    return len(_kitti_frames(p, split))
-
-
-def _has_truth(p: Path) -> bool:
-    from flights.record import RecordReader
-
-    return RecordReader(p).has_truth
+        return len(_images_in(p)), False
+    return len(_kitti_frames(p, split)), False
 
 
 def _pose_matrix(position, q) -> np.ndarray:

@@ -289,13 +289,9 @@ def register(subparsers) -> None:
 
 
 def _cmd_eval(args) -> int:
-    size = None
-    if args.input_size:
-        try:
-            w, h = (int(v) for v in args.input_size.lower().split("x"))
-        except ValueError:
-            raise UserError(f"--input-size {args.input_size}: expected WIDTHxHEIGHT, e.g. 640x192") from None
-        size = (w, h)
+    from perception.registry import parse_size
+
+    size = parse_size(args.input_size) if args.input_size else None
     result = evaluate(
         args.model, args.data, metric=args.metric, every=args.every, split=args.split, backend=args.backend,
         input_size=size, threads=args.threads, precision=args.precision, min_height=args.min_height,
