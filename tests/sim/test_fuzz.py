@@ -157,9 +157,11 @@ def test_random_and_malformed_traffic_does_not_move_or_stall_the_hovering_vehicl
         out = M.MAVLink(None, srcSystem=255, srcComponent=190)
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sim_addr = ("127.0.0.1", sim.endpoint.local_ports["api"])
+        # a fixed amount of traffic, not a fixed time: a loaded 2-core CI machine builds the datagrams ~3x slower
+        # (4,420 in 6 s there), and the test is about what 6,000 of them do, not how fast we can make them
         t0 = time.monotonic()
         sent = 0
-        while time.monotonic() - t0 < 6.0:
+        while sent < 6000 and time.monotonic() - t0 < 30.0:
             for _ in range(20):
                 sock.sendto(_random_datagram(rng, out), sim_addr)
                 sent += 1
@@ -183,7 +185,7 @@ def test_random_and_malformed_traffic_does_not_move_or_stall_the_hovering_vehicl
                     ack = msg
         conn.close()
 
-        assert sent > 5000
+        assert sent == 6000, f"only {sent} datagrams built and sent in 30 s"
         assert sim.endpoint.received > 1000  # it really parsed and handled traffic
         dev = np.linalg.norm(np.array(track) - hold, axis=1)
         assert dev.max() < 1.0, f"moved {dev.max():.2f} m"
