@@ -32,7 +32,6 @@ from flights.record import (
     _Decoder,
     decode_image,
     depth_topic,
-    model_of_topic,
     stats_topic,
 )
 
@@ -94,7 +93,9 @@ def replay(
     partial = _partial_path(out)
     resume_t, resumed = None, 0
     previous = None
+    source_id = source_fingerprint(src)
     if partial.exists():
+        _check_partial_belongs(partial, src, source_id, models)
         previous = partial.with_name(partial.name + ".old")
         os.replace(partial, previous)
         try:
@@ -118,8 +119,9 @@ def replay(
                 w.write_metadata(name, values)
         for m, est in estimators.items():
             w.write_metadata(f"model/{m}", estimator_metadata(m, est))
-        w.write_metadata("replay", {"source": str(src), "models": models, "batch": batch, "created": utc_now(),
-                                    "software": software_versions(), "source_complete": reader.complete})  # fmt: skip
+        w.write_metadata("replay", {"source": str(src), "source_id": source_id, "models": models, "batch": batch,
+                                    "created": utc_now(), "software": software_versions(),
+                                    "source_complete": reader.complete})  # fmt: skip
         if resume_t is not None:
             for raw in previous_reader.sorted_raw_messages():
                 if raw.log_time_ns <= resume_t:
@@ -225,17 +227,55 @@ def replay(
     return out
 
 
+def source_fingerprint(path: Path) -> str:
+    """A cheap identity of a record file: its size and a hash of its first and last MiB.
+
+    Enough to tell two flights apart (their headers carry different metadata and their ends different
+    summaries), without reading gigabytes to resume a replay.
+    """
+    import hashlib
+
+    size = path.stat().st_size
+    h = hashlib.sha256(str(size).encode())
+    with open(path, "rb") as f:
+        h.update(f.read(1 << 20))
+        if size > 2 << 20:
+            f.seek(-(1 << 20), os.SEEK_END)
+            h.update(f.read())
+    return h.hexdigest()[:16]
+
+
+def _check_partial_belongs(partial: Path, src: Path, source_id: str, models: list[str]) -> None:
+    """Refuse to resume a partial replay of another record, or of the same record with other models."""
+    try:
+        prev = RecordReader(partial)
+    except UserError:
+        return  # nothing readable in it: it is started over, and that loses nothing
+    was_id, was_models = prev.meta_json("replay", "source_id"), prev.meta_json("replay", "models")
+    if was_id == source_id and list(was_models or []) == list(models):
+        return
+    what = f"a replay of {prev.meta_json('replay', 'source', '?')} with {', '.join(was_models or ['?'])}"
+    if was_id is None:
+        what += " (written before replays recorded their source's identity)"
+    raise UserError(
+        f"{partial} is {what}, not of {src} with {', '.join(models)}; it is left as it is: remove it to start "
+        f"over, or choose another --out"
+    )
+
+
 def _done_until(prev: RecordReader, models: list[str]) -> tuple[int | None, int]:
     """The last capture time up to which ``prev`` (a partial replay) holds every model's depth, and its frame count."""
+    # A frame counts as done only when every model's depth *and* its stats message made it to disk: a SIGKILL
+    # can fall between the two, and resuming at the depth alone would lose that frame's stats for good.
     last: dict[str, int] = {}
     image_times: list[int] = []
-    for raw in prev.raw_messages([*(depth_topic(m) for m in models), TOPIC_IMAGE]):  # one pass over the file
+    topics = [*(depth_topic(m) for m in models), *(stats_topic(m) for m in models)]
+    for raw in prev.raw_messages([*topics, TOPIC_IMAGE]):  # one pass over the file
         if raw.topic == TOPIC_IMAGE:
             image_times.append(raw.log_time_ns)
         else:
-            m = model_of_topic(raw.topic)
-            last[m] = max(last.get(m, raw.log_time_ns), raw.log_time_ns)
-    if set(last) != set(models):
+            last[raw.topic] = max(last.get(raw.topic, raw.log_time_ns), raw.log_time_ns)
+    if set(last) != set(topics):
         return None, 0
     t_done = min(last.values())
     return t_done, sum(1 for t in image_times if t <= t_done)

@@ -82,6 +82,44 @@ def test_interrupted_replay_resumes_without_redoing_frames(source, estimator, tm
     assert [f.t_ns for f in new.frames()] == [f.t_ns for f in RecordReader(source).frames()]
 
 
+def test_a_partial_replay_of_another_record_is_not_resumed(source, estimator, tmp_path):
+    """replay A --out X, interrupted, then replay B --out X: X must not end up with A's frames labelled as B."""
+    other = write_synthetic_record(tmp_path / "other.mcap", n_frames=12)
+    out = tmp_path / "new.mcap"
+    partial = replay(source, [MODEL], out, batch=2, progress=False, estimators={MODEL: estimator}, stop_after=4)
+    before = _sha(partial)
+    with pytest.raises(UserError, match=r"is a replay of .*flight\.mcap with rtsmono-xs, not of .*other\.mcap"):
+        replay(other, [MODEL], out, batch=2, progress=False, estimators={MODEL: estimator})
+    assert _sha(partial) == before and not out.exists()  # refused, and nothing lost
+    with pytest.raises(UserError, match="not of .*flight\\.mcap with old"):  # same record, other models
+        replay(source, ["old"], out, progress=False, estimators={"old": estimator})
+    replay(source, [MODEL], out, batch=2, progress=False, estimators={MODEL: estimator})  # the right one resumes
+    assert RecordReader(out).topics[f"/depth/{MODEL}"] == 10
+
+
+def test_a_resume_after_a_cut_between_depth_and_stats_keeps_every_stats_message(source, estimator, tmp_path):
+    """SIGKILL can fall between a frame's depth and its stats; the resumed record must still have both for each."""
+    from flights.record import RecordWriter
+
+    out = tmp_path / "new.mcap"
+    partial = replay(source, [MODEL], out, batch=2, progress=False, estimators={MODEL: estimator}, stop_after=4)
+    reader = RecordReader(partial)
+    raws = list(reader.sorted_raw_messages())
+    last_stats = max(i for i, r in enumerate(raws) if r.topic == f"/depth/{MODEL}/stats")
+    cut = tmp_path / "cut.mcap"
+    with RecordWriter(cut, block_when_full=True) as w:  # the same partial, its last stats message never written
+        for name, values in reader.metadata.items():
+            w.write_metadata(name, values)
+        for r in raws[:last_stats]:
+            w.log_raw(r)
+    cut.replace(partial)
+    replay(source, [MODEL], out, batch=2, progress=False, estimators={MODEL: estimator})
+    new = RecordReader(out)
+    assert new.topics[f"/depth/{MODEL}"] == 10 and new.topics[f"/depth/{MODEL}/stats"] == 10
+    stats_t = [m.log_time_ns for m in new.raw_messages([f"/depth/{MODEL}/stats"])]
+    assert stats_t == [f.t_ns for f in RecordReader(source).frames()]
+
+
 def test_bad_input(source, tmp_path):
     with pytest.raises(UserError, match="is the source record"):
         replay(source, [MODEL], source, progress=False)
