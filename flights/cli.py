@@ -6,16 +6,18 @@ imports inside their handlers so ``uavdepth --help`` stays fast.
 
 A :class:`~flights.common.errors.UserError` from any handler is printed as
 one line on stderr (no traceback) and exits with its code (2 by default);
-Ctrl-C exits 130.
+Ctrl-C exits 130, SIGTERM (handled the same way, see
+:class:`~flights.common.errors.Terminated`) 143.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
 
-from flights.common.errors import UserError
+from flights.common.errors import Terminated, UserError
 
 # The packages' command modules, in the order their commands appear in --help.
 COMMAND_MODULES = (
@@ -50,7 +52,21 @@ def _version() -> str:
         return "0+unknown"
 
 
+def raise_terminated(signum, frame):
+    """SIGTERM handler: unwind like Ctrl-C does, so records are closed and children stopped."""
+    raise Terminated()
+
+
 def main(argv: list[str] | None = None) -> int:
+    previous = signal.signal(signal.SIGTERM, raise_terminated) if threading_is_main() else None
+    try:
+        return _run(argv)
+    finally:
+        if previous is not None:  # main() called in-process (tests): leave the caller's handler as it was
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _run(argv: list[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
@@ -61,9 +77,16 @@ def main(argv: list[str] | None = None) -> int:
     except UserError as err:
         print(f"uavdepth {args.command}: error: {err}", file=sys.stderr)
         return err.exit_code
-    except KeyboardInterrupt:
-        print(f"uavdepth {args.command}: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        terminated = isinstance(exc, Terminated)
+        print(f"uavdepth {args.command}: {'terminated (SIGTERM)' if terminated else 'interrupted'}", file=sys.stderr)
+        return Terminated.exit_code if terminated else 130
+
+
+def threading_is_main() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
 
 
 if __name__ == "__main__":

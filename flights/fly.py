@@ -465,16 +465,20 @@ async def _fly_async(flight: Flight, url: str, route, cam) -> None:
     loop = asyncio.get_running_loop()
     interrupted = asyncio.Event()
 
-    def on_sigint():
+    def on_signal(reason: str):
         if interrupted.is_set():
             raise KeyboardInterrupt
         interrupted.set()
-        flight.end("interrupted (Ctrl-C)")
+        flight.end(reason)
 
-    try:
-        loop.add_signal_handler(signal.SIGINT, on_sigint)
-    except (NotImplementedError, RuntimeError):
-        pass
+    # SIGTERM (systemd, docker, kill) ends the flight exactly like Ctrl-C: RTL for a real vehicle in the air,
+    # the record closed with its index.  asyncio puts SIG_DFL back on removal, so the CLI's handler is kept.
+    sigterm_before = signal.getsignal(signal.SIGTERM)
+    for sig, reason in ((signal.SIGINT, "interrupted (Ctrl-C)"), (signal.SIGTERM, "terminated (SIGTERM)")):
+        try:
+            loop.add_signal_handler(sig, on_signal, reason)
+        except (NotImplementedError, RuntimeError):
+            pass
     cam_thread = threading.Thread(target=flight.camera_loop, args=(cam,), name="camera", daemon=True)
     cam_thread.start()
     try:
@@ -527,7 +531,9 @@ async def _fly_async(flight: Flight, url: str, route, cam) -> None:
         cam_thread.join(5)
         try:
             loop.remove_signal_handler(signal.SIGINT)
-        except (NotImplementedError, RuntimeError):
+            loop.remove_signal_handler(signal.SIGTERM)
+            signal.signal(signal.SIGTERM, sigterm_before if sigterm_before is not None else signal.SIG_DFL)
+        except (NotImplementedError, RuntimeError, ValueError):
             pass
 
 
@@ -624,4 +630,6 @@ def fly_from_args(args) -> int:
         print(f"pose vs truth: p95 {s.pose_error_p95_m:.3f} m")
     if s.end_reason.startswith("interrupted"):
         return 130
+    if s.end_reason.startswith("terminated"):
+        return 143
     return 0 if not s.end_reason.startswith(("failed", "link lost")) else 1

@@ -112,7 +112,7 @@ def replay(
     decode_pool = ThreadPoolExecutor(1, thread_name_prefix="replay-decode")
     infer_pool = ThreadPoolExecutor(1, thread_name_prefix="replay-infer")
     done = 0
-    interrupted = False
+    interrupted = 0  # the exit code once interrupted
     try:
         for name, values in reader.metadata.items():
             if not any(name == f"model/{m}" for m in models):
@@ -206,8 +206,8 @@ def replay(
                 pending.append(("slot", open_slot))
             flush(last=True)
             stop_after = None
-    except KeyboardInterrupt:
-        interrupted = True
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (flights.common.errors.Terminated)
+        interrupted = getattr(exc, "exit_code", 130)
     finally:
         decode_pool.shutdown(wait=True, cancel_futures=True)
         infer_pool.shutdown(wait=True, cancel_futures=True)
@@ -219,7 +219,7 @@ def replay(
         raise UserError(
             f"interrupted after {done} of {reader.frame_count} frames; run the same command again to resume "
             f"from {partial}",
-            exit_code=130,
+            exit_code=interrupted,
         )
     if stop_after is not None:
         return partial

@@ -3,6 +3,11 @@
 Code anywhere in uavdepth raises :class:`UserError` with a message that names
 the file/field/URL and says what to do.  The CLI prints the message alone —
 no traceback — and exits with ``exit_code`` (2 unless a command says otherwise).
+
+:class:`Terminated` is how SIGTERM (what systemd, docker and ``kill`` send)
+arrives: a ``KeyboardInterrupt``, so every path that ends cleanly on Ctrl-C —
+closing the record, stopping the sim, keeping a resumable partial — does the
+same on SIGTERM, and the CLI exits 143 (128 + 15) instead of 130.
 """
 
 
@@ -15,3 +20,9 @@ class UserError(Exception):
         super().__init__(message)
         if exit_code is not None:
             self.exit_code = exit_code
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread like Ctrl-C's KeyboardInterrupt (see :func:`flights.cli.main`)."""
+
+    exit_code = 143

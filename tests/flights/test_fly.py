@@ -188,22 +188,31 @@ def _gone(pid):
 
 
 @pytest.mark.slow
-def test_ctrl_c_ends_the_flight_cleanly(tmp_path):
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_ctrl_c_or_sigterm_ends_the_flight_cleanly(tmp_path, sig):
+    """SIGTERM is what systemd, docker and kill send: the same clean end as Ctrl-C, exit 128 + 15."""
     import signal
+
+    from mcap.reader import make_reader
 
     proc, path = _start_fly(tmp_path)
     try:
         _wait_for_frames(proc, path)
         sims = _children(proc.pid)
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(getattr(signal, sig))
         out, err = proc.communicate(timeout=60)
     finally:
         proc.kill()
-    assert proc.returncode == 130, err
-    assert "interrupted" in out and "Traceback" not in err
+    reason = {"SIGINT": "interrupted", "SIGTERM": "terminated"}[sig]
+    assert proc.returncode == {"SIGINT": 130, "SIGTERM": 143}[sig], err
+    assert reason in out and "Traceback" not in err
     rec = RecordReader(path)
     assert rec.complete and rec.frame_count > 0
-    assert rec.metadata["summary"]["end_reason"].startswith("interrupted")
+    assert rec.meta_json("summary", "end_reason").startswith(reason)
+    with open(path, "rb") as f:  # the stock reader, which seeks to the index: footer, summary and index are there
+        stock = make_reader(f)
+        assert stock.get_summary().statistics.channel_message_counts
+        assert sum(1 for _ in stock.iter_messages(topics=["/camera/image"])) == rec.frame_count
     assert "/depth/rtsmono-xs" not in rec.topics  # --models none: frames only
     assert all(_gone(p) for p in sims)
 

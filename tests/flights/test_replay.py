@@ -132,7 +132,8 @@ def test_bad_input(source, tmp_path):
 
 
 @pytest.mark.slow
-def test_ctrl_c_then_the_same_command_resumes(tmp_path):
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_ctrl_c_or_sigterm_then_the_same_command_resumes(tmp_path, sig):
     import signal
     import subprocess
     import sys
@@ -146,9 +147,9 @@ def test_ctrl_c_then_the_same_command_resumes(tmp_path):
     deadline = time.time() + 60
     while time.time() < deadline and not (partial.exists() and partial.stat().st_size > 60_000):
         time.sleep(0.1)
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(getattr(signal, sig))
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err
+    assert proc.returncode == {"SIGINT": 130, "SIGTERM": 143}[sig], err
     assert "run the same command again to resume" in err and "Traceback" not in err
     assert partial.exists() and not out.exists()
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
