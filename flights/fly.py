@@ -567,7 +567,7 @@ def fly(opts: FlightOptions) -> FlightSummary:
         cam = open_camera(source, spec.camera.camera_intrinsics(), sim_url=sim.camera_url if sim else None)
         rec = RecordWriter(path, live=opts.live, live_port=opts.live_port, image_encoding=spec.record.image_encoding,
                            jpeg_quality=spec.record.jpeg_quality, channels=spec.record.channels,
-                           compression=spec.record.compression)  # fmt: skip
+                           compression=spec.record.compression, depth_codec=spec.record.depth_codec)  # fmt: skip
         if opts.live:
             print(f"live: Foxglove → ws://127.0.0.1:{rec.live_port}", flush=True)
         rec.write_metadata("uavdepth", {"kind": "fly", "created": utc_now(), "clock": "sim" if is_sim else "host",

@@ -11,7 +11,9 @@ deterministic, so ``uavdepth eval`` on the rendered record reproduces the cards.
 
 ``python -m flights.heldout --from data/sim/heldout`` writes the pose list;
 ``python -m flights.heldout --render OUT.mcap`` renders it into a record with
-frames (JPEG, as flights record them), intrinsics and truth depth and pose.
+frames (JPEG, as flights record them), intrinsics and truth depth and pose; the
+truth is stored as ``32FC1`` (12 mantissa bits, 0.012 %), the format the cards'
+numbers were measured on, not the flights' default log16 (0.095 %).
 """
 
 from __future__ import annotations
@@ -64,7 +66,7 @@ def render_record(out: str | Path, doc: dict | None = None) -> Path:
     intr = Intrinsics(c["width"], c["height"], c["fx"], c["fy"], c["cx"], c["cy"])
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    with Renderer(build_city(doc["world_seed"]), intr.width, intr.height) as r, RecordWriter(out, block_when_full=True) as rec:  # fmt: skip
+    with Renderer(build_city(doc["world_seed"]), intr.width, intr.height) as r, RecordWriter(out, block_when_full=True, depth_codec="32FC1") as rec:  # fmt: skip
         rec.write_metadata("heldout", {"source": doc["source"], "world_seed": str(doc["world_seed"])})
         for i, row in enumerate(doc["poses"]):
             t = 1_000_000_000 + i * 200_000_000  # 5 Hz, like the flights

@@ -13,9 +13,9 @@ topic                      schema                      what
 /pose                      foxglove.PoseInFrame        vehicle pose interpolated to the frame time
 /gps                       foxglove.LocationFix        WGS84 fix
 /telemetry                 JSON                        battery, mode, armed, speeds
-/depth/<model>             foxglove.RawImage 32FC1     metric depth (m), nan = unknown
+/depth/<model>             foxglove.CompressedImage    metric depth (m) as a log16 PNG, nan = unknown
 /depth/<model>/stats       JSON                        latency, scale, drops
-/truth/depth               foxglove.RawImage 32FC1     sim only; inf = sky
+/truth/depth               foxglove.CompressedImage    sim only, log16 PNG; inf = sky
 /truth/pose                foxglove.PoseInFrame        sim only
 /mission/events            JSON                        item reached, mode changes, failsafes
 =========================  ==========================  ===========================================
@@ -33,8 +33,20 @@ block.  The writer thread closes the current chunk every ``flush_interval_s``
 and patches it on close, so an unclosed chunk is unreadable, and periodic
 flushes bound what a SIGKILL can lose to that interval plus the queue.
 
-Depth is stored rounded to 12 mantissa bits (relative error ≤ 0.012 %, see
-:func:`round_mantissa`); ``depth_mantissa_bits=None`` keeps it lossless.
+Depth channels (``record.depth_codec``, :mod:`flights.record_codecs`): ``log16``
+(the default) is a ``foxglove.CompressedImage`` with ``format`` ``png`` holding
+a 16-bit single-channel PNG of a log code (0 = +inf, 1 = nan, k >= 2 =
+0.01 m·exp(0.0019·(k-2))), relative error ≤ 0.095 %
+(:data:`~flights.record_codecs.DEPTH_MAX_REL_ERROR`, 7.6 cm at 80 m) for every
+depth from 0.01 m up; the channel's metadata ``depth_codec`` =
+``{"name": "log16", "min_m": 0.01, "step": 0.0019}`` says so, and readers decode
+with those values.  Foxglove shows such a channel as a grey image of the *code*
+(brighter = farther), not of metres.  ``32FC1`` is the original format, a
+``foxglove.RawImage`` 32FC1 rounded to 12 mantissa bits (relative error ≤
+0.012 %, see :func:`round_mantissa`; ``depth_mantissa_bits=None`` keeps it
+lossless), ~5x the bytes; readers take both, so old records read, replay and
+compare as before (a replay of one writes its new depth as log16, next to the
+old channels carried over as they were).
 Chunks are lz4 unless ``record.compression`` says ``zstd``: on the demo
 flight's depth maps zstd packs 1.6x tighter (ratio 5.3 against 3.3) but
 costs the writer thread ~1.7x the CPU (~190 against ~300 frames/s of image
@@ -64,6 +76,7 @@ from typing import Any
 
 import numpy as np
 
+from flights import record_codecs
 from flights.common import frames
 from flights.common.errors import UserError
 from flights.common.types import Intrinsics
@@ -229,6 +242,7 @@ class RecordWriter:
         queue_size: int = 512,
         flush_interval_s: float = 0.5,
         compression: str = "lz4",
+        depth_codec: str = "log16",
         depth_mantissa_bits: int | None = DEPTH_MANTISSA_BITS,
         image_encoding: str = "jpeg",
         jpeg_quality: int = 90,
@@ -240,6 +254,10 @@ class RecordWriter:
         import foxglove
         from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
+        if depth_codec not in record_codecs.DEPTH_CODECS:
+            raise UserError(
+                f"record.depth_codec {depth_codec!r}: expected one of {', '.join(record_codecs.DEPTH_CODECS)}"
+            )
         self.path = Path(path)
         if self.path.exists() and not overwrite:
             raise UserError(f"{self.path}: already exists; choose another --out or remove it")
@@ -265,7 +283,8 @@ class RecordWriter:
         except Exception as exc:  # foxglove raises its own error types for I/O
             raise UserError(f"{self.path}: cannot create the record ({exc})") from None
         self.image_encoding, self.jpeg_quality = image_encoding, jpeg_quality
-        self.depth_mantissa_bits = depth_mantissa_bits
+        self.depth_codec = depth_codec
+        self.depth_mantissa_bits = depth_mantissa_bits  # 32FC1 only
         self.flush_interval_s = flush_interval_s
         self._channels: dict[str, Any] = {}
         self._queue: queue.Queue = queue.Queue(maxsize=queue_size)
@@ -427,13 +446,19 @@ class RecordWriter:
             ch.log(msg, log_time=int(t))
         elif kind == "depth":
             _, topic, t, depth = item
-            d = round_mantissa(np.ascontiguousarray(depth, dtype=np.float32), self.depth_mantissa_bits)
-            h, w = d.shape
-            ch = self._channel(topic, lambda: fc.RawImageChannel(topic, context=ctx))
-            msg = fm.RawImage(
-                timestamp=_stamp(t), frame_id=FRAME_CAMERA, width=w, height=h, encoding="32FC1", step=w * 4,
-                data=d.tobytes(),
-            )  # fmt: skip
+            if self.depth_codec == "log16":
+                data = record_codecs.encode_log16(depth)
+                meta = record_codecs.log16_metadata()
+                ch = self._channel(topic, lambda: fc.CompressedImageChannel(topic, context=ctx, metadata=meta))
+                msg = fm.CompressedImage(timestamp=_stamp(t), frame_id=FRAME_CAMERA, data=data, format="png")
+            else:
+                d = round_mantissa(np.ascontiguousarray(depth, dtype=np.float32), self.depth_mantissa_bits)
+                h, w = d.shape
+                ch = self._channel(topic, lambda: fc.RawImageChannel(topic, context=ctx))
+                msg = fm.RawImage(
+                    timestamp=_stamp(t), frame_id=FRAME_CAMERA, width=w, height=h, encoding="32FC1", step=w * 4,
+                    data=d.tobytes(),
+                )  # fmt: skip
             ch.log(msg, log_time=int(t))
         elif kind == "pose":
             _, topic, t, p, q = item
@@ -704,6 +729,12 @@ class RecordReader:
         for raw in self.raw_messages(topics):
             yield DecodedMessage(raw, decoder)
 
+    def _depth(self, msg: DecodedMessage) -> np.ndarray:
+        try:
+            return depth_from_msg(msg.decoded, msg.raw.channel_metadata)
+        except UserError as exc:
+            raise UserError(f"{self.path}: {msg.topic} at log time {msg.log_time_ns} ns: {exc}") from None
+
     def sorted_raw_messages(self, topics: Iterable[str] | None = None, window_ns: int = 10_000_000_000) -> Iterator[RawMessage]:  # fmt: skip
         """Messages in log-time order, assuming none is written more than ``window_ns`` late.
 
@@ -742,11 +773,11 @@ class RecordReader:
                 elif topic == TOPIC_TRUTH_POSE:
                     frame.truth_pose = pose_from_msg(msg.decoded)
                 elif topic == TOPIC_TRUTH_DEPTH:
-                    frame.truth_depth = depth_from_msg(msg.decoded)
+                    frame.truth_depth = self._depth(msg)
                 elif topic.endswith("/stats"):
                     frame.stats[topic[len(DEPTH_PREFIX) : -len("/stats")]] = msg.decoded
                 else:
-                    frame.depths[topic[len(DEPTH_PREFIX) :]] = depth_from_msg(msg.decoded)
+                    frame.depths[topic[len(DEPTH_PREFIX) :]] = self._depth(msg)
             return frame
 
         # Group the time-sorted stream by log time: one group per capture time.
@@ -808,11 +839,24 @@ class _Decoder:
         raise UserError(f"topic {raw.topic}: cannot decode message encoding {raw.message_encoding!r}")
 
 
-def depth_from_msg(msg) -> np.ndarray:
-    """A RawImage 32FC1 message -> H x W float32 metres."""
-    if msg.encoding != "32FC1":
-        raise UserError(f"depth image has encoding {msg.encoding!r}; expected 32FC1")
-    arr = np.frombuffer(msg.data, dtype=np.float32)
+def depth_from_msg(msg, channel_metadata: dict | None = None) -> np.ndarray:
+    """A depth message -> H x W float32 metres: a log16 CompressedImage (codec named in ``channel_metadata``) or a RawImage 32FC1."""
+    if msg.DESCRIPTOR.full_name == "foxglove.CompressedImage":
+        codec = record_codecs.codec_of(channel_metadata)
+        if codec is None:
+            raise UserError(
+                "depth CompressedImage without a depth_codec in its channel metadata; cannot tell its units"
+            )
+        if msg.format.lower() != "png":
+            raise UserError(f"depth CompressedImage has format {msg.format!r}; expected png")
+        return record_codecs.decode_log16(msg.data, codec)
+    if getattr(msg, "encoding", None) != "32FC1":
+        raise UserError(f"depth image has encoding {getattr(msg, 'encoding', None)!r}; expected 32FC1 or a log16 PNG")
+    if msg.step < msg.width * 4 or len(msg.data) < msg.step * msg.height:
+        raise UserError(
+            f"depth RawImage 32FC1 {msg.width}x{msg.height} (step {msg.step}) holds only {len(msg.data)} bytes"
+        )
+    arr = np.frombuffer(msg.data, dtype=np.float32, count=msg.step * msg.height // 4)
     return arr.reshape(msg.height, msg.step // 4)[:, : msg.width]
 
 

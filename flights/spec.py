@@ -120,6 +120,8 @@ class RecordSpec:
     jpeg_quality: int = field(default=90, metadata={"range": (1, 100)})
     every_n: int = field(default=1, metadata={"range": (1, 100000)})  # record every Nth frame
     compression: Literal["lz4", "zstd", "none"] = "lz4"  # MCAP chunks: zstd ~1.6x smaller, ~1.7x the writer CPU
+    # depth channels: log16 = 16-bit PNG of a log code (<= 0.095 % error, ~5x smaller); 32FC1 = float RawImage
+    depth_codec: Literal["log16", "32FC1"] = "log16"
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,8 @@
 ``RECORD`` may be a folder of images (png/jpg/jpeg/bmp), a video file OpenCV
 can read, or an MCAP flight record: its ``foxglove.RawImage`` (rgb8/bgr8) and
 ``foxglove.CompressedImage`` (jpeg/png) messages on camera channels are
-decoded (depth channels, ``32FC1``, are skipped).  Frames are taken evenly
+decoded (depth channels, ``32FC1`` RawImages and the log16 PNGs whose channel
+metadata names a ``depth_codec``, are skipped).  Frames are taken evenly
 spaced, up to ``limit``; all come back as H x W x 3 uint8 RGB.
 """
 
@@ -57,8 +58,8 @@ def _from_mcap(p: Path, limit: int) -> list[np.ndarray]:
     images = []
     with open(p, "rb") as fh:
         reader = make_reader(fh, decoder_factories=[DecoderFactory()])
-        for schema, _channel, _message, msg in reader.iter_decoded_messages():
-            if schema is None:
+        for schema, channel, _message, msg in reader.iter_decoded_messages():
+            if schema is None or "depth_codec" in channel.metadata:  # a depth map stored as a (16-bit) PNG
                 continue
             if schema.name == "foxglove.RawImage" and msg.encoding in ("rgb8", "bgr8"):
                 arr = np.frombuffer(msg.data, np.uint8).reshape(msg.height, msg.width, 3)

@@ -208,7 +208,9 @@ def write_record(path, seed, n=3, truth=True):
     """Frames painted with random grey levels; truth random in [1, 60] m with invalid values sprinkled in."""
     rng = np.random.default_rng(seed)
     frames = []
-    with RecordWriter(path, image_encoding="png", depth_mantissa_bits=None, block_when_full=True) as rec:
+    with RecordWriter(
+        path, image_encoding="png", depth_codec="32FC1", depth_mantissa_bits=None, block_when_full=True
+    ) as rec:
         for i in range(n):
             t = 1_000_000_000 + i * 100_000_000
             g = rng.integers(120, 256, (RH, RW)).astype(np.uint8)
@@ -290,7 +292,9 @@ def test_min_height_scores_only_frames_in_flight(tmp_path):
     path = tmp_path / "r.mcap"
     rng = np.random.default_rng(5)
     heights = [0.3, 5.0, 20.0, 35.0]  # on the ground, climbing, cruising, cruising
-    with RecordWriter(path, image_encoding="png", depth_mantissa_bits=None, block_when_full=True) as rec:
+    with RecordWriter(
+        path, image_encoding="png", depth_codec="32FC1", depth_mantissa_bits=None, block_when_full=True
+    ) as rec:
         for i, h in enumerate(heights):
             t = 1_000_000_000 + i * 100_000_000
             g = rng.integers(120, 256, (RH, RW)).astype(np.uint8)

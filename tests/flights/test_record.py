@@ -14,6 +14,7 @@ import pytest
 from flights.common.errors import UserError
 from flights.common.types import Intrinsics
 from flights.record import RecordReader, RecordWriter, recover
+from flights.record_codecs import DEPTH_MAX_REL_ERROR
 from tests.helpers import free_tcp_port
 
 INTR = Intrinsics.from_hfov(64, 48, 1.4)
@@ -55,18 +56,18 @@ def test_every_channel_round_trips(tmp_path):
     for topic in ("/camera/image", "/camera/calibration", "/tf", "/pose", "/gps", "/telemetry",
                   "/depth/m", "/depth/m/stats", "/truth/depth", "/truth/pose", "/mission/events"):  # fmt: skip
         assert r.topics[topic] > 0, topic
-    assert r.schemas_by_topic["/depth/m"] == "foxglove.RawImage"
+    assert r.schemas_by_topic["/depth/m"] == "foxglove.CompressedImage"  # log16, the default depth codec
     assert r.schemas_by_topic["/camera/image"] == "foxglove.CompressedImage"
     assert r.meta_json("uavdepth", "n") == 12
     frames = list(r.frames())
     assert [f.t_ns for f in frames] == [t for t, _ in truth]
     for f, (_, depth) in zip(frames, truth):
-        np.testing.assert_allclose(f.truth_depth, depth, rtol=2.0**-13, atol=0)  # 12 mantissa bits kept
+        np.testing.assert_allclose(f.truth_depth, depth, rtol=DEPTH_MAX_REL_ERROR, atol=0)  # log16's bound
         assert f.image.shape == (48, 64, 3)
         assert f.pose is not None and f.truth_pose is not None
         assert f.truth_pose[0][2] == pytest.approx(-30.5)
         if f.index % 3 != 2:
-            np.testing.assert_allclose(f.depths["m"], depth * 2, rtol=2.0**-13, atol=0)
+            np.testing.assert_allclose(f.depths["m"], depth * 2, rtol=DEPTH_MAX_REL_ERROR, atol=0)
             assert f.stats["m"]["latency_ms"]["total"] == 5.0
         else:
             assert "m" not in f.depths
@@ -177,7 +178,7 @@ def test_depth_rounding_keeps_inf_nan_and_can_be_lossless(tmp_path):
     assert np.isinf(r[0, 2]) and np.isnan(r[0, 3])
     fin = np.isfinite(d)
     assert np.all(np.abs(r[fin] - d[fin]) <= d[fin] * 2.0**-13)
-    with RecordWriter(tmp_path / "l.mcap", depth_mantissa_bits=None) as w:
+    with RecordWriter(tmp_path / "l.mcap", depth_codec="32FC1", depth_mantissa_bits=None) as w:
         w.log_truth_depth(1, d)
     got = next(RecordReader(tmp_path / "l.mcap").messages(["/truth/depth"]))
     from flights.record import depth_from_msg

@@ -1,0 +1,140 @@
+"""Depth codecs of the flight record: ``log16`` (the default) and the old ``32FC1``.
+
+``log16`` stores a depth map as a ``foxglove.CompressedImage`` whose ``format``
+is ``"png"`` and whose data is a 16-bit single-channel PNG (OpenCV, compression
+level 3) of a logarithmic code::
+
+    code 0        +inf  (sky, nothing hit)
+    code 1        nan   (unknown); also every d <= 0 and -inf
+    code k >= 2   d = min_m * exp(step * (k - 2)),  min_m = 0.01 m, step = 0.0019
+
+Encoding is ``k = round(ln(d / min_m) / step) + 2`` clipped to 2..65535, so
+the codes span 0.01 m .. 0.01·exp(0.0019·65533) m (~1e52 m): every finite
+float32 of 0.01 m or more encodes without clipping, and decodes with a relative
+error of at most ``expm1(step / 2)`` (0.095 %, 7.6 cm at 80 m) plus float32's
+rounding (:data:`DEPTH_MAX_REL_ERROR`).  Depths in (0, 0.01) m read back as
+0.01 m; codes beyond float32's range (never written) read back as float32's
+largest value.
+
+The codec is named in the depth channel's metadata, so a reader never guesses:
+``depth_codec`` = ``{"name": "log16", "min_m": 0.01, "step": 0.0019}`` (JSON),
+and :func:`decode_log16` uses the values it finds there.  A PNG viewer (and
+Foxglove's image panel) shows the code, not metres: brighter is farther, but
+the grey levels are not metric.
+
+``32FC1`` is the record's original depth format: a ``foxglove.RawImage`` with
+float32 pixels (rounded to 12 mantissa bits by default, see
+:func:`flights.record.round_mantissa`), about 5-10x larger; it is kept for
+writers that need lossless depth and read for old records.
+"""
+
+from __future__ import annotations
+
+import json
+from functools import lru_cache
+
+import numpy as np
+
+from flights.common.errors import UserError
+
+DEPTH_CODECS = ("log16", "32FC1")
+LOG16_MIN_M = 0.01
+LOG16_STEP = 0.0019
+LOG16_PNG_COMPRESSION = 3
+# half a code step in log space, plus float32 rounding of the decoded value
+DEPTH_MAX_REL_ERROR = float(np.expm1(LOG16_STEP / 2) + 2.0**-23)
+
+CODEC_METADATA_KEY = "depth_codec"
+
+
+def log16_metadata(min_m: float = LOG16_MIN_M, step: float = LOG16_STEP) -> dict[str, str]:
+    """The channel metadata that names the codec and its parameters."""
+    return {CODEC_METADATA_KEY: json.dumps({"name": "log16", "min_m": min_m, "step": step})}
+
+
+def codec_of(channel_metadata: dict | None) -> dict | None:
+    """The ``depth_codec`` parameters of a channel's metadata, or None when it names none."""
+    text = (channel_metadata or {}).get(CODEC_METADATA_KEY)
+    if text is None:
+        return None
+    try:
+        codec = json.loads(text)
+        if not isinstance(codec, dict) or "name" not in codec:
+            raise ValueError("not an object with a name")
+    except ValueError as exc:
+        raise UserError(f"depth channel metadata {CODEC_METADATA_KEY}={text!r} is not a codec description ({exc})") from None  # fmt: skip
+    return codec
+
+
+def log16_codes(depth: np.ndarray, min_m: float = LOG16_MIN_M, step: float = LOG16_STEP) -> np.ndarray:
+    """H x W depth (m) -> H x W uint16 log codes (0 = +inf, 1 = nan or d <= 0)."""
+    d = np.asarray(depth, dtype=np.float64)  # float64: float32's log would miss the half-step bound
+    ok = np.isfinite(d) & (d > 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        k = np.rint(np.log(np.where(ok, d, min_m) / min_m) * (1.0 / step))
+    codes = np.clip(k, 0, 65533).astype(np.uint16) + np.uint16(2)
+    codes[~ok] = 1
+    codes[d == np.inf] = 0
+    return codes
+
+
+@lru_cache(maxsize=8)
+def _table(min_m: float, step: float) -> np.ndarray:
+    k = np.arange(65536, dtype=np.float64)
+    with np.errstate(over="ignore"):
+        values = min_m * np.exp(step * (k - 2))
+    table = np.minimum(values, np.finfo(np.float32).max).astype(np.float32)
+    table[0], table[1] = np.inf, np.nan
+    table.flags.writeable = False
+    return table
+
+
+def log16_depth(codes: np.ndarray, min_m: float = LOG16_MIN_M, step: float = LOG16_STEP) -> np.ndarray:
+    """H x W uint16 log codes -> H x W float32 metres (inf and nan restored)."""
+    return _table(float(min_m), float(step))[codes]
+
+
+def encode_log16(depth: np.ndarray) -> bytes:
+    """H x W depth (m) -> 16-bit single-channel PNG bytes of its log codes."""
+    import cv2
+
+    ok, buf = cv2.imencode(".png", log16_codes(depth), [cv2.IMWRITE_PNG_COMPRESSION, LOG16_PNG_COMPRESSION])
+    if not ok:
+        raise ValueError("OpenCV could not encode the depth PNG")
+    return buf.tobytes()
+
+
+def decode_log16(data: bytes, codec: dict | None = None) -> np.ndarray:
+    """16-bit PNG bytes of log codes -> float32 metres; ``codec`` is the channel's ``depth_codec`` (defaults if None).
+
+    A payload that is not a 16-bit single-channel PNG is a :class:`UserError`.
+    """
+    import cv2
+
+    codec = codec or {"name": "log16", "min_m": LOG16_MIN_M, "step": LOG16_STEP}
+    if codec.get("name") != "log16":
+        raise UserError(f"depth codec {codec.get('name')!r} is not known here (this version reads log16 and 32FC1)")
+    try:
+        min_m, step = float(codec["min_m"]), float(codec["step"])
+    except (KeyError, TypeError, ValueError):
+        raise UserError(f"depth codec {codec!r}: needs numeric min_m and step") from None
+    buf = np.frombuffer(data, np.uint8)
+    codes = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED) if buf.size else None
+    if codes is None or codes.dtype != np.uint16 or codes.ndim != 2:
+        what = "undecodable" if codes is None else f"a {codes.dtype} image of shape {codes.shape}"
+        raise UserError(f"log16 depth image: the PNG payload ({len(data)} bytes) is {what}, not 16-bit single-channel")
+    return log16_depth(codes, min_m, step)
+
+
+__all__ = [
+    "DEPTH_CODECS",
+    "DEPTH_MAX_REL_ERROR",
+    "LOG16_MIN_M",
+    "LOG16_STEP",
+    "codec_of",
+    "decode_log16",
+    "encode_log16",
+    "log16_codes",
+    "log16_depth",
+    "log16_metadata",
+]
