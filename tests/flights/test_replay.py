@@ -8,6 +8,7 @@ import pytest
 from flights.common.errors import UserError
 from flights.compare import compare
 from flights.record import RecordReader
+from flights.record_codecs import DEPTH_MAX_REL_ERROR
 from flights.replay import load_estimators, replay
 from flights.synthetic import write_synthetic_record
 from perception.registry import get_card
@@ -61,7 +62,8 @@ def test_replay_adds_depth_and_carries_everything_over(source, estimator, tmp_pa
     assert all(np.isfinite(f.depths[MODEL]).all() for f in frames)
     res = compare(out, progress=False)  # metrics for each model against truth
     assert set(res["models"]) == {"old", MODEL}
-    assert res["models"]["old"]["overall"]["abs_rel"] == pytest.approx(0.0, abs=1e-6)  # 0.5×truth, median-scaled
+    # 0.5×truth, median-scaled: exact but for the log16 codec's rounding of both (each within DEPTH_MAX_REL_ERROR)
+    assert res["models"]["old"]["overall"]["abs_rel"] == pytest.approx(0.0, abs=4 * DEPTH_MAX_REL_ERROR)
     assert res["models"][MODEL]["untrained"] is (get_card(MODEL).weights.status == "untrained")
 
 
