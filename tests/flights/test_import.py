@@ -14,6 +14,7 @@ from flights.common import frames as fr  # noqa: E402
 from flights.common.errors import UserError  # noqa: E402
 from flights.importers import import_kitti, import_video, read_tlog, read_ulog  # noqa: E402
 from flights.record import RecordReader  # noqa: E402
+from flights.record_codecs import DEPTH_MAX_REL_ERROR  # noqa: E402
 
 HOME = fr.GeoPoint(47.397742, 8.545594, 488.0)
 T0_US = 1_700_000_000_000_000  # tlog times: µs since the UNIX epoch
@@ -165,8 +166,9 @@ def test_kitti_raw(tmp_path):
     assert yaw == pytest.approx(0.0, abs=1e-9)  # OXTS yaw pi/2 (from east, CCW) is north
     d = frames[0].truth_depth
     assert np.isfinite(d).sum() == 2
-    assert d[12, 40] == pytest.approx(10.0)  # the point 10 m straight ahead lands on the principal point
-    assert np.nanmax(d) == pytest.approx(20.0)
+    # the point 10 m straight ahead lands on the principal point (depth stored log16: within its error bound)
+    assert d[12, 40] == pytest.approx(10.0, rel=DEPTH_MAX_REL_ERROR)
+    assert np.nanmax(d) == pytest.approx(20.0, rel=DEPTH_MAX_REL_ERROR)
 
 
 def test_not_a_kitti_folder(tmp_path):
