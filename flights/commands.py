@@ -1,4 +1,4 @@
-"""The ``uavdepth`` subcommands of the flights package: spec, fly, replay, compare, demo, import.
+"""The ``uavdepth`` subcommands of the flights package: spec, fly, replay, repair, compare, demo, import.
 
 Heavy imports stay inside the handlers so ``uavdepth --help`` is fast.
 """
@@ -58,6 +58,15 @@ def register(subparsers) -> None:
     p.set_defaults(func=_cmd_compare)
 
     p = subparsers.add_parser(
+        "repair",
+        help="give a cut record (SIGKILL, power loss) its index and footer back, as a new file beside it",
+    )
+    p.add_argument("record", help="a flight record (.mcap) that did not finish")
+    p.add_argument("--out", metavar="NEW", help="the repaired copy (default: RECORD.repaired.mcap next to it)")
+    p.add_argument("--force", action="store_true", help="replace NEW if it exists (the original is never touched)")
+    p.set_defaults(func=_cmd_repair)
+
+    p = subparsers.add_parser(
         "demo",
         help="the main job on the embedded defaults: simulated flight, replay with Lite-Mono, compare (make demo)",
     )
@@ -114,6 +123,18 @@ def _cmd_replay(args) -> int:
         threads=args.threads,
     )  # fmt: skip
     print(f"replayed {', '.join(models)} -> {out}")
+    return 0
+
+
+def _cmd_repair(args) -> int:
+    from flights.repair import repair
+
+    r = repair(args.record, args.out, force=args.force)
+    if r.out is None:
+        print(f"{r.source}: complete (footer and index present), {r.frames} frames; nothing to repair")
+        return 0
+    print(f"{r.source}: record was cut at {r.cut_at_s:.1f} s; {r.frames} frames and {r.messages} messages readable")
+    print(f"repaired: {r.out}  (the original is unchanged)")
     return 0
 
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -32,6 +33,7 @@ import numpy as np
 from flights.common import frames as fr
 from flights.common.errors import UserError
 from flights.record import RecordReader
+from flights.repair import cut_note
 
 TC_STRIDE = 4  # temporal consistency on every 4th pixel: plenty of points, 16x cheaper
 TC_MAX_GAP_NS = 500_000_000  # pair depth frames at most this far apart
@@ -105,6 +107,9 @@ def compare(
 
     reader = RecordReader(record)
     reader.require_frames("compare")
+    cut = cut_note(reader)
+    if cut:  # scoring half a flight must never look like scoring all of it
+        print(f"warning: {cut}; scoring what is readable (`uavdepth repair` writes an indexed copy)", file=sys.stderr)
     models = reader.models
     if reference == "auto":
         if reader.has_truth:
@@ -212,6 +217,7 @@ def compare(
     return {
         "record": str(reader.path),
         "record_complete": reader.complete,
+        "record_cut": cut,
         "reference": reference,
         "every": every,
         "cap_m": cap,

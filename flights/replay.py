@@ -19,6 +19,7 @@ every frame that already has all the new depths, and infers only the rest.
 from __future__ import annotations
 
 import os
+import sys
 from collections.abc import Iterable
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -34,6 +35,7 @@ from flights.record import (
     depth_topic,
     stats_topic,
 )
+from flights.repair import cut_note
 
 
 def default_output(src: Path) -> Path:
@@ -86,6 +88,9 @@ def replay(
         raise UserError(f"{out}: already exists; choose another --out or remove it")
     reader = RecordReader(src)
     reader.require_frames("replay")
+    cut = cut_note(reader)
+    if cut:
+        print(f"warning: {cut}; replaying what is readable", file=sys.stderr)
     if batch < 1:
         raise UserError(f"--batch {batch}: must be at least 1")
     estimators = estimators or load_estimators(models, input_size, backend, threads)
