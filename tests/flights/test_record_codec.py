@@ -1,0 +1,228 @@
+"""Depth codecs of the record: log16 round-trips within its stated bound; old 32FC1 records still read, replay, compare."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from flights.common.errors import UserError
+from flights.compare import compare
+from flights.record import RecordReader, RecordWriter, depth_from_msg
+from flights.record_codecs import (
+    DEPTH_MAX_REL_ERROR,
+    LOG16_MIN_M,
+    LOG16_STEP,
+    decode_log16,
+    encode_log16,
+    log16_codes,
+)
+from flights.synthetic import write_synthetic_record
+
+F32_MAX = float(np.finfo(np.float32).max)
+
+
+def _rel_err(got: np.ndarray, want: np.ndarray) -> np.ndarray:
+    return np.abs(got.astype(np.float64) / want.astype(np.float64) - 1.0)
+
+
+def test_the_bound_is_half_a_step_plus_float32_rounding():
+    assert DEPTH_MAX_REL_ERROR == pytest.approx(np.expm1(LOG16_STEP / 2) + 2.0**-23)
+    assert DEPTH_MAX_REL_ERROR <= 0.001  # the issue's target: <= 0.1 % relative, <= 8 cm at 80 m
+    assert 80.0 * DEPTH_MAX_REL_ERROR < 0.08
+
+
+def test_random_depths_across_the_range_round_trip_within_the_bound():
+    rng = np.random.default_rng(1)
+    # log-uniform over all of float32 from the codec's floor up, plus the values around it that matter most
+    d = np.exp(rng.uniform(np.log(LOG16_MIN_M), np.log(F32_MAX), (300, 400))).astype(np.float32)
+    d[0, :8] = [LOG16_MIN_M, 0.0100001, 1.0, 80.0, 79.99, 1234.5, 1e30, F32_MAX]
+    d[1, :] = rng.uniform(0.5, 120.0, d.shape[1])  # a flight's depths
+    got = decode_log16(encode_log16(d))
+    assert got.dtype == np.float32 and got.shape == d.shape
+    err = _rel_err(got, d)
+    assert err.max() <= DEPTH_MAX_REL_ERROR
+    assert err.max() > 0.9 * np.expm1(LOG16_STEP / 2)  # the bound is tight, not a loose guess
+
+
+def test_inf_nan_zero_negative_tiny_and_huge():
+    d = np.array([[np.inf, np.nan, 0.0, -0.0, -1.0, -np.inf, 1e-9, 0.004, F32_MAX, 3e38]], np.float32)
+    codes = log16_codes(d)
+    assert codes[0, :6].tolist() == [0, 1, 1, 1, 1, 1]  # +inf = 0 (sky); nan, d <= 0 and -inf = 1 (unknown)
+    got = decode_log16(encode_log16(d))
+    assert np.isposinf(got[0, 0])
+    assert np.isnan(got[0, 1:6]).all()  # d <= 0 encodes as nan
+    assert got[0, 6] == got[0, 7] == np.float32(LOG16_MIN_M)  # below 0.01 m reads as 0.01 m
+    assert np.isfinite(got[0, 8:]).all()  # float32's largest value stays finite
+    assert (_rel_err(got[0, 8:], d[0, 8:]) <= DEPTH_MAX_REL_ERROR).all()
+
+
+def test_a_log16_record_decodes_within_the_bound_and_names_its_codec(tmp_path):
+    rng = np.random.default_rng(2)
+    path = tmp_path / "new.mcap"
+    truth = []
+    with RecordWriter(path, block_when_full=True) as w:  # log16 is the default
+        for i in range(5):
+            t = 1_000_000_000 + i * 200_000_000
+            d = rng.uniform(0.3, 300.0, (48, 64)).astype(np.float32)
+            d[:6, :] = np.inf  # sky
+            d[6, :5] = np.nan  # unknown
+            truth.append(d)
+            w.log_image(t, rng.integers(0, 255, (48, 64, 3), dtype=np.uint8))
+            w.log_truth_depth(t, d)
+            w.log_depth("m", t, d * 0.5)
+    r = RecordReader(path)
+    assert r.schemas_by_topic["/truth/depth"] == r.schemas_by_topic["/depth/m"] == "foxglove.CompressedImage"
+    raw = next(r.raw_messages(["/truth/depth"]))
+    assert json.loads(raw.channel_metadata["depth_codec"]) == {"name": "log16", "min_m": 0.01, "step": 0.0019}
+    msg = next(r.messages(["/depth/m"]))
+    assert msg.decoded.format == "png"
+    frames = list(r.frames())
+    assert len(frames) == 5
+    for f, d in zip(frames, truth):
+        for got, want in ((f.truth_depth, d), (f.depths["m"], d * 0.5)):
+            assert got.dtype == np.float32 and got.shape == (48, 64)
+            np.testing.assert_array_equal(np.isposinf(got), np.isposinf(want))
+            np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
+            fin = np.isfinite(want)
+            assert _rel_err(got[fin], want[fin]).max() <= DEPTH_MAX_REL_ERROR
+
+
+def test_log16_is_several_times_smaller_than_32fc1(tmp_path):
+    yy, xx = np.mgrid[0:192, 0:640]
+    d = (4.0 + 60.0 * (1 - yy / 192) + 3.0 * np.sin(xx / 23.0)).astype(np.float32)  # smooth, like a model's output
+    sizes = {}
+    for codec in ("log16", "32FC1"):
+        path = tmp_path / f"{codec}.mcap"
+        with RecordWriter(path, block_when_full=True, depth_codec=codec) as w:
+            for i in range(4):
+                w.log_depth("m", i, d * (1 + 0.01 * i))
+        sizes[codec] = path.stat().st_size
+    assert sizes["32FC1"] > 3 * sizes["log16"], sizes
+
+
+@pytest.fixture(scope="module")
+def estimator():
+    from flights.replay import load_estimators
+
+    return load_estimators(["rtsmono-xs"])["rtsmono-xs"]
+
+
+def test_an_old_32fc1_record_still_reads_replays_and_compares(tmp_path, estimator):
+    from flights.replay import replay
+
+    old = write_synthetic_record(
+        tmp_path / "old.mcap", n_frames=6, models={"old": lambda d, r: d * 0.5}, depth_codec="32FC1"
+    )
+    r = RecordReader(old)
+    assert r.schemas_by_topic["/truth/depth"] == r.schemas_by_topic["/depth/old"] == "foxglove.RawImage"
+    res = compare(old, progress=False)
+    assert res["models"]["old"]["overall"]["abs_rel"] == pytest.approx(0.0, abs=1e-6)  # 0.5x is exact in 32FC1
+    out = replay(old, ["rtsmono-xs"], tmp_path / "old.replayed.mcap", progress=False, estimators={"rtsmono-xs": estimator})  # fmt: skip
+    new = RecordReader(out)
+    # the old channels are carried over as they were; the replayed model's depth is written log16
+    assert new.schemas_by_topic["/truth/depth"] == new.schemas_by_topic["/depth/old"] == "foxglove.RawImage"
+    assert new.schemas_by_topic["/depth/rtsmono-xs"] == "foxglove.CompressedImage"
+    frames = list(new.frames())
+    assert len(frames) == 6 and all({"old", "rtsmono-xs"} <= set(f.depths) for f in frames)
+    src_truth = [f.truth_depth for f in r.frames()]
+    for f, t in zip(frames, src_truth):
+        np.testing.assert_array_equal(f.truth_depth, t)  # carried over bit for bit
+    res = compare(out, progress=False)
+    assert set(res["models"]) == {"old", "rtsmono-xs"}
+    assert res["models"]["old"]["overall"]["abs_rel"] == pytest.approx(0.0, abs=1e-6)
+    assert np.isfinite(res["models"]["rtsmono-xs"]["overall"]["abs_rel"])
+
+
+def _corrupt_depth_record(path, payload: bytes, metadata: dict | None) -> None:
+    """A record with good truth whose /depth/m is a CompressedImage with ``payload`` (written by hand, as a foreign tool might)."""
+    import foxglove
+    from foxglove import channels as fc
+    from foxglove import messages as fm
+
+    from flights.record_codecs import log16_metadata
+
+    ctx = foxglove.Context()
+    with foxglove.open_mcap(path, context=ctx):
+        img = fc.CompressedImageChannel("/camera/image", context=ctx)
+        truth = fc.CompressedImageChannel("/truth/depth", context=ctx, metadata=log16_metadata())
+        depth = fc.CompressedImageChannel("/depth/m", context=ctx, metadata=metadata)
+        ts = fm.Timestamp(sec=1, nsec=0)
+        good = encode_log16(np.full((8, 8), 5.0, np.float32))
+        img.log(fm.CompressedImage(timestamp=ts, frame_id="camera", data=encode_jpeg(), format="jpeg"), log_time=10**9)
+        truth.log(fm.CompressedImage(timestamp=ts, frame_id="camera", data=good, format="png"), log_time=10**9)
+        depth.log(fm.CompressedImage(timestamp=ts, frame_id="camera", data=payload, format="png"), log_time=10**9)
+
+
+def encode_jpeg() -> bytes:
+    from flights.record import encode_image
+
+    return encode_image(np.zeros((8, 8, 3), np.uint8))
+
+
+@pytest.mark.parametrize(
+    "what, payload, metadata, words",
+    [
+        ("garbage", b"\x89PNG\r\n\x1a\nnot really", "log16", "undecodable"),
+        ("empty", b"", "log16", "undecodable"),
+        ("8-bit png", None, "log16", "not 16-bit single-channel"),
+        ("no codec", None, None, "without a depth_codec"),
+        ("unknown codec", None, {"depth_codec": json.dumps({"name": "zfp"})}, "'zfp' is not known"),
+        ("bad codec json", None, {"depth_codec": "{"}, "not a codec description"),
+    ],
+)
+def test_a_bad_depth_payload_is_a_clear_user_error(tmp_path, what, payload, metadata, words):
+    import cv2
+
+    if payload is None:
+        png8 = cv2.imencode(".png", np.zeros((4, 4), np.uint8))[1].tobytes()
+        payload = png8 if what == "8-bit png" else encode_log16(np.ones((4, 4), np.float32))
+    if metadata == "log16":
+        from flights.record_codecs import log16_metadata
+
+        metadata = log16_metadata()
+    path = tmp_path / "bad.mcap"
+    _corrupt_depth_record(path, payload, metadata)
+    r = RecordReader(path)
+    with pytest.raises(UserError, match=words) as info:
+        list(r.frames())
+    assert str(path) in str(info.value) and "/depth/m" in str(info.value)
+    with pytest.raises(UserError, match=words):
+        compare(path, progress=False)
+
+
+def test_the_cli_reports_a_bad_depth_payload_in_one_line(tmp_path, capsys):
+    from flights.cli import main
+    from flights.record_codecs import log16_metadata
+
+    path = tmp_path / "bad.mcap"
+    _corrupt_depth_record(path, b"junk", log16_metadata())
+    rc = main(["compare", str(path), "--out", str(tmp_path / "rep")])
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert "Traceback" not in err and "undecodable" in err and len(err.strip().splitlines()) == 1
+
+
+def test_depth_from_msg_without_metadata_reads_old_raw_images(tmp_path):
+    d = np.array([[1.0, np.inf, np.nan]], np.float32)
+    with RecordWriter(tmp_path / "o.mcap", depth_codec="32FC1", depth_mantissa_bits=None) as w:
+        w.log_truth_depth(1, d)
+    got = next(RecordReader(tmp_path / "o.mcap").messages(["/truth/depth"]))
+    np.testing.assert_array_equal(depth_from_msg(got.decoded), d)
+
+
+def test_an_unknown_codec_name_is_refused_by_the_writer(tmp_path):
+    with pytest.raises(UserError, match="depth_codec 'fp16'"):
+        RecordWriter(tmp_path / "x.mcap", depth_codec="fp16")
+    assert not (tmp_path / "x.mcap").exists()
+
+
+def test_the_spec_sets_the_depth_codec():
+    from flights.spec import parse_spec
+
+    base = "mission:\n  home: {lat: 47.4, lon: 8.5, alt: 500}\n  route:\n    - {type: takeoff, alt: 20}\n"
+    assert parse_spec(base).record.depth_codec == "log16"
+    assert parse_spec(base + "record:\n  depth_codec: 32FC1\n").record.depth_codec == "32FC1"
+    with pytest.raises(UserError, match="depth_codec"):
+        parse_spec(base + "record:\n  depth_codec: fp16\n")
