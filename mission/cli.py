@@ -38,6 +38,7 @@ def register(subparsers) -> None:
     )
     p.add_argument("--png", metavar="FILE", help="draw the route (local metres, fence, numbered items) to a PNG")
     p.add_argument("--strict", action="store_true", help="treat warnings as errors")
+    _terrain_option(p)
     p.add_argument("--items", action="store_true", help="also list every item")
     p.set_defaults(func=_plan)
 
@@ -63,6 +64,7 @@ def register(subparsers) -> None:
                 "file", metavar="FILE", help="route file: .plan, .waypoints or .yaml (flight spec or mission)"
             )
             a.add_argument("--strict", action="store_true", help="refuse a route with warnings too")
+            _terrain_option(a)
         if action == "download":
             a.add_argument(
                 "file", nargs="?", metavar="FILE", help="write the mission here (.plan, .waypoints or .yaml)"
@@ -81,18 +83,27 @@ def register(subparsers) -> None:
         a.set_defaults(func=_mission)
 
 
+def _terrain_option(parser) -> None:
+    parser.add_argument(
+        "--terrain",
+        choices=["flat"],
+        help="read altitudes above terrain (QGC AltitudeMode 3, MAV_FRAME_GLOBAL_TERRAIN_ALT) as above home, "
+        "the ground taken flat at home's altitude; without it such a file is refused (there is no terrain data)",
+    )
+
+
 # ---------------------------------------------------------------------------
 # uavdepth plan
 # ---------------------------------------------------------------------------
 
 
-def _load(source: str):
+def _load(source: str, terrain: str | None = None):
     from mission.plan import plan_route
 
     p = Path(source)
     if not p.exists():
         raise UserError(f"{p}: no such file")
-    return plan_route(p)
+    return plan_route(p, terrain)
 
 
 def _summary_table(route, violations):
@@ -161,7 +172,7 @@ def _plan(args: argparse.Namespace) -> int:
             raise UserError(
                 f"--export {target}: unknown format; use .plan, .waypoints, .geojson or .yaml (and --png for a picture)"
             )
-    route = _load(args.source)
+    route = _load(args.source, args.terrain)
     violations = validate_route(route, strict=args.strict)
     console = Console()
     console.print(_summary_table(route, violations))
@@ -206,7 +217,7 @@ async def _mission_async(args) -> int:
             raise UserError("mission upload: give the route FILE to upload (.plan, .waypoints or .yaml)")
         from mission.validate import errors, validate_route
 
-        route = _load(args.file)
+        route = _load(args.file, args.terrain)
         bad = errors(validate_route(route, strict=getattr(args, "strict", False)))
         if bad:
             lines = "\n".join(f"  {v}" for v in bad)

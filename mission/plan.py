@@ -403,12 +403,13 @@ def _route(spec: MissionSpec, items: list, name: str) -> Route:
     )
 
 
-def plan_route(source) -> Route:
-    """A Route from a MissionSpec, or from a file: a flight spec / mission YAML, a QGC ``.plan`` or a WPL file."""
+def plan_route(source, terrain: str | None = None) -> Route:
+    """A Route from a MissionSpec, or from a file: a flight spec / mission YAML, a QGC ``.plan`` or a WPL file
+    (``terrain``: how altitudes above terrain are read, see :func:`mission.formats.load_route`)."""
     if isinstance(source, MissionSpec):
         return route_from_spec(source)
     if isinstance(source, Route):
         return source
     from mission.formats import load_route
 
-    return load_route(Path(source))
+    return load_route(Path(source), terrain)

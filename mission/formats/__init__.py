@@ -23,8 +23,12 @@ MAX_ROUTE_FILE_BYTES = 32 * 2**20
 TOO_MANY_ITEMS = f"a route may have at most {MAX_ROUTE_ITEMS} items (PX4 boards store 500 MAVLink items)"
 
 
-def load_route(path: str | Path):
-    """Read a route from a ``.plan``, WPL (``.waypoints``/``.txt``) or YAML (flight spec or mission) file."""
+def load_route(path: str | Path, terrain: str | None = None):
+    """Read a route from a ``.plan``, WPL (``.waypoints``/``.txt``) or YAML (flight spec or mission) file.
+
+    ``terrain`` (``None`` or ``"flat"``, :mod:`mission.formats.frames`) says how altitudes above terrain
+    in a ``.plan`` or WPL file are read; without it they are refused.
+    """
     p = Path(path)
     kind = READ_SUFFIXES.get(p.suffix.lower())
     if kind is None:
@@ -32,11 +36,11 @@ def load_route(path: str | Path):
     if kind == "plan":  # each reader goes through read_text_file, which names a missing file
         from mission.formats.qgc import read_plan
 
-        return read_plan(p)
+        return read_plan(p, terrain)
     if kind == "wpl":
         from mission.formats.wpl import read_wpl
 
-        return read_wpl(p)
+        return read_wpl(p, terrain)
     from mission.formats.yamlfile import read_yaml
 
     return read_yaml(p)

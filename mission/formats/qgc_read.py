@@ -13,7 +13,15 @@ infinite (QGC writes NaN as ``null``; a missing position is never (0, 0));
 a latitude outside [-90, 90] or longitude outside [-180, 180]; an infinite
 param (``null`` params P1..P4 are MAVLink's "unset" and stay allowed); more
 items than a route may have; files over ``MAX_ROUTE_FILE_BYTES``; JSON nested
-too deeply to parse.
+too deeply to parse; a plan for a vehicle that is not a multicopter
+(``vehicleType`` fixed wing, VTOL, rover, boat, sub); QGC's old ``.mission``
+format (named, with how to convert it); altitudes above terrain without
+``terrain="flat"`` (:mod:`mission.formats.frames`).
+
+Also read: items in QGC's pre-v2 item format (``coordinate`` plus four
+params, as QGC itself converts them), a version-1 geofence ``polygon``, and
+a plan for ArduPilot (``firmwareType`` 3) as ArduPilot flies it
+(:mod:`mission.formats.ardupilot`).
 """
 
 from __future__ import annotations
@@ -26,12 +34,20 @@ from flights.common.config import read_text_file
 from flights.common.errors import UserError
 from flights.common.frames import GeoPoint
 from mission.formats import MAX_ROUTE_FILE_BYTES, TOO_MANY_ITEMS
+from mission.formats.ardupilot import as_ardupilot_flies
+from mission.formats.frames import check_terrain, no_terrain, resolve_frames
 from mission.mavlink import GLOBAL_FRAMES, MAX_MAV_ITEMS, MavItem, from_mavlink
 from mission.route import Route
 from mission.spec import MAX_ROUTE_ITEMS, FenceCircle, FencePolygon, Geofence, RallyPoint
 
 _NEEDS_POSITION = " — every item in a global frame needs a position"
 _LAT, _LON = (-90, 90), (-180, 180)
+ARDUPILOT_FIRMWARE = 3  # MAV_AUTOPILOT_ARDUPILOTMEGA
+ALT_MODE_ABOVE_TERRAIN = 3  # QGC's "calculated above terrain": params[6] is the AMSL altitude QGC looked up
+# MAV_TYPE values a multicopter plan may carry (0: QGC's offline "generic"); any other is refused, named.
+MULTICOPTER_TYPES = {0, 2, 3, 4, 13, 14, 15, 29, 35}
+VEHICLE_NAMES = {1: "fixed wing", 10: "ground rover", 11: "surface boat", 12: "submarine", 16: "flapping wing"}
+VEHICLE_NAMES.update({k: "VTOL" for k in range(19, 26)})
 
 
 def _show(v) -> str:
@@ -43,8 +59,10 @@ def _show(v) -> str:
 
 
 class _Reader:
-    def __init__(self, source: str):
+    def __init__(self, source: str, terrain: str | None = None):
         self.source = source
+        self.terrain = terrain
+        self.wheres: list[str] = []  # the key path of each MAVLink item read, for later messages
 
     def fail(self, where: str, message: str) -> UserError:
         return UserError(f"{self.source}: {where}: {message}" if where else f"{self.source}: {message}")
@@ -117,10 +135,21 @@ class _Reader:
         if not 0 <= frame <= 255:
             raise self.fail(f"{where}.frame", f"{frame} is not a MAVLink frame (0..255)")
         params = self.get(item, "params", where, list)
+        if "coordinate" in item and len(params) == 4:  # QGC's pre-v2 item: x/y/z in "coordinate", as QGC reads it
+            coordinate = self.get(item, "coordinate", where, list)
+            if len(coordinate) != 3:
+                raise self.fail(f"{where}.coordinate", f"expected [lat, lon, alt], got {len(coordinate)} values")
+            params = params + coordinate
         if len(params) != 7:
             raise self.fail(f"{where}.params", f"expected 7 params, got {len(params)}")
         p = [self.number(v, f"{where}.params[{i}]") for i, v in enumerate(params[:4])]
         w = f"{where}.params"
+        if item.get("AltitudeMode") == ALT_MODE_ABOVE_TERRAIN and params[6] is None and frame in GLOBAL_FRAMES:
+            height = item.get("Altitude")
+            if self.terrain is None or isinstance(height, bool) or not isinstance(height, (int, float)):
+                why = "AltitudeMode 3, and QGC had no terrain heights to write its AMSL altitude in params[6]"
+                raise self.fail(where, no_terrain(height if isinstance(height, (int, float)) else math.nan, why))
+            params, frame = [*params[:6], height], 3  # flat: above terrain is above home
         if frame in GLOBAL_FRAMES:  # x/y are latitude/longitude: a missing one is never (0, 0)
             x = self.coordinate(params[4], f"{w}[4]", "latitude", _LAT, _NEEDS_POSITION)
             y = self.coordinate(params[5], f"{w}[5]", "longitude", _LON, _NEEDS_POSITION)
@@ -137,6 +166,7 @@ class _Reader:
             kind = self.get(item, "type", w, str)
             if kind == "SimpleItem":
                 out.append(self.simple(item, w))
+                self.wheres.append(w)
             elif kind == "ComplexItem" and not nested:
                 ctype = item.get("complexItemType")
                 if ctype not in ("survey", "CorridorScan"):
@@ -158,6 +188,11 @@ class _Reader:
     def fence(self, doc: dict) -> Geofence:
         fence = self.optional(doc, "geoFence", "", dict, {})
         polygons, circles = [], []
+        old = self.optional(fence, "polygon", "geoFence", list, [])  # a version-1 fence: one inclusion polygon
+        if old:
+            if len(old) < 3:
+                raise self.fail("geoFence.polygon", f"needs at least 3 points, got {len(old)}")
+            polygons.append(FencePolygon(tuple(self.latlon(pt, f"geoFence.polygon[{k}]") for k, pt in enumerate(old))))
         for i, p in enumerate(self.optional(fence, "polygons", "geoFence", list, [])):
             w = f"geoFence.polygons[{i}]"
             pts = self.get(self.of(p, dict, w), "polygon", w, list)
@@ -183,9 +218,36 @@ class _Reader:
         return tuple(out)
 
 
-def loads_plan(text: str, source: str = "<plan>") -> Route:
+def _vehicle(r: _Reader, mission: dict) -> None:
+    """Refuse a plan made for a vehicle that does not fly as a multicopter does."""
+    kind = mission.get("vehicleType")
+    if kind is None or kind in MULTICOPTER_TYPES:
+        return
+    name = VEHICLE_NAMES.get(kind, f"MAV_TYPE {_show(kind)}") if isinstance(kind, int) else _show(kind)
+    raise r.fail(
+        "mission.vehicleType",
+        f"{_show(kind)} is a plan for a {name}, not a multicopter — its take-offs, turns and landings are "
+        "not what a copter flies; plan it again in QGroundControl for a multi-rotor",
+    )
+
+
+def _old_mission(r: _Reader, doc: dict) -> UserError:
+    """QGC's ``.mission`` JSON (what QGC wrote before ``.plan``): named, with how to convert it."""
+    return r.fail(
+        "",
+        f"this is QGroundControl's old .mission format (version {_show(doc.get('version'))}, no fileType), "
+        "which .plan replaced; uavdepth reads .plan — open the file in QGroundControl and save it as a .plan",
+    )
+
+
+def loads_plan(text: str, source: str = "<plan>", terrain: str | None = None) -> Route:
     """Parse a ``.plan`` document; every problem is a UserError naming the file and the field."""
-    r = _Reader(source)
+    check_terrain(terrain)
+    if text.lstrip().startswith("QGC WPL"):  # a WPL file with a .plan name
+        from mission.formats.wpl import loads_wpl
+
+        return loads_wpl(text, source, terrain)
+    r = _Reader(source, terrain)
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as exc:
@@ -199,6 +261,8 @@ def loads_plan(text: str, source: str = "<plan>") -> Route:
     if not isinstance(doc, dict):
         raise r.fail("", "a .plan file must be a JSON object")
     ftype = doc.get("fileType")
+    if ftype is None and ("items" in doc or "MAV_AUTOPILOT" in doc or "complexItems" in doc):
+        raise _old_mission(r, doc)
     if ftype != "Plan":
         raise r.fail("fileType", f"is {ftype!r}, expected 'Plan' — is this a QGroundControl .plan file?")
     if doc.get("version") != 1:
@@ -206,11 +270,14 @@ def loads_plan(text: str, source: str = "<plan>") -> Route:
     mission = r.get(doc, "mission", "", dict)
     if mission.get("version") != 2:
         raise r.fail("mission.version", f"{mission.get('version')!r} is not supported (expected 2)")
+    _vehicle(r, mission)
     home = GeoPoint(*r.latlon(r.get(mission, "plannedHomePosition", "mission"), "mission.plannedHomePosition", n=3))
     raw = r.get(mission, "items", "mission", list)
     if len(raw) > MAX_MAV_ITEMS:
         raise r.fail("mission.items", f"{len(raw)} items; {TOO_MANY_ITEMS}")
-    mav = r.items(raw, "mission.items", [])
+    mav = resolve_frames(r.items(raw, "mission.items", []), terrain, lambda k: f"{source}: {r.wheres[k]}")
+    if mission.get("firmwareType") == ARDUPILOT_FIRMWARE:
+        mav = as_ardupilot_flies(mav, home)
     speeds = [  # a multirotor's cruise is hoverSpeed; null counts as absent
         r.positive(mission[k], f"mission.{k}", "speed")
         for k in ("hoverSpeed", "cruiseSpeed")
@@ -230,5 +297,5 @@ def loads_plan(text: str, source: str = "<plan>") -> Route:
         raise r.fail("", f"not a route that can be flown: {exc}") from None
 
 
-def read_plan(path: str | Path) -> Route:
-    return loads_plan(read_text_file(path, MAX_ROUTE_FILE_BYTES), str(path))
+def read_plan(path: str | Path, terrain: str | None = None) -> Route:
+    return loads_plan(read_text_file(path, MAX_ROUTE_FILE_BYTES), str(path), terrain)

@@ -13,7 +13,16 @@ limits take their defaults on import.  Reading refuses, naming the line: a
 latitude, longitude or altitude of a global-frame item (or home) that is
 ``nan`` or ``inf`` (a missing position is never (0, 0)) or out of range, an
 infinite param (``nan`` P1..P4 stay allowed: MAVLink's "unset"), more lines
-than a route may have, and files over ``MAX_ROUTE_FILE_BYTES``.
+than a route may have, and files over ``MAX_ROUTE_FILE_BYTES``; a gap or a
+repeat in the item numbers (0, 1, 2, 4); home at (0, 0) (Mission Planner's
+"no home"); altitudes above terrain without ``terrain="flat"``
+(:mod:`mission.formats.frames`).  A JSON file (a ``.plan`` or QGC's old
+``.mission``) given a WPL name is read by the ``.plan`` reader, which names
+its format.
+
+Items read as ArduPilot means them (:mod:`mission.formats.ardupilot`):
+latitude/longitude 0 is the previous position, altitude 0 the current
+altitude, waypoint yaw 0 unset; our writer spells real zeros ``-0.0``.
 """
 
 from __future__ import annotations
@@ -25,6 +34,8 @@ from flights.common.config import read_text_file
 from flights.common.errors import UserError
 from flights.common.frames import GeoPoint
 from mission.formats import MAX_ROUTE_FILE_BYTES, TOO_MANY_ITEMS
+from mission.formats.ardupilot import as_ardupilot_flies, keep_home, keep_zeros, unset
+from mission.formats.frames import resolve_frames
 from mission.mavlink import FRAME_GLOBAL, GLOBAL_FRAMES, MAX_MAV_ITEMS, NAV_WAYPOINT, MavItem, from_mavlink, to_mavlink
 from mission.route import Route
 from mission.spec import MAX_ROUTE_ITEMS
@@ -38,8 +49,8 @@ def _num(v: float) -> str:
 
 def dumps_wpl(route: Route) -> str:
     h = route.home
-    rows = [[0, 1, FRAME_GLOBAL, NAV_WAYPOINT, 0.0, 0.0, 0.0, 0.0, h.lat, h.lon, h.alt, 1]]
-    for k, m in enumerate(to_mavlink(route.items, route.home), start=1):
+    rows = [[0, 1, FRAME_GLOBAL, NAV_WAYPOINT, 0.0, 0.0, 0.0, 0.0, *keep_home(h), h.alt, 1]]
+    for k, m in enumerate(map(keep_zeros, to_mavlink(route.items, route.home)), start=1):
         rows.append([k, 0, m.frame, m.command, *m.params, m.x, m.y, m.z, int(m.autocontinue)])
     lines = [HEADER]
     for r in rows:
@@ -79,8 +90,12 @@ def _fields(source: str, n: int, f: list[str], home: bool = False) -> tuple[int,
     return frame, cmd, nums, bool(auto)
 
 
-def loads_wpl(text: str, source: str = "<wpl>") -> Route:
+def loads_wpl(text: str, source: str = "<wpl>", terrain: str | None = None) -> Route:
     """Parse a ``QGC WPL 110`` file; every problem is a UserError naming the file and line."""
+    if text.lstrip().startswith("{"):  # JSON: a .plan, or QGC's .mission, whatever the file is called
+        from mission.formats.qgc_read import loads_plan
+
+        return loads_plan(text, source, terrain)
     lines = [(n, ln) for n, ln in enumerate(text.splitlines(), start=1) if ln.strip()]
     if not lines or not lines[0][1].strip().startswith("QGC WPL"):
         first = lines[0][1][:30] if lines else ""
@@ -106,13 +121,25 @@ def loads_wpl(text: str, source: str = "<wpl>") -> Route:
     if idx != 0:
         raise UserError(f"{source}:{n}: the first item must be home (index 0), got index {idx}")
     _, _, nums, _ = _fields(source, n, f, home=True)
+    if unset(nums[4]) and unset(nums[5]):
+        raise UserError(
+            f"{source}:{n}: home is at latitude 0, longitude 0 — the file has no home position (Mission Planner "
+            "writes 0, 0 without one; ArduPilot sets home where it arms); put the take-off point on line 0"
+        )
     home = GeoPoint(nums[4], nums[5], nums[6])
     mav = []
-    for n, _, f in rows[1:]:
+    for (n, idx, f), (_, prev, _) in zip(rows[1:], rows):
+        if idx != prev + 1:  # a missing item may be the take-off or a waypoint: never guess
+            what = f"item {prev + 1} is missing" if idx > prev + 1 else "the numbers must count up by 1"
+            raise UserError(
+                f"{source}:{n}: item index {idx} follows {prev} — {what} (WPL items are numbered 0, 1, 2, … "
+                "without gaps; re-save the file from its planner)"
+            )
         frame, cmd, nums, auto = _fields(source, n, f)
         mav.append(MavItem(cmd, frame, tuple(nums[:4]), nums[4], nums[5], nums[6], auto))
+    mav = resolve_frames(mav, terrain, lambda k: f"{source}:{rows[k + 1][0]}")
     try:
-        items = from_mavlink(mav, home)
+        items = from_mavlink(as_ardupilot_flies(mav, home), home)
         if len(items) > MAX_ROUTE_ITEMS:
             raise UserError(f"{source}: {len(items)} route items; {TOO_MANY_ITEMS}")
         return Route(home=home, items=tuple(items), name=Path(source).stem)
@@ -120,5 +147,5 @@ def loads_wpl(text: str, source: str = "<wpl>") -> Route:
         raise UserError(f"{source}: not a route that can be flown: {exc}") from None
 
 
-def read_wpl(path: str | Path) -> Route:
-    return loads_wpl(read_text_file(path, MAX_ROUTE_FILE_BYTES), str(path))
+def read_wpl(path: str | Path, terrain: str | None = None) -> Route:
+    return loads_wpl(read_text_file(path, MAX_ROUTE_FILE_BYTES), str(path), terrain)
