@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 
 demo: $(STAMP)
 	$(BIN)/uavdepth doctor
-	$(BIN)/uavdepth demo --out out/demo
+	$(BIN)/uavdepth demo --out out/demo --force
 
 test: $(STAMP)
 	$(BIN)/python -m pytest

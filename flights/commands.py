@@ -24,6 +24,7 @@ def register(subparsers) -> None:
     p.add_argument("--camera", metavar="SRC", help="sim, a device index, a video file, or an rtsp:// / GStreamer URL")
     p.add_argument("--models", metavar="A,B", help="depth models to run (comma-separated), or 'none' to record frames only")  # fmt: skip
     p.add_argument("--out", metavar="DIR", help="output folder (default: the spec's record.out)")
+    p.add_argument("--force", action="store_true", help="replace DIR/record.mcap if it exists (that file only)")
     p.add_argument("--live", action="store_true", help="also stream every channel to Foxglove on ws://127.0.0.1:PORT")
     p.add_argument("--live-port", type=int, default=8765, metavar="PORT")
     p.add_argument("--speed", type=float, help="sim: times real time (overrides the spec)")
@@ -72,6 +73,8 @@ def register(subparsers) -> None:
     )
     p.add_argument("--out", metavar="DIR", default="out/demo", help="output folder (default out/demo)")
     p.add_argument("--speed", type=float, default=None, help="sim speed (default: the demo spec's)")
+    p.add_argument("--force", action="store_true",
+                   help="replace a previous demo's files in DIR (only those: record, replay, report)")  # fmt: skip
     p.set_defaults(func=_cmd_demo)
 
     p = subparsers.add_parser(
@@ -162,7 +165,7 @@ def _cmd_fly(args) -> int:
 def _cmd_demo(args) -> int:
     from flights.demo import run_demo
 
-    return run_demo(args.out, speed=args.speed)
+    return run_demo(args.out, speed=args.speed, force=args.force)
 
 
 def _cmd_import(args) -> int:

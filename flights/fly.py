@@ -64,6 +64,7 @@ class FlightOptions:
     lockstep: bool = False
     timeout_s: float | None = None
     record_name: str = "record.mcap"
+    force: bool = False  # replace an existing record at out_dir/record_name (that file only)
 
 
 @dataclass
@@ -547,8 +548,9 @@ def fly(opts: FlightOptions) -> FlightSummary:
     models = list(spec.perception.models) if opts.models is None else opts.models
     out_dir = Path(opts.out_dir)
     path = out_dir / opts.record_name
-    if path.exists():
-        raise UserError(f"{path}: already exists; choose another --out (records are never overwritten)")
+    if path.exists() and not opts.force:
+        raise UserError(f"{path}: already exists ({_describe_existing(path)}); choose another --out, or --force "
+                        f"to replace that record")  # fmt: skip
     route = route_from_spec(spec.mission)
     p = spec.perception
     estimators = load_estimators(models, p.input_size, p.backend, p.threads) if models else {}
@@ -565,6 +567,8 @@ def fly(opts: FlightOptions) -> FlightSummary:
             url = opts.connect or spec.vehicle.connect
         source = opts.camera or spec.camera.source
         cam = open_camera(source, spec.camera.camera_intrinsics(), sim_url=sim.camera_url if sim else None)
+        if opts.force:
+            path.unlink(missing_ok=True)  # --force: the old record goes only once a new one is about to be written
         rec = RecordWriter(path, live=opts.live, live_port=opts.live_port, image_encoding=spec.record.image_encoding,
                            jpeg_quality=spec.record.jpeg_quality, channels=spec.record.channels,
                            compression=spec.record.compression, depth_codec=spec.record.depth_codec)  # fmt: skip
@@ -609,6 +613,18 @@ def fly(opts: FlightOptions) -> FlightSummary:
     return summary
 
 
+def _describe_existing(path: Path) -> str:
+    """What the record in the way holds, so the user can tell a failed stub from a flight worth keeping."""
+    from flights.record import RecordReader
+
+    try:
+        r = RecordReader(path)
+    except UserError:
+        return "not a readable record"
+    reason = r.meta_json("summary", "end_reason")
+    return f"a flight with {r.frame_count} frames" + (f" that ended '{reason}'" if reason else ", unfinished")
+
+
 def fly_from_args(args) -> int:
     from flights.replay import parse_models
     from flights.spec import demo_spec_path, load_spec
@@ -621,7 +637,7 @@ def fly_from_args(args) -> int:
     opts = FlightOptions(
         spec=spec, out_dir=Path(args.out or spec.record.out), sim=bool(sim), connect=args.connect,
         camera=args.camera, models=models, live=args.live, live_port=args.live_port, speed=args.speed,
-        seed=args.seed, lockstep=args.lockstep, timeout_s=args.timeout,
+        seed=args.seed, lockstep=args.lockstep, timeout_s=args.timeout, force=args.force,
     )  # fmt: skip
     s = fly(opts)
     print(f"flight ended: {s.end_reason}")

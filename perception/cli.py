@@ -41,6 +41,7 @@ def register(subparsers) -> None:
     p.add_argument("file", help="the .onnx file")
     p.add_argument("--card", help="its card (YAML); default: the card embedded by `uavdepth models export`")
     p.add_argument("--name", help="register it under this name instead of the card's")
+    p.add_argument("--force", action="store_true", help="replace an imported model of the same name")
     p.set_defaults(func=cmd_import)
 
     p = sub.add_parser("bench", help="deployment benchmark: FPS and latency per model and backend, PyTorch eager too")
@@ -179,7 +180,7 @@ def cmd_export(args) -> int:
 def cmd_import(args) -> int:
     from perception.registry import import_model, user_models_dir
 
-    card = import_model(args.file, args.card, args.name)
+    card = import_model(args.file, args.card, args.name, force=args.force)
     w, h = card.input.size
     print(f"imported {card.name} ({card.output.kind}, {w}x{h}) into {user_models_dir() / card.name}")
     return 0

@@ -277,8 +277,14 @@ def _shipped_sizes(card: ModelCard) -> str:
     return "{}x{}".format(*onnx_input_size(path))
 
 
-def import_model(onnx_path: str | Path, card_path: str | Path | None = None, name: str | None = None) -> ModelCard:
-    """Check a user ONNX model against its card (or the card embedded in it) and add it to the registry."""
+def import_model(
+    onnx_path: str | Path, card_path: str | Path | None = None, name: str | None = None, force: bool = False
+) -> ModelCard:
+    """Check a user ONNX model against its card (or the card embedded in it) and add it to the registry.
+
+    An imported model of the same name is replaced only with ``force``: records name models, and a silent
+    replacement would make the same name mean two networks.
+    """
     from perception.runtime import card_from_onnx, check_contract
 
     src = Path(onnx_path)
@@ -299,6 +305,8 @@ def import_model(onnx_path: str | Path, card_path: str | Path | None = None, nam
     card = dataclasses.replace(card.with_weights("user", None), architecture=None)
     check_contract(src, card)
     dest = user_models_dir() / card.name
+    if (dest / "model.onnx").exists() and not force:
+        raise UserError(f"model {card.name!r} is already imported ({dest}); pass --force to replace it, or --name")
     dest.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(src, dest / "model.onnx")
     (dest / "card.yaml").write_text(yaml.safe_dump(card.to_dict(), sort_keys=False))

@@ -76,6 +76,15 @@ def test_no_autopilot_ends_in_one_message_and_keeps_the_record(cli, tmp_path):
     assert rec.frame_count > 0  # the camera ran while we waited for the autopilot
     assert rec.metadata["summary"]["end_reason"].startswith("failed")
     assert _chunk_compressions(tmp_path / "o" / "record.mcap") == {"zstd"}  # record.compression was honoured
+    # The same command again: the failed flight's record is in the way, and says what it holds; --force replaces it
+    first_written = (tmp_path / "o" / "record.mcap").stat().st_mtime_ns
+    again = cli("fly", str(spec), "--models", "none", "--out", str(tmp_path / "o"), timeout=120)
+    assert again.returncode == 2 and "Traceback" not in again.stderr
+    assert f"{rec.frame_count} frames that ended 'failed" in again.stderr and "--force" in again.stderr
+    forced = cli("fly", str(spec), "--models", "none", "--out", str(tmp_path / "o"), "--force", timeout=120)
+    assert forced.returncode == 2 and "no heartbeat" in forced.stderr  # still nobody there, but it flew again
+    assert (tmp_path / "o" / "record.mcap").stat().st_mtime_ns > first_written
+    assert RecordReader(tmp_path / "o" / "record.mcap").complete
 
 
 def _chunk_compressions(path) -> set[str]:

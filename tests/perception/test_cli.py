@@ -45,6 +45,11 @@ def test_export_then_import_then_bench(tmp_path):
     assert out.returncode == 0, out.stderr
     listed = run_cli("models", "list", env=env()).stdout
     assert "xs-small" in listed and "user" in listed
+    # the same name again is refused, not silently replaced; --force replaces it
+    again = run_cli("models", "import", str(target), "--name", "xs-small", env=env())
+    assert again.returncode == 2 and "already imported" in again.stderr and "--force" in again.stderr
+    forced = run_cli("models", "import", str(target), "--name", "xs-small", "--force", env=env())
+    assert forced.returncode == 0, forced.stderr
     out = run_cli(
         "models",
         "bench",
