@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import signal
 import sys
 
@@ -77,6 +78,12 @@ def _run(argv: list[str] | None) -> int:
     except UserError as err:
         print(f"uavdepth {args.command}: error: {err}", file=sys.stderr)
         return err.exit_code
+    except BrokenPipeError:
+        # `uavdepth spec | head -1`: the reader has gone, which is not an error of ours.  Point stdout at
+        # /dev/null so the interpreter's final flush does not print a second traceback, and exit like
+        # a process killed by SIGPIPE would (128 + 13).
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
     except KeyboardInterrupt as exc:
         terminated = isinstance(exc, Terminated)
         print(f"uavdepth {args.command}: {'terminated (SIGTERM)' if terminated else 'interrupted'}", file=sys.stderr)

@@ -33,6 +33,20 @@ class SimOptions:
     world_seed: int = 7
     faults: tuple[str, ...] = ()  # "NAME@T", e.g. "gps-loss@40"
 
+    def __post_init__(self) -> None:
+        # Checked here, by the sim's own parsers, so that `uavdepth spec` refuses what the sim child would
+        # (a bad wind or fault used to surface in `fly` as the child's traceback).
+        from sim.faults import parse_fault
+        from sim.wind import parse_wind
+
+        try:
+            if self.wind:
+                parse_wind(self.wind)
+            for f in self.faults:
+                parse_fault(f)
+        except UserError as err:
+            raise ValueError(str(err).replace("--wind ", "wind ", 1).replace("--fault ", "fault ", 1)) from None
+
 
 @dataclass(frozen=True)
 class VehicleSpec:

@@ -154,3 +154,33 @@ def test_a_huge_file_is_refused_without_reading_it(tmp_path):
 def test_odd_yaml_values_are_messages(text, words):
     with pytest.raises(ConfigError, match=words):
         parse_yaml(text, "odd.yaml")
+
+
+@pytest.mark.parametrize(
+    "sim, words",
+    [
+        ('{wind: "abc@xyz"}', r"vehicle\.sim: wind 'abc@xyz': expected SPEED@DIR"),
+        ('{faults: ["bogus@-1"]}', r"vehicle\.sim: fault 'bogus@-1': the time must be >= 0 s"),
+        ('{faults: ["bogus@5"]}', r"unknown fault 'bogus'; choose from gps-loss"),
+        ('{faults: ["motor-failure:9@5"]}', r"motor number must be 1\.\.8"),
+    ],
+)
+def test_sim_options_only_the_sim_child_checked_are_refused_by_spec(sim, words):
+    """Once a `fly` traceback from the sim child ('I/O operation on closed file'); now the spec's own message."""
+    text = BASE.replace("vehicle: {connect_timeout: 20}", f"vehicle: {{connect_timeout: 20, sim: {sim}}}")
+    with pytest.raises(ConfigError, match=words):
+        parse_spec(text, "s.yaml")
+    ok = BASE.replace("vehicle: {connect_timeout: 20}", 'vehicle: {sim: {wind: "4@270", faults: ["gps-loss@40"]}}')
+    assert parse_spec(ok, "ok.yaml").vehicle.sim.faults == ("gps-loss@40",)
+
+
+def test_spec_piped_into_head_is_not_a_traceback():
+    """`uavdepth spec | head -1`: the reader is gone before we write (closed at once here, so it always is)."""
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen([sys.executable, "-m", "flights", "spec"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()  # long before the interpreter has started and written anything
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=60) == 141  # as if killed by SIGPIPE, like any other tool in a pipe
+    assert "Traceback" not in err and "BrokenPipe" not in err, err
