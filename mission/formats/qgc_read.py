@@ -235,7 +235,8 @@ def _old_mission(r: _Reader, doc: dict) -> UserError:
     """QGC's ``.mission`` JSON (what QGC wrote before ``.plan``): named, with how to convert it."""
     return r.fail(
         "",
-        f"this is QGroundControl's old .mission format (version {_show(doc.get('version'))}, no fileType), "
+        f"this is QGroundControl's old .mission format (version {_show(doc.get('version'))}, "
+        f"{'fileType Mission' if doc.get('fileType') else 'no fileType'}), "
         "which .plan replaced; uavdepth reads .plan — open the file in QGroundControl and save it as a .plan",
     )
 
@@ -261,13 +262,19 @@ def loads_plan(text: str, source: str = "<plan>", terrain: str | None = None) ->
     if not isinstance(doc, dict):
         raise r.fail("", "a .plan file must be a JSON object")
     ftype = doc.get("fileType")
-    if ftype is None and ("items" in doc or "MAV_AUTOPILOT" in doc or "complexItems" in doc):
+    if ftype == "Mission" or (ftype is None and ("items" in doc or "MAV_AUTOPILOT" in doc or "complexItems" in doc)):
         raise _old_mission(r, doc)
     if ftype != "Plan":
         raise r.fail("fileType", f"is {ftype!r}, expected 'Plan' — is this a QGroundControl .plan file?")
     if doc.get("version") != 1:
         raise r.fail("version", f"{doc.get('version')!r} is not supported (expected 1, as QGroundControl writes)")
     mission = r.get(doc, "mission", "", dict)
+    if mission.get("version") == 1:  # QGC's first mission layout: complex items apart, home as an item
+        raise r.fail(
+            "mission.version",
+            "1 is QGroundControl's version-1 mission layout, which uavdepth does not read — open the file in "
+            "QGroundControl and save it again (it writes version 2)",
+        )
     if mission.get("version") != 2:
         raise r.fail("mission.version", f"{mission.get('version')!r} is not supported (expected 2)")
     _vehicle(r, mission)

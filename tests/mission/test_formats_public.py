@@ -315,3 +315,16 @@ def test_cli_refuses_terrain_altitudes_unless_terrain_flat(cli):
     url = f"udpin://127.0.0.1:{free_udp_port()}"
     out = cli("mission", "upload", str(path), "--connect", url, "--timeout", "1")
     assert out.returncode == 2 and "above terrain" in out.stderr and url not in out.stderr  # refused before the link
+
+
+def test_a_version_1_mission_layout_is_named():
+    doc = _plan_doc([TAKEOFF])
+    doc["mission"]["version"] = 1
+    with pytest.raises(UserError, match=r"^v.plan: mission.version: 1 is QGroundControl's version-1 mission layout"):
+        loads_plan(json.dumps(doc), "v.plan")
+
+
+def test_a_mission_file_type_is_named_as_the_old_format():
+    doc = {"fileType": "Mission", "version": 1, "items": [], "complexItems": [], "MAV_AUTOPILOT": 3}
+    with pytest.raises(UserError, match=r"old .mission format \(version 1, fileType Mission\)"):
+        loads_plan(json.dumps(doc), "m.mission")
