@@ -1,6 +1,14 @@
-"""Benchmark of the flight record: sustained write rate, flight-loop blocking, and replay vs bare inference.
+"""Benchmark of the flight record: depth codecs, sustained write rate, flight-loop blocking, and replay vs bare inference.
 
-* ``write_fps`` — 640×192 frames (JPEG image + 32FC1 depth) per second the
+* ``kb_per_frame`` / ``write_fps_by_codec`` / ``log16_vs_32fc1_size_ratio`` /
+  ``depth_max_rel_err`` — the record's depth codecs (:mod:`flights.record_codecs`)
+  on frames the sim renders along a demo-like loop over world 7 at 640×192: each
+  frame is a JPEG image, the truth depth and RTS-Mono-XS's depth (or, without
+  the perception package, a smoothed, scaled truth), written once with
+  ``log16`` (the default) and once with ``32FC1`` (12 mantissa bits) in the same
+  run.  ``depth_max_rel_err`` is the largest relative error of any finite depth
+  read back from the log16 record (the bound is ``DEPTH_MAX_REL_ERROR``).
+* ``write_fps`` — 640×192 frames (JPEG image + log16 depth) per second the
   background writer sustains, from the first ``log_*`` to the closed file,
   and ``write_kb_per_frame`` the file size per frame; ``write_zstd_*`` the same
   with zstd chunks instead of the default lz4.
@@ -43,6 +51,83 @@ def _frames(n_distinct: int = 8):
         depth = (5 + 60 * (1 - yy / H) + rng.normal(0, 0.5, (H, W))).astype(np.float32)
         out.append((img, depth))
     return out
+
+
+def _rendered_frames(n: int) -> tuple[list, str]:
+    """(rgb, truth depth, model depth) along a demo-like loop over world 7, and where the model depth came from."""
+    from bench.render import flight_poses
+    from flights.common.types import Intrinsics
+    from sim.render import Renderer
+    from sim.world import build_city
+
+    K = Intrinsics.from_hfov(W, H, np.deg2rad(90)).K
+    with Renderer(build_city(7), W, H) as r:
+        views = [r.render(K, p) for p in flight_poses(n)]
+    try:
+        from perception import load_estimator
+
+        est = load_estimator("rtsmono-xs", input_size=(W, H), backend="auto", threads=2)
+        models = [res.depth_m for res in est.infer_batch([rgb for rgb, _ in views], batch_size=8)]
+        source = "rtsmono-xs"
+    except Exception as exc:  # no perception package / model: a smooth stand-in of the same range
+        import cv2
+
+        models = [cv2.GaussianBlur(np.where(np.isfinite(d), d, 300.0), (9, 9), 3) * 0.8 for _, d in views]
+        source = f"blurred truth ({type(exc).__name__})"
+    return [(rgb, d, np.asarray(m, np.float32)) for (rgb, d), m in zip(views, models)], source
+
+
+def bench_codecs(tmp: Path, n: int = 120, repeat: int = 3) -> dict:
+    """log16 against 32FC1 (12 mantissa bits) on the same rendered frames, in one run."""
+    from flights.record_codecs import DEPTH_MAX_REL_ERROR
+
+    frames, source = _rendered_frames(n)
+    kb, fps, err = {}, {}, 0.0
+    for codec in ("log16", "32FC1"):
+        path = tmp / f"codec-{codec}.mcap"
+        w = RecordWriter(path, queue_size=64, block_when_full=True, depth_codec=codec)
+        t0 = time.perf_counter()
+        for i in range(n * repeat):
+            rgb, truth, model = frames[i % n]
+            t = i * 200_000_000
+            w.log_image(t, rgb)
+            w.log_truth_depth(t, truth)
+            w.log_depth("rtsmono-xs", t, model)
+        w.close()
+        fps[codec] = round(n * repeat / (time.perf_counter() - t0), 1)
+        kb[codec] = round(path.stat().st_size / (n * repeat) / 1e3, 1)
+        if codec == "log16":
+            for k, f in enumerate(RecordReader(path).frames()):
+                _, truth, model = frames[k % n]
+                for got, want in ((f.truth_depth, truth), (f.depths["rtsmono-xs"], model)):
+                    ok = np.isfinite(want) & (want >= 0.01)
+                    assert np.array_equal(np.isposinf(got), np.isposinf(want))
+                    rel = np.abs(got[ok].astype(np.float64) / want[ok].astype(np.float64) - 1.0)
+                    err = max(err, float(rel.max(initial=0.0)))
+    # one depth map on its own: log16's PNG against 32FC1's 12-bit float32 through lz4 (what a chunk does to it)
+    import lz4.frame
+
+    from flights.record import round_mantissa
+    from flights.record_codecs import encode_log16
+
+    per_map = {}
+    for name, k in (("truth", 1), ("model", 2)):
+        maps = [f[k] for f in frames]
+        per_map[name] = {
+            "log16": round(float(np.mean([len(encode_log16(d)) for d in maps])) / 1e3, 1),
+            "32FC1": round(
+                float(np.mean([len(lz4.frame.compress(round_mantissa(d, 12).tobytes())) for d in maps])) / 1e3, 1
+            ),  # fmt: skip
+        }
+    return {
+        "kb_per_frame": kb,
+        "depth_kb_per_map": per_map,
+        "log16_vs_32fc1_size_ratio": round(kb["32FC1"] / kb["log16"], 2),
+        "write_fps_by_codec": fps,
+        "depth_max_rel_err": err,
+        "depth_max_rel_err_bound": DEPTH_MAX_REL_ERROR,
+        "codec_frames": f"{n} rendered {W}x{H} views of world 7 x{repeat}: jpeg + truth + {source} depth",
+    }
 
 
 def bench_write(tmp: Path, n: int = 600) -> dict:
@@ -153,10 +238,10 @@ def bench_replay(tmp: Path, n: int = 96, model: str = "rtsmono-xs") -> dict:
 def main() -> None:
     tmp = Path(tempfile.mkdtemp(prefix="bench-record-"))
     try:
-        out = {**bench_write(tmp), **bench_loop(tmp), **bench_replay(tmp)}
+        out = {**bench_codecs(tmp), **bench_write(tmp), **bench_loop(tmp), **bench_replay(tmp)}
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    out["frame"] = f"{W}x{H} jpeg + 32FC1"
+    out["frame"] = f"{W}x{H} jpeg + log16 depth"
     print(json.dumps(out))
 
 
