@@ -57,3 +57,4 @@ record:
   image_encoding: jpeg
   every_n: 1
   compression: lz4          # MCAP chunks; zstd: ~1.6x smaller records for ~1.7x the writer's CPU
+  depth_codec: log16        # depth as a 16-bit PNG of a log code (<= 0.095 % error); 32FC1: float RawImage, ~2.7x the bytes
