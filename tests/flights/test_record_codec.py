@@ -226,3 +226,17 @@ def test_the_spec_sets_the_depth_codec():
     assert parse_spec(base + "record:\n  depth_codec: 32FC1\n").record.depth_codec == "32FC1"
     with pytest.raises(UserError, match="depth_codec"):
         parse_spec(base + "record:\n  depth_codec: fp16\n")
+
+
+def test_int8_calibration_takes_camera_frames_not_log16_depth_pngs(tmp_path):
+    from perception.calibration import calibration_images
+
+    path = tmp_path / "cal.mcap"
+    with RecordWriter(path, image_encoding="png", block_when_full=True) as w:
+        for i in range(3):
+            w.log_image(i, np.full((12, 16, 3), 40 * i, np.uint8))
+            w.log_truth_depth(i, np.full((12, 16), 5.0, np.float32))
+            w.log_depth("m", i, np.full((12, 16), 7.0, np.float32))
+    images = calibration_images(path)
+    assert len(images) == 3 and all(im.shape == (12, 16, 3) for im in images)
+    assert sorted(int(im[0, 0, 0]) for im in images) == [0, 40, 80]
