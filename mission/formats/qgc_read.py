@@ -13,10 +13,9 @@ infinite (QGC writes NaN as ``null``; a missing position is never (0, 0));
 a latitude outside [-90, 90] or longitude outside [-180, 180]; an infinite
 param (``null`` params P1..P4 are MAVLink's "unset" and stay allowed); more
 items than a route may have; files over ``MAX_ROUTE_FILE_BYTES``; JSON nested
-too deeply to parse; a plan for a vehicle that is not a multicopter
-(``vehicleType`` fixed wing, VTOL, rover, boat, sub); QGC's old ``.mission``
-format (named, with how to convert it); altitudes above terrain without
-``terrain="flat"`` (:mod:`mission.formats.frames`).
+too deeply to parse; QGC's old ``.mission`` format and plans for vehicles
+that are not multicopters (:mod:`mission.formats.qgc_kinds`); altitudes
+above terrain without ``terrain="flat"`` (:mod:`mission.formats.frames`).
 
 Also read: items in QGC's pre-v2 item format (``coordinate`` plus four
 params, as QGC itself converts them), a version-1 geofence ``polygon``, and
@@ -36,18 +35,14 @@ from flights.common.frames import GeoPoint
 from mission.formats import MAX_ROUTE_FILE_BYTES, TOO_MANY_ITEMS
 from mission.formats.ardupilot import as_ardupilot_flies
 from mission.formats.frames import check_terrain, no_terrain, resolve_frames
+from mission.formats.qgc_kinds import ARDUPILOT_FIRMWARE, check_document, check_mission
 from mission.mavlink import GLOBAL_FRAMES, MAX_MAV_ITEMS, MavItem, from_mavlink
 from mission.route import Route
 from mission.spec import MAX_ROUTE_ITEMS, FenceCircle, FencePolygon, Geofence, RallyPoint
 
 _NEEDS_POSITION = " — every item in a global frame needs a position"
 _LAT, _LON = (-90, 90), (-180, 180)
-ARDUPILOT_FIRMWARE = 3  # MAV_AUTOPILOT_ARDUPILOTMEGA
 ALT_MODE_ABOVE_TERRAIN = 3  # QGC's "calculated above terrain": params[6] is the AMSL altitude QGC looked up
-# MAV_TYPE values a multicopter plan may carry (0: QGC's offline "generic"); any other is refused, named.
-MULTICOPTER_TYPES = {0, 2, 3, 4, 13, 14, 15, 29, 35}
-VEHICLE_NAMES = {1: "fixed wing", 10: "ground rover", 11: "surface boat", 12: "submarine", 16: "flapping wing"}
-VEHICLE_NAMES.update({k: "VTOL" for k in range(19, 26)})
 
 
 def _show(v) -> str:
@@ -218,29 +213,6 @@ class _Reader:
         return tuple(out)
 
 
-def _vehicle(r: _Reader, mission: dict) -> None:
-    """Refuse a plan made for a vehicle that does not fly as a multicopter does."""
-    kind = mission.get("vehicleType")
-    if kind is None or kind in MULTICOPTER_TYPES:
-        return
-    name = VEHICLE_NAMES.get(kind, f"MAV_TYPE {_show(kind)}") if isinstance(kind, int) else _show(kind)
-    raise r.fail(
-        "mission.vehicleType",
-        f"{_show(kind)} is a plan for a {name}, not a multicopter — its take-offs, turns and landings are "
-        "not what a copter flies; plan it again in QGroundControl for a multi-rotor",
-    )
-
-
-def _old_mission(r: _Reader, doc: dict) -> UserError:
-    """QGC's ``.mission`` JSON (what QGC wrote before ``.plan``): named, with how to convert it."""
-    return r.fail(
-        "",
-        f"this is QGroundControl's old .mission format (version {_show(doc.get('version'))}, "
-        f"{'fileType Mission' if doc.get('fileType') else 'no fileType'}), "
-        "which .plan replaced; uavdepth reads .plan — open the file in QGroundControl and save it as a .plan",
-    )
-
-
 def loads_plan(text: str, source: str = "<plan>", terrain: str | None = None) -> Route:
     """Parse a ``.plan`` document; every problem is a UserError naming the file and the field."""
     check_terrain(terrain)
@@ -262,22 +234,13 @@ def loads_plan(text: str, source: str = "<plan>", terrain: str | None = None) ->
     if not isinstance(doc, dict):
         raise r.fail("", "a .plan file must be a JSON object")
     ftype = doc.get("fileType")
-    if ftype == "Mission" or (ftype is None and ("items" in doc or "MAV_AUTOPILOT" in doc or "complexItems" in doc)):
-        raise _old_mission(r, doc)
+    check_document(source, doc)
     if ftype != "Plan":
         raise r.fail("fileType", f"is {ftype!r}, expected 'Plan' — is this a QGroundControl .plan file?")
     if doc.get("version") != 1:
         raise r.fail("version", f"{doc.get('version')!r} is not supported (expected 1, as QGroundControl writes)")
     mission = r.get(doc, "mission", "", dict)
-    if mission.get("version") == 1:  # QGC's first mission layout: complex items apart, home as an item
-        raise r.fail(
-            "mission.version",
-            "1 is QGroundControl's version-1 mission layout, which uavdepth does not read — open the file in "
-            "QGroundControl and save it again (it writes version 2)",
-        )
-    if mission.get("version") != 2:
-        raise r.fail("mission.version", f"{mission.get('version')!r} is not supported (expected 2)")
-    _vehicle(r, mission)
+    check_mission(source, mission)
     home = GeoPoint(*r.latlon(r.get(mission, "plannedHomePosition", "mission"), "mission.plannedHomePosition", n=3))
     raw = r.get(mission, "items", "mission", list)
     if len(raw) > MAX_MAV_ITEMS:
