@@ -106,15 +106,9 @@ def _cmd_spec(args) -> int:
 
 
 def _size(text: str | None) -> tuple[int, int] | None:
-    from flights.common.errors import UserError
+    from perception.registry import parse_size
 
-    if text is None:
-        return None
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise UserError(f"--input-size {text}: expected WIDTHxHEIGHT, e.g. 640x192") from None
-    return w, h
+    return None if text is None else parse_size(text, "--input-size")
 
 
 def _cmd_replay(args) -> int:

@@ -32,6 +32,7 @@ import numpy as np
 
 from flights.common import frames as fr
 from flights.common.errors import UserError
+from flights.common.paths import writable_dir
 from flights.record import RecordReader
 from flights.repair import cut_note
 
@@ -293,7 +294,7 @@ def run_compare(record, reference="auto", every=1, out_dir="report", contact_eve
     """compare + metrics.json + report.html; returns their paths."""
     from flights.report import write_report
 
-    out = Path(out_dir)
+    out = writable_dir(out_dir, "--out")
     result = compare(record, reference=reference, every=every, progress=progress)
     metrics_path = write_metrics(result, out)
     html = write_report(result, out, contact_every=contact_every)

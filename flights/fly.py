@@ -40,6 +40,7 @@ import numpy as np
 from flights.common.clock import monotonic_ns
 from flights.common.errors import UserError
 from flights.common.net import free_port
+from flights.common.paths import writable_dir
 from flights.poses import PoseBuffer
 from flights.provenance import estimator_metadata, software_versions, utc_now
 from flights.record import FRAME_BODY, FRAME_CAMERA, FRAME_WORLD, TOPIC_TRUTH_POSE, RecordWriter
@@ -546,7 +547,7 @@ def fly(opts: FlightOptions) -> FlightSummary:
 
     spec = opts.spec
     models = list(spec.perception.models) if opts.models is None else opts.models
-    out_dir = Path(opts.out_dir)
+    out_dir = writable_dir(opts.out_dir, "--out")  # before the sim starts, not at the first frame
     path = out_dir / opts.record_name
     if path.exists() and not opts.force:
         raise UserError(f"{path}: already exists ({_describe_existing(path)}); choose another --out, or --force "

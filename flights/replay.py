@@ -25,6 +25,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from flights.common.errors import UserError
+from flights.common.paths import writable_file
 from flights.provenance import estimator_metadata, software_versions, utc_now
 from flights.record import (
     TOPIC_IMAGE,
@@ -93,6 +94,9 @@ def replay(
         print(f"warning: {cut}; replaying what is readable", file=sys.stderr)
     if batch < 1:
         raise UserError(f"--batch {batch}: must be at least 1")
+    if not 1 <= threads <= 256:
+        raise UserError(f"--threads {threads}: must be 1..256")
+    writable_file(out, "--out")
     estimators = estimators or load_estimators(models, input_size, backend, threads)
 
     partial = _partial_path(out)

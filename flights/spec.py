@@ -121,9 +121,15 @@ class PerceptionSpec:
     def __post_init__(self) -> None:
         if self.input_size is None:
             return
+        from perception.registry import check_size
+
         w, h = self.input_size
         if w % 16 or h % 16 or w <= 0 or h <= 0:
             raise ValueError(f"input_size {w}x{h} must be positive multiples of 16")
+        try:
+            check_size(w, h, "input_size")
+        except UserError as err:
+            raise ValueError(str(err)) from None
 
 
 @dataclass(frozen=True)

@@ -115,6 +115,41 @@ def _ort_run(path: Path, x: np.ndarray) -> np.ndarray:
     return sess.run(None, {sess.get_inputs()[0].name: x})[0]
 
 
+# Peak memory of an export (torch trace + ONNX Runtime check), measured for rtsmono-xs: 0.62 GB at 640x192,
+# 1.51 GB at 1280x384, i.e. ~0.32 GB + 2.4 KB per input pixel.  Rounded up for the larger networks.
+EXPORT_BASE_BYTES = 512 * 2**20
+EXPORT_BYTES_PER_PIXEL = 4 * 2**10
+
+
+def export_memory_bytes(card: ModelCard) -> int:
+    w, h = card.input.size
+    return EXPORT_BASE_BYTES + EXPORT_BYTES_PER_PIXEL * w * h
+
+
+def available_memory_bytes() -> int | None:
+    """MemAvailable from /proc/meminfo (Linux), None where it cannot be read."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def check_export_memory(card: ModelCard) -> None:
+    """Refuse an export that would not fit in memory (better one message than the OOM killer)."""
+    from perception.registry import check_size
+
+    check_size(*card.input.size, "--size")
+    need, have = export_memory_bytes(card), available_memory_bytes()
+    if have is not None and need > have:
+        w, h = card.input.size
+        raise UserError(f"exporting {card.name} at {w}x{h} needs about {need / 2**30:.1f} GB of memory and "
+                        f"{have / 2**30:.1f} GB is available; export a smaller --size")  # fmt: skip
+
+
 def export_model(
     card: ModelCard,
     out: str | Path,
@@ -134,6 +169,7 @@ def export_model(
         raise UserError("choose one of --fp16 and --int8")
     if int8 and not calibrate:
         raise UserError("--int8 needs --calibrate RECORD (a folder of images, a video or an .mcap flight record)")
+    check_export_memory(card)
     checkpoint = own_checkpoint(card, checkpoint)
     if checkpoint:
         card = card.with_weights("trained", str(checkpoint))

@@ -60,12 +60,28 @@ def user_models_dir() -> Path:
     return Path(os.environ.get("UAVDEPTH_MODELS") or Path.home() / ".local" / "share" / "uavdepth" / "models")
 
 
-def parse_size(text: str) -> tuple[int, int]:
-    """'640x192' -> (640, 192)."""
-    m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", str(text))
+# The largest network input accepted anywhere (CLI sizes, spec input_size): 4K UHD.  Depth networks here run
+# at 640x192 to 1024x320; 64000x19200 once took 24 GB in an export and set off the OOM killer.
+MAX_INPUT_SIDE = 3840
+MAX_INPUT_PIXELS = 3840 * 2160
+
+
+def check_size(w: int, h: int, what: str = "size") -> tuple[int, int]:
+    """``(w, h)`` if it is a network input size we accept, else a UserError saying the bound."""
+    if w < 16 or h < 16:
+        raise UserError(f"{what} {w}x{h}: each side must be at least 16 pixels")
+    if max(w, h) > MAX_INPUT_SIDE or w * h > MAX_INPUT_PIXELS:
+        raise UserError(f"{what} {w}x{h}: larger than the {MAX_INPUT_SIDE}x2160 (4K) cap on network inputs; "
+                        f"depth networks run at 640x192 to 1024x320")  # fmt: skip
+    return w, h
+
+
+def parse_size(text: str, what: str = "size") -> tuple[int, int]:
+    """'640x192' -> (640, 192), within :func:`check_size`'s bounds."""
+    m = re.fullmatch(r"\s*(\d{1,6})\s*[xX]\s*(\d{1,6})\s*", str(text))
     if not m:
-        raise UserError(f"size {text!r}: expected WIDTHxHEIGHT, e.g. 640x192")
-    return int(m.group(1)), int(m.group(2))
+        raise UserError(f"{what} {text!r}: expected WIDTHxHEIGHT, e.g. 640x192")
+    return check_size(int(m.group(1)), int(m.group(2)), what)
 
 
 def builtin_cards() -> list[ModelCard]:
@@ -319,6 +335,7 @@ __all__ = [
     "import_model",
     "list_models",
     "model_cache",
+    "check_size",
     "parse_size",
     "onnx_input_size",
     "resolve_onnx",
