@@ -287,6 +287,7 @@ class RecordWriter:
         self.depth_mantissa_bits = depth_mantissa_bits  # 32FC1 only
         self.flush_interval_s = flush_interval_s
         self._channels: dict[str, Any] = {}
+        self._raw_schemas: dict[str, str] = {}  # topic -> schema name, for topics opened by log_raw
         self._queue: queue.Queue = queue.Queue(maxsize=queue_size)
         self._block = block_when_full  # offline work (replay, import) waits instead of dropping
         self.dropped = 0  # messages refused because the queue was full
@@ -446,7 +447,9 @@ class RecordWriter:
             ch.log(msg, log_time=int(t))
         elif kind == "depth":
             _, topic, t, depth = item
-            if self.depth_codec == "log16":
+            # a topic carried over raw (a resumed replay) keeps the codec its messages already have
+            codec = "32FC1" if self._raw_schemas.get(topic) == "foxglove.RawImage" else self.depth_codec
+            if codec == "log16":
                 data = record_codecs.encode_log16(depth)
                 meta = record_codecs.log16_metadata()
                 ch = self._channel(topic, lambda: fc.CompressedImageChannel(topic, context=ctx, metadata=meta))
@@ -501,6 +504,7 @@ class RecordWriter:
                 return foxglove.Channel(topic, schema=schema, message_encoding=menc, context=ctx, metadata=meta or None)
 
             self._channel(topic, make).log(data, log_time=int(t))
+            self._raw_schemas.setdefault(topic, sname)
         elif kind == "flush":
             self._mcap.flush()
         elif kind == "meta":

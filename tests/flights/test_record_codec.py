@@ -240,3 +240,20 @@ def test_int8_calibration_takes_camera_frames_not_log16_depth_pngs(tmp_path):
     images = calibration_images(path)
     assert len(images) == 3 and all(im.shape == (12, 16, 3) for im in images)
     assert sorted(int(im[0, 0, 0]) for im in images) == [0, 40, 80]
+
+
+def test_depth_logged_after_a_carried_over_32fc1_topic_keeps_that_codec(tmp_path):
+    """A replay resumed from an older version's partial file: raw 32FC1 messages, then new depth on the same topic."""
+    old = tmp_path / "old.mcap"
+    d = np.full((6, 8), 12.5, np.float32)
+    with RecordWriter(old, depth_codec="32FC1") as w:
+        w.log_image(1, np.zeros((6, 8, 3), np.uint8))
+        w.log_depth("m", 1, d)
+    src = RecordReader(old)
+    with RecordWriter(tmp_path / "new.mcap") as w:  # log16 by default
+        for raw in src.raw_messages():
+            w.log_raw(raw)
+        w.log_image(2, np.zeros((6, 8, 3), np.uint8))
+        w.log_depth("m", 2, d * 2)
+    frames = list(RecordReader(tmp_path / "new.mcap").frames())
+    assert [float(f.depths["m"][0, 0]) for f in frames] == [12.5, 25.0]
