@@ -44,11 +44,16 @@ with those values.  Foxglove shows such a channel as a grey image of the *code*
 (brighter = farther), not of metres.  ``32FC1`` is the original format, a
 ``foxglove.RawImage`` 32FC1 rounded to 12 mantissa bits (relative error ≤
 0.012 %, see :func:`round_mantissa`; ``depth_mantissa_bits=None`` keeps it
-lossless), ~5x the bytes; readers take both, so old records read, replay and
-compare as before (a replay of one writes its new depth as log16, next to the
-old channels carried over as they were).
+lossless); readers take both, so old records read, replay and compare as
+before (a replay of one writes its new depth as log16, next to the old
+channels carried over as they were).  Measured (``bench/record.py``, rendered
+640x192 frames of JPEG + truth + RTS-Mono-XS depth): 137 against 364 KB per
+frame, the truth map 6.6x and the model's 2.3x smaller (a network's depth has
+texture above the code's 0.19 % step, which the code keeps); a demo-spec flight
+(480x270): 125 against 464 KB per frame.  The price is the writer's CPU: PNG
+deflate takes it from ~140 to ~70 frames/s of that frame.
 Chunks are lz4 unless ``record.compression`` says ``zstd``: on the demo
-flight's depth maps zstd packs 1.6x tighter (ratio 5.3 against 3.3) but
+flight's 32FC1 depth maps zstd packs 1.6x tighter (ratio 5.3 against 3.3) but
 costs the writer thread ~1.7x the CPU (~190 against ~300 frames/s of image
 + two 480x270 depth maps), and on two cores that CPU is taken from inference:
 replay ran 5-15 % slower with zstd in the same run.  Disk is the cheaper of

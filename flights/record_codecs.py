@@ -24,8 +24,9 @@ the grey levels are not metric.
 
 ``32FC1`` is the record's original depth format: a ``foxglove.RawImage`` with
 float32 pixels (rounded to 12 mantissa bits by default, see
-:func:`flights.record.round_mantissa`), about 5-10x larger; it is kept for
-writers that need lossless depth and read for old records.
+:func:`flights.record.round_mantissa`), 2-7x larger per depth map after lz4
+(``bench/record.py``: a model's 2.3x, the sim's truth 6.6x); it is kept for
+writers that need lossless or sub-centimetre depth and read for old records.
 """
 
 from __future__ import annotations
