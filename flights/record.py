@@ -704,6 +704,12 @@ class RecordReader:
                 f"{self.path}: the record has no camera frames (/camera/image is empty); nothing to {action}"
                 + (f" (the file is damaged or unfinished: {self.damage})" if self.damage else "")
             )
+        schema = self.schemas_by_topic.get(TOPIC_IMAGE, "")
+        if schema != "foxglove.CompressedImage":
+            raise UserError(
+                f"{self.path}: /camera/image has schema {schema or '(none: schemaless JSON)'!r}, not "
+                f"foxglove.CompressedImage; it is not a camera channel uavdepth can {action}"
+            )
 
     def describe(self) -> str:
         state = "complete" if self.complete else f"unfinished ({self.damage or 'no footer'})"

@@ -121,6 +121,7 @@ def replay(
     decode_pool = ThreadPoolExecutor(1, thread_name_prefix="replay-decode")
     infer_pool = ThreadPoolExecutor(1, thread_name_prefix="replay-infer")
     done = 0
+    unreadable: list[int] = []  # capture times of frames whose image did not decode
     interrupted = 0  # the exit code once interrupted
     try:
         for name, values in reader.metadata.items():
@@ -145,8 +146,13 @@ def replay(
         n_in = resumed
 
         def infer(batch_frames):
-            images = [fut.result() for _, fut in batch_frames]
-            return {m: est.infer_batch(images, batch_size=batch) for m, est in estimators.items()}
+            # A frame whose JPEG does not decode (a torn write, a bad sector) gets no depth and is counted;
+            # it must not end the replay of every other frame.
+            images = {t: fut.result() for t, fut in batch_frames}
+            good = [t for t, img in images.items() if img is not None]
+            by_model = {m: est.infer_batch([images[t] for t in good], batch_size=batch) if good else []
+                        for m, est in estimators.items()}  # fmt: skip
+            return {t: {m: by_model[m][k] for m in estimators} for k, t in enumerate(good)}
 
         # One batch is inferred on infer_pool while the main thread reads and decodes the next
         # (ONNX Runtime and OpenVINO release the GIL): reading the record no longer waits for
@@ -160,11 +166,14 @@ def replay(
                 return
             done_pending, done_frames, fut = in_flight
             in_flight = None
-            by_model = fut.result()
-            results = {t: {m: by_model[m][k] for m in estimators} for k, (t, _) in enumerate(done_frames)}
+            results = fut.result()
             for item in done_pending:
                 if isinstance(item, tuple):
                     t = item[1]
+                    if t not in results:
+                        unreadable.append(t)
+                        bar.advance()
+                        continue
                     for m, res in results[t].items():
                         w.log_depth(m, t, res.depth_m)
                         w.log_depth_stats(m, t, {"latency_ms": res.latency_ms, "relative": bool(res.relative),
@@ -206,7 +215,7 @@ def replay(
             if raw.topic == TOPIC_IMAGE:
                 img = decoder.decode(raw)
                 # JPEG decoding runs on its own thread (OpenCV releases the GIL), overlapping inference.
-                frames.append((raw.log_time_ns, decode_pool.submit(decode_image, bytes(img.data))))
+                frames.append((raw.log_time_ns, decode_pool.submit(_decode_or_none, bytes(img.data))))
                 n_in += 1
                 n_done_at[raw.log_time_ns] = n_in
                 open_slot = raw.log_time_ns
@@ -215,6 +224,7 @@ def replay(
                 pending.append(("slot", open_slot))
             flush(last=True)
             stop_after = None
+        w.write_metadata("replay_summary", {"frames": done, "frames_unreadable": len(unreadable)})
     except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (flights.common.errors.Terminated)
         interrupted = getattr(exc, "exit_code", 130)
     finally:
@@ -230,10 +240,20 @@ def replay(
             f"from {partial}",
             exit_code=interrupted,
         )
+    if unreadable:
+        print(f"warning: {len(unreadable)} of {reader.frame_count} frames of {src} could not be decoded and have "
+              f"no depth (first at t={unreadable[0] / 1e9:.2f} s)", file=sys.stderr)  # fmt: skip
     if stop_after is not None:
         return partial
     os.replace(partial, out)
     return out
+
+
+def _decode_or_none(data: bytes):
+    try:
+        return decode_image(data)
+    except ValueError:
+        return None
 
 
 def source_fingerprint(path: Path) -> str:

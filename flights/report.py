@@ -278,9 +278,12 @@ def contact_sheet(result: dict, every: int, max_rows: int = 8) -> bytes | None:
             continue
         if (frame.pose is None and reader.topics.get("/pose")) or (frame.pose is not None and -frame.pose[0][2] < 2.0):
             continue
+        try:
+            image = frame.image  # decodes the JPEG: once
+        except ValueError:
+            continue  # a torn JPEG: its depth was scored, but it has no picture to show; the next frame does
         next_index = frame.index + every
         h, w = ref.shape
-        image = frame.image  # decodes the JPEG: once
         if image.shape[:2] != (h, w):
             image = cv2.resize(image, (w, h))
         preds = []
