@@ -23,8 +23,9 @@ frame on the 2-core dev machine, measured); ``--camera-depth-codec zlib``
 
 Slow clients never stall the sim: each client has its own short queue and a
 sender thread; when the queue is full the oldest frame is dropped and counted
-(per client, and in the next frame's ``dropped``).  The server binds
-127.0.0.1 unless told otherwise.
+(per client, and in the next frame's ``dropped``).  At most ``max_clients``
+(16) are served; one more is told "server full" in a BYE and hung up on.
+The server binds 127.0.0.1 unless told otherwise.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from __future__ import annotations
 import argparse
 import collections
 import json
+import logging
 import queue
 import socket
 import struct
@@ -54,6 +56,9 @@ _PREFIX = struct.Struct("<4sBBIQ")
 DEFAULT_PORT = 5601
 MAX_HEADER = 1 << 20
 MAX_PAYLOAD = 1 << 30
+MAX_CLIENTS = 16  # a sim has one flight and a viewer or two; each client is a thread and a frame queue
+
+log = logging.getLogger(__name__)
 
 
 class CameraStreamError(UserError):
@@ -202,6 +207,7 @@ class CameraStreamServer:
         mount: CameraMount | None = None,
         depth_codec: str = "raw",
         queue_frames: int = 2,
+        max_clients: int = MAX_CLIENTS,
     ):
         if depth_codec not in ("raw", "zlib"):
             raise ValueError(f"depth codec {depth_codec!r}: use 'raw' or 'zlib'")
@@ -210,6 +216,8 @@ class CameraStreamServer:
         self.mount = mount
         self.depth_codec = depth_codec
         self.queue_frames = max(1, int(queue_frames))
+        self.max_clients = max(1, int(max_clients))
+        self.refused = 0  # connections turned away because max_clients were connected
         self._clients: list[_ClientLink] = []
         self._lock = threading.Lock()
         self._sock: socket.socket | None = None
@@ -248,6 +256,11 @@ class CameraStreamServer:
                 continue
             except OSError:
                 break
+            with self._lock:
+                full = len(self._clients) >= self.max_clients
+            if full:  # each client costs a thread and its queue: 1,000 idle ones once took 1.27 GB
+                self._refuse(conn)
+                continue
             conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             conn.settimeout(None)
             link = _ClientLink(conn, addr, self.queue_frames, self._forget)
@@ -255,6 +268,20 @@ class CameraStreamServer:
             with self._lock:
                 self._clients.append(link)
             link.thread.start()
+
+    def _refuse(self, conn: socket.socket) -> None:
+        """Say BYE (why) and hang up, without a thread; logged once, then only counted."""
+        self.refused += 1
+        if self.refused == 1:
+            log.warning("camera stream: %d clients connected, refusing more (max_clients); counting the rest",
+                        self.max_clients)  # fmt: skip
+        try:
+            conn.settimeout(0.5)
+            conn.sendall(encode_message(BYE, {"reason": f"server full: {self.max_clients} clients connected"}))
+        except OSError:
+            pass
+        finally:
+            conn.close()
 
     def _forget(self, link: _ClientLink) -> None:
         with self._lock:

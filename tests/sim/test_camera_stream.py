@@ -104,6 +104,35 @@ def test_server_goodbye_ends_iteration(frames):
     client.close()
 
 
+def test_clients_beyond_the_cap_are_told_the_server_is_full_and_cost_no_thread(frames, caplog):
+    """1,000 idle clients once took 1.27 GB and 1,010 threads; now the 4th of max_clients=3 is refused at once."""
+    server = CameraStreamServer(port=0, queue_frames=2, max_clients=3).start()
+    try:
+        kept = [CameraStreamClient(server.url) for _ in range(3)]
+        wait_for(lambda: server.clients == 3, 5.0, "three clients", poll_s=0.01)
+        threads_before = threading.active_count()
+        for _ in range(40):  # a flood of connections beyond the cap
+            with pytest.raises(CameraStreamError, match="server full: 3 clients connected"):
+                CameraStreamClient(server.url, connect_timeout=2.0)
+        assert server.clients == 3 and server.refused == 40
+        assert threading.active_count() <= threads_before + 1  # refused without a sender thread each
+        assert sum("refusing more" in r.getMessage() for r in caplog.records) == 1  # logged once, then counted
+        server.publish(frames[0])
+        assert all(c.read(timeout=5.0).seq == 0 for c in kept)  # those admitted still get every frame
+        kept[0].close()
+
+        def gone():  # a link learns its client left when a frame cannot be sent, as in a flight
+            server.publish(frames[1])
+            return server.clients == 2
+
+        wait_for(gone, 5.0, "a client to leave", poll_s=0.05)
+        CameraStreamClient(server.url).close()  # a free place is taken again
+        for c in kept[1:]:
+            c.close()
+    finally:
+        server.close()
+
+
 def test_server_vanishing_is_a_clear_error():
     """A server that dies without BYE: read raises, naming the URL."""
     lsock = socket.socket()
