@@ -20,13 +20,23 @@ def register(subparsers) -> None:
     where = p.add_mutually_exclusive_group()
     where.add_argument("--sim", action="store_true",
                        help="start `uavdepth sim --camera` as a child and fly it (the default when the spec has vehicle.sim)")  # fmt: skip
-    where.add_argument("--connect", metavar="URL", help="a real autopilot's MAVLink URL (e.g. udpin://0.0.0.0:14540)")
+    where.add_argument("--connect", metavar="URL",
+                       help="a real autopilot's MAVLink URL, e.g. udpin://0.0.0.0:14540 (PX4's default; it accepts "
+                            "MAVLink from anyone on the LAN, as a radio or Ethernet link needs: use "
+                            "udpin://127.0.0.1:14540 when the autopilot is on this machine)")  # fmt: skip
     p.add_argument("--camera", metavar="SRC", help="sim, a device index, a video file, or an rtsp:// / GStreamer URL")
     p.add_argument("--models", metavar="A,B", help="depth models to run (comma-separated), or 'none' to record frames only")  # fmt: skip
     p.add_argument("--out", metavar="DIR", help="output folder (default: the spec's record.out)")
     p.add_argument("--force", action="store_true", help="replace DIR/record.mcap if it exists (that file only)")
     p.add_argument("--live", action="store_true", help="also stream every channel to Foxglove on ws://127.0.0.1:PORT")
     p.add_argument("--live-port", type=int, default=8765, metavar="PORT")
+    p.add_argument("--live-host", default="127.0.0.1", metavar="ADDR",
+                   help="address the live view listens on (default 127.0.0.1; 0.0.0.0 for a ground station on a radio "
+                        "link: then anyone on that network can watch)")  # fmt: skip
+    p.add_argument("--live-origin", action="append", metavar="PATTERN",
+                   help="also admit browsers from this Origin (fnmatch, e.g. 'http://10.0.0.*:8080'); Foxglove's own "
+                        "app and localhost are admitted by default, clients that send no Origin always")  # fmt: skip
+    p.add_argument("--live-max-clients", type=int, default=8, metavar="N", help="live viewers at once (default 8)")
     p.add_argument("--speed", type=float, help="sim: times real time (overrides the spec)")
     p.add_argument("--seed", type=int, help="sim: random seed (overrides the spec)")
     p.add_argument("--lockstep", action="store_true", help="sim: step only as fast as the flight loop keeps up")

@@ -41,6 +41,7 @@ from flights.common.clock import monotonic_ns
 from flights.common.errors import UserError
 from flights.common.net import free_port
 from flights.common.paths import writable_dir
+from flights.live import LiveOptions
 from flights.poses import PoseBuffer
 from flights.provenance import estimator_metadata, software_versions, utc_now
 from flights.record import FRAME_BODY, FRAME_CAMERA, FRAME_WORLD, TOPIC_TRUTH_POSE, RecordWriter
@@ -58,8 +59,7 @@ class FlightOptions:
     connect: str | None = None
     camera: str | None = None
     models: list[str] | None = None  # None: the spec's
-    live: bool = False
-    live_port: int = 8765
+    live: LiveOptions | None = None  # None: no live view
     speed: float | None = None
     seed: int | None = None
     lockstep: bool = False
@@ -570,11 +570,11 @@ def fly(opts: FlightOptions) -> FlightSummary:
         cam = open_camera(source, spec.camera.camera_intrinsics(), sim_url=sim.camera_url if sim else None)
         if opts.force:
             path.unlink(missing_ok=True)  # --force: the old record goes only once a new one is about to be written
-        rec = RecordWriter(path, live=opts.live, live_port=opts.live_port, image_encoding=spec.record.image_encoding,
+        rec = RecordWriter(path, live=opts.live, image_encoding=spec.record.image_encoding,
                            jpeg_quality=spec.record.jpeg_quality, channels=spec.record.channels,
                            compression=spec.record.compression, depth_codec=spec.record.depth_codec)  # fmt: skip
         if opts.live:
-            print(f"live: Foxglove → ws://127.0.0.1:{rec.live_port}", flush=True)
+            print(f"live: Foxglove → ws://{opts.live.host}:{rec.live_port}", flush=True)
         rec.write_metadata("uavdepth", {"kind": "fly", "created": utc_now(), "clock": "sim" if is_sim else "host",
                                         "world_frame": "local NED at home", "connect": url,
                                         "home": [spec.mission.home.lat, spec.mission.home.lon, spec.mission.home.alt]})  # fmt: skip
@@ -626,6 +626,14 @@ def _describe_existing(path: Path) -> str:
     return f"a flight with {r.frame_count} frames" + (f" that ended '{reason}'" if reason else ", unfinished")
 
 
+def _live_options(args) -> LiveOptions | None:
+    if not args.live:
+        return None
+    if not 1 <= args.live_max_clients <= 256:
+        raise UserError(f"--live-max-clients {args.live_max_clients}: must be 1..256")
+    return LiveOptions(args.live_host, args.live_port, tuple(args.live_origin or ()), args.live_max_clients)
+
+
 def fly_from_args(args) -> int:
     from flights.replay import parse_models
     from flights.spec import demo_spec_path, load_spec
@@ -637,7 +645,7 @@ def fly_from_args(args) -> int:
     sim = args.sim or (args.connect is None and spec.vehicle.sim is not None and not args.connect)
     opts = FlightOptions(
         spec=spec, out_dir=Path(args.out or spec.record.out), sim=bool(sim), connect=args.connect,
-        camera=args.camera, models=models, live=args.live, live_port=args.live_port, speed=args.speed,
+        camera=args.camera, models=models, live=_live_options(args), speed=args.speed,
         seed=args.seed, lockstep=args.lockstep, timeout_s=args.timeout, force=args.force,
     )  # fmt: skip
     s = fly(opts)

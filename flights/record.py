@@ -85,6 +85,7 @@ from flights import record_codecs
 from flights.common import frames
 from flights.common.errors import UserError
 from flights.common.types import Intrinsics
+from flights.live import LiveOptions, LiveServer
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
@@ -234,8 +235,9 @@ class RecordWriter:
 
     Arrays handed to ``log_*`` are owned by the writer from then on (not
     copied): pass fresh arrays, as cameras and models produce them.
-    ``live=True`` also streams every channel over Foxglove's WebSocket server
-    on ``127.0.0.1:live_port``.  ``block_when_full=True`` is for offline
+    ``live`` (a :class:`~flights.live.LiveOptions`, or True for the defaults)
+    also streams every channel over Foxglove's WebSocket server, behind the
+    gate of :mod:`flights.live`.  ``block_when_full=True`` is for offline
     writers (replay, import, recovery) that must not lose a message.
     """
 
@@ -251,8 +253,7 @@ class RecordWriter:
         depth_mantissa_bits: int | None = DEPTH_MANTISSA_BITS,
         image_encoding: str = "jpeg",
         jpeg_quality: int = 90,
-        live: bool = False,
-        live_port: int = 8765,
+        live: LiveOptions | bool | None = None,
         block_when_full: bool = False,
         channels: tuple[str, ...] = ("all",),
     ):
@@ -301,12 +302,7 @@ class RecordWriter:
         self._closed = False
         self._server = None
         if live:
-            try:
-                self._server = foxglove.start_server(
-                    name="uavdepth", host="127.0.0.1", port=live_port, context=self._ctx
-                )
-            except Exception as exc:
-                raise UserError(f"--live: cannot start the Foxglove server on 127.0.0.1:{live_port} ({exc})") from None
+            self._server = LiveServer(self._ctx, live if isinstance(live, LiveOptions) else LiveOptions())
         self._thread = threading.Thread(target=self._run, name="record-writer", daemon=True)
         self._thread.start()
 

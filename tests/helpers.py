@@ -49,3 +49,64 @@ def tear_image(src, dst, index: int = 2):
         f.write(bytes(data))
     os.unlink(plain)
     return dst
+
+
+# -- a bare WebSocket client on a raw socket: it can stop reading, which a library client never does ------
+
+
+def ws_handshake(port: int, protocols=("foxglove.sdk.v1",), origin: str | None = None, timeout: float = 5.0):
+    """Open a WebSocket to 127.0.0.1:port; returns (socket, status line + headers, bytes read past them)."""
+    import base64
+
+    s = socket.create_connection(("127.0.0.1", port), timeout=timeout)
+    head = (f"GET / HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+            f"Sec-WebSocket-Key: {base64.b64encode(os.urandom(16)).decode()}\r\nSec-WebSocket-Version: 13\r\n")  # fmt: skip
+    if protocols:
+        head += f"Sec-WebSocket-Protocol: {', '.join(protocols)}\r\n"
+    if origin:
+        head += f"Origin: {origin}\r\n"
+    s.sendall((head + "\r\n").encode())
+    buf = b""
+    while b"\r\n\r\n" not in buf:
+        chunk = s.recv(4096)
+        if not chunk:
+            break
+        buf += chunk
+    status, _, rest = buf.partition(b"\r\n\r\n")
+    return s, status.decode("latin-1"), rest
+
+
+def ws_send_json(s: socket.socket, obj) -> None:
+    """One masked text frame (clients must mask)."""
+    import json
+    import struct
+
+    data = json.dumps(obj).encode()
+    mask = os.urandom(4)
+    n = len(data)
+    length = bytes([0x80 | n]) if n < 126 else bytes([0x80 | 126]) + struct.pack(">H", n)
+    s.sendall(bytes([0x81]) + length + mask + bytes(b ^ mask[i % 4] for i, b in enumerate(data)))
+
+
+def ws_read_frame(s: socket.socket, buf: bytes = b"") -> tuple[int, bytes, bytes]:
+    """(opcode, payload, what was read past it) of the next server frame (servers do not mask)."""
+    import struct
+
+    def need(k):
+        nonlocal buf
+        while len(buf) < k:
+            chunk = s.recv(65536)
+            if not chunk:
+                raise EOFError("the server closed the connection")
+            buf += chunk
+
+    need(2)
+    op, n, off = buf[0] & 0x0F, buf[1] & 0x7F, 2
+    if n == 126:
+        need(4)
+        n, off = struct.unpack(">H", buf[2:4])[0], 4
+    elif n == 127:
+        need(10)
+        n, off = struct.unpack(">Q", buf[2:10])[0], 10
+    need(off + n)
+    return op, buf[off : off + n], buf[off + n :]

@@ -13,6 +13,7 @@ import pytest
 
 from flights.common.errors import UserError
 from flights.common.types import Intrinsics
+from flights.live import LiveOptions
 from flights.record import RecordReader, RecordWriter, recover
 from flights.record_codecs import DEPTH_MAX_REL_ERROR
 from tests.helpers import free_tcp_port
@@ -134,7 +135,10 @@ from flights.record import RecordWriter
 w = RecordWriter(sys.argv[1])
 w.write_metadata("uavdepth", {"kind": "crash-test"})
 img = np.random.default_rng(1).integers(0, 255, (192, 640, 3), dtype=np.uint8)
-depth = np.random.default_rng(2).uniform(1, 80, (192, 640)).astype(np.float32)
+# depth as a network gives it: smooth, with a little pixel noise (white noise of 1-80 m is no depth map, and costs
+# the writer's PNG encoder twice what any real one does)
+yy, xx = np.mgrid[0:192, 0:640]
+depth = ((5 + 60 * yy / 192 + 3 * np.sin(xx / 30)) * np.random.default_rng(2).normal(1, 0.002, (192, 640))).astype(np.float32)
 i = 0
 while True:  # a 30 Hz camera, stamped with the wall clock so the parent can compare
     t = time.time_ns()
@@ -192,7 +196,7 @@ def test_live_streams_over_foxglove_websocket_on_loopback(tmp_path):
     import socket
 
     port = free_tcp_port()
-    w = RecordWriter(tmp_path / "live.mcap", live=True, live_port=port)
+    w = RecordWriter(tmp_path / "live.mcap", live=LiveOptions(port=port))
     try:
         assert w.live_port == port
         with socket.create_connection(("127.0.0.1", port), timeout=5) as s:

@@ -1,0 +1,117 @@
+"""The live view's gate: Origin allow-list, client cap, the SDK's subprotocol, one log line per kind of refusal,
+and bounded memory with clients that subscribe and never read."""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import time
+
+import numpy as np
+import pytest
+
+from flights.live import LiveOptions
+from flights.record import RecordWriter
+from tests.helpers import free_tcp_port, wait_for, ws_handshake, ws_read_frame, ws_send_json
+
+
+@pytest.fixture
+def writer(tmp_path):
+    opened = []
+
+    def make(**options):
+        w = RecordWriter(tmp_path / f"live{len(opened)}.mcap", live=LiveOptions(port=free_tcp_port(), **options))
+        opened.append(w)
+        return w
+
+    yield make
+    for w in opened:
+        w.close()
+
+
+def _status(port, **kw) -> str:
+    s, head, _ = ws_handshake(port, **kw)
+    s.close()
+    return head.split("\r\n")[0]
+
+
+def _gate_lines(caplog) -> list[str]:
+    return [r.getMessage() for r in caplog.records if r.name == "flights.live"]
+
+
+def test_browsers_from_other_origins_are_refused_once_logged(writer, caplog):
+    caplog.set_level(logging.WARNING, "flights.live")
+    w = writer(origins=("http://10.0.0.*:8080",))
+    port = w.live_port
+    assert _status(port, origin="https://app.foxglove.dev").startswith("HTTP/1.1 101")
+    assert _status(port, origin="http://localhost:5173").startswith("HTTP/1.1 101")
+    assert _status(port, origin="http://10.0.0.7:8080").startswith("HTTP/1.1 101")  # --live-origin
+    assert _status(port).startswith("HTTP/1.1 101")  # no Origin: a native client (Foxglove desktop, a script)
+    for _ in range(20):  # a page the operator opened, retrying
+        assert _status(port, origin="https://evil.example").startswith("HTTP/1.1 403")
+    lines = _gate_lines(caplog)
+    assert len(lines) == 1 and "'https://evil.example' is not allowed" in lines[0]
+    assert w._server.gate.refused["origin"] == 20
+
+
+def test_a_client_offering_only_the_old_subprotocol_is_refused_in_one_line(writer, caplog):
+    caplog.set_level(logging.INFO)
+    w = writer()
+    for _ in range(48):
+        assert _status(w.live_port, protocols=("foxglove.websocket.v1",)).startswith("HTTP/1.1 400")
+    assert [line for line in _gate_lines(caplog) if "subprotocol" in line or "offers" in line] == [
+        "live view: refused a client: the client offers foxglove.websocket.v1, not foxglove.sdk.v1 (use a current "
+        "Foxglove app) (further refusals of this kind are only counted)"
+    ]
+    assert not [r for r in caplog.records if r.name.startswith("foxglove") and r.levelno >= logging.ERROR]
+
+
+def test_clients_beyond_the_cap_are_refused_and_a_free_place_is_taken_again(writer):
+    w = writer(max_clients=3)
+    kept = [ws_handshake(w.live_port) for _ in range(3)]
+    assert all(head.startswith("HTTP/1.1 101") for _, head, _ in kept)
+    assert _status(w.live_port).startswith("HTTP/1.1 503")
+    kept[0][0].close()
+    wait_for(lambda: w._server.gate.clients == 2, 5, "a viewer to leave")
+    assert _status(w.live_port).startswith("HTTP/1.1 101")
+    for s, _, _ in kept[1:]:
+        s.close()
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def test_fifty_clients_that_subscribe_and_never_read_keep_memory_bounded(writer):
+    """Once 303 MB -> 3.7 GB in 15 s; the SDK's per-client backlog (LIVE_BACKLOG) now drops their oldest."""
+    w = writer(max_clients=50)
+    rng = np.random.default_rng(0)
+    w.log_image(0, rng.integers(0, 255, (192, 640, 3), np.uint8))  # the channel exists, so it is advertised
+    clients = []
+    for _ in range(50):
+        s, head, buf = ws_handshake(w.live_port)
+        assert head.startswith("HTTP/1.1 101")
+        channel = None
+        while channel is None:
+            op, payload, buf = ws_read_frame(s, buf)
+            if op == 1:
+                msg = json.loads(payload)
+                if msg.get("op") == "advertise":
+                    channel = next((c["id"] for c in msg["channels"] if c["topic"] == "/camera/image"), None)
+        ws_send_json(s, {"op": "subscribe", "subscriptions": [{"id": 1, "channelId": channel}]})
+        clients.append(s)  # ... and never read again
+    before = _rss_mb()
+    noise = rng.integers(0, 255, (192, 640, 3), np.uint8)  # incompressible: ~300 KB a JPEG
+    t0 = time.monotonic()
+    for i in range(1, 401):
+        w.log_image(i * 33_000_000, noise)
+        time.sleep(0.005)
+    w.flush()
+    grown = _rss_mb() - before
+    for s in clients:
+        s.close()
+    # all 400 images kept for 50 clients would be ~4 GB (1,024 kept each, the SDK default: 1.2 GB and growing);
+    # the bound is 50 x LIVE_BACKLOG images and what the kernel buffers
+    assert grown < 500, f"grew {grown:.0f} MB in {time.monotonic() - t0:.1f} s"
