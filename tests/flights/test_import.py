@@ -62,7 +62,8 @@ def test_video_with_tlog(tmp_path):
     assert any(kind == "item_reached" for _, kind, _ in log.events)
     out = tmp_path / "r.mcap"
     counts = import_video(tmp_path / "f.avi", tmp_path / "f.tlog", out, time_offset_s=0.5)
-    assert counts == {"frames": 30, "frames_with_pose": 30}
+    assert counts == {"frames": 30, "frames_with_pose": 30, "frames_in_gaps": 0, "frames_outside_log": 0,
+                      "frames_without_attitude": 0}  # fmt: skip
     r = RecordReader(out)
     for topic in ("/camera/image", "/pose", "/gps", "/telemetry", "/mission/events", "/tf", "/camera/calibration"):
         assert r.topics[topic] > 0, topic
