@@ -3,6 +3,15 @@
 Frame *k* at video time t_v (from the container) is placed at
 ``log_start + time_offset + t_v`` on the log's clock; ``--time-offset`` moves
 the video against the log (find it from a visible event such as take-off).
+
+A frame's pose is interpolated between the log's positions (and attitudes)
+that bracket it, never across more than :data:`MAX_POSE_GAP_S`; each frame is
+counted as posed, in a gap, outside the log's positions, or without attitude,
+and the counts go into the record's ``import`` metadata.  Under
+:data:`WARN_POSED_FRACTION` posed frames the import warns; under
+:data:`MIN_POSED_FRACTION` (a time offset that poses no frame included) it
+is refused, and nothing is left at ``--out``: the record is written beside
+it (``<out>.importing``) and renamed only when the import succeeds.
 """
 
 from __future__ import annotations

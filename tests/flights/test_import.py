@@ -175,3 +175,58 @@ def test_kitti_raw(tmp_path):
 def test_not_a_kitti_folder(tmp_path):
     with pytest.raises(UserError, match="not a KITTI raw drive"):
         import_kitti(tmp_path, tmp_path / "o.mcap")
+
+
+def test_tlog_positions_before_the_3d_fix_and_a_zero_home_are_not_used(tmp_path):
+    """GPS_RAW_INT fix_type 1 for the first second (positions then are dropped), HOME_POSITION at 0°, 0° first."""
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    with open(tmp_path / "f.tlog", "wb") as f:
+
+        def put(t_s, msg):
+            f.write(struct.pack(">Q", T0_US + int(t_s * 1e6)) + msg.pack(mav))
+
+        put(0.0, mav.home_position_encode(0, 0, 0, 0, 0, 0, [1, 0, 0, 0], 0, 0, 0))
+        for k in range(41):
+            t = k / 20
+            p, yaw = _truth(t)
+            lat, lon, alt = (int(round(v)) for v in fr.ned_to_geodetic(*p, HOME) * [1e7, 1e7, 1e3])
+            put(t, mav.gps_raw_int_encode(int(t * 1e6), 1 if t < 1.0 else 3, lat + 5000, lon, alt, 100, 100, 0, 0, 9))
+            put(t, mav.global_position_int_encode(int(t * 1e3), lat, lon, alt, 20000, 0, 0, 0, 0))
+            put(t, mav.attitude_encode(int(t * 1e3), 0.0, 0.0, yaw, 0, 0, 0))
+            if k == 30:
+                put(t, mav.home_position_encode(int(HOME.lat * 1e7), int(HOME.lon * 1e7), int(HOME.alt * 1e3), 0, 0, 0, [1, 0, 0, 0], 0, 0, 0))  # fmt: skip
+    log = read_tlog(tmp_path / "f.tlog")
+    assert log.stats["dropped_before_3d_fix"] == 20 and log.stats["home_position_zero"] == 1
+    assert len(log.fixes) == 21 and (log.fixes[0][0] - log.start_ns) == 1_000_000_000
+    assert log.home_source == "HOME_POSITION" and log.home.lat == pytest.approx(HOME.lat, abs=1e-7)
+    assert log.first_3d_fix.lat == pytest.approx(fr.ned_to_geodetic(*_truth(1.0)[0], HOME)[0] + 5e-4, abs=1e-6)
+
+
+def test_ulog_global_position_never_valid_falls_back_to_local_position():
+    from flights.importers.logs import FlightLog, _ulog_positions
+
+    t = np.arange(5, dtype=np.uint64) * 100_000
+    data = {
+        "vehicle_global_position": {
+            "timestamp": t,
+            "lat": np.full(5, np.nan),
+            "lon": np.full(5, np.nan),
+            "alt": np.full(5, np.nan),
+        },
+        "vehicle_local_position": {
+            "timestamp": t,
+            "x": np.arange(5.0),
+            "y": np.zeros(5),
+            "z": np.full(5, -10.0),
+            "ref_lat": np.full(5, HOME.lat),
+            "ref_lon": np.full(5, HOME.lon),
+            "ref_alt": np.full(5, HOME.alt),
+            "xy_global": np.array([0, 1, 1, 1, 1], np.int8),
+            "z_global": np.array([0, 1, 1, 1, 1], np.int8),
+        },
+    }
+    log = FlightLog("x.ulg", 0)
+    _ulog_positions("x.ulg", data, log)
+    assert log.stats["vehicle_global_position_invalid"] == 5 and log.stats["dropped_no_global_reference"] == 1
+    assert len(log.fixes) == 4
+    np.testing.assert_allclose(fr.geodetic_to_ned(*log.fixes[-1][1:], HOME), [4.0, 0.0, -10.0], atol=1e-6)

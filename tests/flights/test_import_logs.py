@@ -140,15 +140,17 @@ def test_tlog_where_the_gps_never_fixes_is_refused(tmp_path):
 # ---------------------------------------------------------------------------
 
 
-def test_px4_global_position_and_home(tmp_path):
+def test_px4_global_position_and_home(tmp_path, capsys):
     log = read_ulog(PX4_GLOBAL)
     assert log.stats["position_source"] == "vehicle_global_position" and len(log.fixes) == 109
     assert log.home_source == "home_position"
     assert (log.home.lat, log.home.lon) == pytest.approx((47.3977418, 8.545594), abs=1e-7)
     assert log.span_s() == pytest.approx((9.708, 31.108), abs=1e-3)
     video = write_video(tmp_path / "v.avi", seconds=20, fps=2)
-    counts = import_video(video, PX4_GLOBAL, tmp_path / "r.mcap", time_offset_s=10.0)
-    assert counts["frames"] == 40 and counts["frames_with_pose"] == 40
+    code = main(["import", str(video), "--log", str(PX4_GLOBAL), "--out", str(tmp_path / "r.mcap"), "--time-offset", "10"])  # fmt: skip
+    out = capsys.readouterr()
+    assert code == 0 and "warning" not in out.err
+    assert "imported 40 frames" in out.out and "frames_with_pose=40, frames_in_gaps=0" in out.out
     _, ps = poses(tmp_path / "r.mcap")
     assert max(np.linalg.norm(p) for p in ps) < 3.0  # a hop of 2.1 m up at most
 
