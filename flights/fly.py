@@ -200,6 +200,7 @@ class Flight:
         from flights.perception_worker import PerceptionWorker
 
         self.opts, self.spec, self.rec, self.is_sim = opts, opts.spec, rec, is_sim
+        self.record_failed = False
         self.poses = PoseBuffer()
         self.stop = threading.Event()
         self.end_reason: str | None = None
@@ -405,6 +406,10 @@ class Flight:
 
     async def watchdog(self) -> None:
         while not self.stop.is_set():
+            if self.rec.failed:  # a full disk: flying on without a record is flying blind for the user
+                self.record_failed = True
+                self.end(f"failed: the record cannot be written ({self.rec._reason()})")
+                return
             if time.monotonic() - self.last_odometry_wall > LINK_LOST_S:
                 self.end(f"link lost (no odometry for {LINK_LOST_S:g} s)")
                 return
@@ -520,6 +525,14 @@ async def _fly_async(flight: Flight, url: str, route, cam) -> None:
                 flight.event("mission", "RTL commanded after Ctrl-C")
             except Exception as exc:
                 flight.event("mission", f"RTL after Ctrl-C failed: {exc}")
+        if flight.record_failed and flight.state.get("in_air"):
+            # The record is gone, the vehicle is not: tell it what the spec says (the autopilot flies it from here).
+            action = flight.spec.record.on_failure
+            try:
+                await asyncio.wait_for(ap.rtl() if action == "rtl" else ap.pause(), 10)
+                print(f"record failed: {action.upper()} commanded (record.on_failure)", file=sys.stderr, flush=True)
+            except Exception as exc:
+                print(f"record failed: commanding {action.upper()} failed too: {exc}", file=sys.stderr, flush=True)
         for t in tasks:
             t.cancel()
         # Bounded: with the vehicle gone mid-transfer (a lost link during upload or arming), MAVSDK can
@@ -553,6 +566,8 @@ def fly(opts: FlightOptions) -> FlightSummary:
         raise UserError(f"{path}: already exists ({_describe_existing(path)}); choose another --out, or --force "
                         f"to replace that record")  # fmt: skip
     route = route_from_spec(spec.mission)
+    warn_if_disk_short(out_dir, spec, route, len(spec.perception.models if opts.models is None else opts.models),
+                       opts.timeout_s)  # fmt: skip
     p = spec.perception
     estimators = load_estimators(models, p.input_size, p.backend, p.threads) if models else {}
     is_sim = opts.sim
@@ -604,14 +619,45 @@ def fly(opts: FlightOptions) -> FlightSummary:
                 "pose_error_p95_m": summary.pose_error_p95_m, "model_errors": summary.errors,
             })  # fmt: skip
     finally:
-        if cam is not None:
-            cam.close()
-        if rec is not None:
-            rec.close()
-            summary.record_dropped = rec.dropped
-        if sim is not None:
-            sim.stop()
+        try:
+            if cam is not None:
+                cam.close()
+            if rec is not None:
+                summary.record_dropped = rec.dropped
+                rec.close()  # raises the one message of a record that could not be written
+        finally:
+            if sim is not None:
+                sim.stop()  # whatever the record did: the sim never outlives the flight
     return summary
+
+
+# A frame's share of a record (JPEG q90 + one model's log16 depth + the sim's truth + poses), measured on
+# bench/record.py's rendered 640x192 frames: 137 KB, i.e. ~1.1 byte per camera pixel; a model adds ~0.6.
+RECORD_BYTES_PER_PIXEL = 0.6
+RECORD_BYTES_PER_PIXEL_PER_MODEL = 0.6
+
+
+def expected_record_bytes(spec, route, n_models: int, timeout_s: float | None) -> tuple[int, float]:
+    """(bytes, seconds): what a flight of ``route`` will write, from its estimated duration (or ``timeout_s``)."""
+    duration = route.duration_s() + 60.0  # arming, take-off checks and landing beyond the route's estimate
+    if timeout_s:
+        duration = min(duration, timeout_s)
+    frames = duration * spec.camera.rate_hz / spec.record.every_n
+    per_frame = spec.camera.width * spec.camera.height * (RECORD_BYTES_PER_PIXEL
+                                                          + RECORD_BYTES_PER_PIXEL_PER_MODEL * max(1, n_models))  # fmt: skip
+    return int(frames * per_frame), duration
+
+
+def warn_if_disk_short(out_dir: Path, spec, route, n_models: int, timeout_s: float | None) -> None:
+    """A warning (not a refusal: the estimate is rough) when the disk may fill before the flight ends."""
+    import shutil
+
+    need, duration = expected_record_bytes(spec, route, n_models, timeout_s)
+    free = shutil.disk_usage(out_dir).free
+    if free < 1.5 * need:
+        print(f"warning: {free / 2**20:.0f} MB free on the disk of {out_dir}; a {duration / 60:.0f}-minute flight "
+              f"may write ~{need / 2**20:.0f} MB (if it fills up, the flight ends and the vehicle is told to "
+              f"{spec.record.on_failure.upper()})", file=sys.stderr, flush=True)  # fmt: skip
 
 
 def _describe_existing(path: Path) -> str:

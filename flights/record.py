@@ -72,6 +72,7 @@ import heapq
 import json
 import os
 import queue
+import shutil
 import threading
 import time
 from collections.abc import Iterable, Iterator
@@ -296,8 +297,9 @@ class RecordWriter:
         self._raw_schemas: dict[str, str] = {}  # topic -> schema name, for topics opened by log_raw
         self._queue: queue.Queue = queue.Queue(maxsize=queue_size)
         self._block = block_when_full  # offline work (replay, import) waits instead of dropping
-        self.dropped = 0  # messages refused because the queue was full
+        self.dropped = 0  # messages refused because the queue was full (or, once failed, never written)
         self.written = 0
+        self._failed = threading.Event()  # the writer thread stopped on an error: nothing more reaches the file
         self.error: BaseException | None = None
         self._closed = False
         self._server = None
@@ -359,20 +361,40 @@ class RecordWriter:
     def pending(self) -> int:
         return self._queue.qsize()
 
+    @property
+    def failed(self) -> bool:
+        """True once writing has failed for good (a full disk, a removed drive): see :attr:`error`."""
+        return self._failed.is_set()
+
     def close(self, timeout_s: float = 60.0) -> None:
-        """Write what is queued, finish the file (summary + footer). Safe to call twice."""
+        """Write what is queued, finish the file (summary + footer). Safe to call twice.
+
+        Bounded whatever happened: a writer that failed has been discarding its queue, so the end marker
+        always gets in, and the join has a timeout.  A failure is raised here as one UserError.
+        """
         if self._closed:
             return
         self._closed = True
-        self._queue.put(None)  # blocking put is fine: closing is not in the flight loop
-        self._thread.join(timeout_s)
+        deadline = time.monotonic() + timeout_s
+        while self._thread.is_alive() and time.monotonic() < deadline:
+            try:
+                self._queue.put(None, timeout=0.2)
+                break
+            except queue.Full:
+                continue
+        self._thread.join(max(0.0, deadline - time.monotonic()))
         try:
             self._mcap.close()
+        except Exception as exc:  # the file is as complete as the disk let it be
+            self.error = self.error or exc
         finally:
             if self._server is not None:
                 self._server.stop()
         if self.error is not None:
-            raise UserError(f"{self.path}: writing the record failed: {self.error}")
+            raise UserError(
+                f"{self.path}: writing the record failed ({self._reason()}); it holds what was written "
+                f"before that — `uavdepth repair` it where there is space"
+            )
 
     def __enter__(self) -> RecordWriter:
         return self
@@ -385,12 +407,50 @@ class RecordWriter:
     def _put(self, item: tuple) -> None:
         if self._closed:
             raise RuntimeError("record writer is closed")
-        try:
-            self._queue.put(item, block=self._block)
-        except queue.Full:
+        if self._failed.is_set():
+            if self._block:  # offline work (replay, import) must stop, not wait for a writer that is gone
+                raise UserError(f"{self.path}: writing the record failed ({self._reason()})")
             self.dropped += 1
+            return
+        if not self._block:
+            try:
+                self._queue.put(item, block=False)
+            except queue.Full:
+                self.dropped += 1
+            return
+        while True:  # blocking, but never on a writer that has died meanwhile
+            try:
+                self._queue.put(item, timeout=0.2)
+                return
+            except queue.Full:
+                if self._failed.is_set():
+                    raise UserError(f"{self.path}: writing the record failed ({self._reason()})") from None
 
     def _run(self) -> None:
+        try:
+            self._write_loop()
+            return
+        except BaseException as exc:  # an I/O error at a flush (disk full), or a PyO3 panic (a BaseException)
+            self.error = self.error or exc
+        self._failed.set()
+        # Nothing more can reach the file: keep emptying the queue so no producer, and not close(), ever
+        # waits on it, until close() puts its end marker.
+        while self._queue.get() is not None:
+            self.dropped += 1
+
+    def _reason(self) -> str:
+        reason = _io_reason(self.error)
+        try:  # foxglove's flush error says only "I/O error from writing"; the disk says why
+            free = shutil.disk_usage(self.path.parent).free
+        except OSError:
+            return reason
+        return (
+            f"no space left on the disk of {self.path.parent} ({free // 1024} KB free): {reason}"
+            if free < 2**20
+            else reason
+        )
+
+    def _write_loop(self) -> None:
         last_flush = time.monotonic()
         while True:
             timeout = max(0.01, self.flush_interval_s - (time.monotonic() - last_flush))
@@ -533,6 +593,15 @@ class _Typed:
         if self._raw and hasattr(msg, "encode"):
             msg = msg.encode()
         self.channel.log(msg, log_time=log_time)
+
+
+def _io_reason(exc: BaseException | None) -> str:
+    """The reason worth showing: foxglove's MCAP errors name the OS error deep inside their text."""
+    text = str(exc)
+    for reason in ("No space left on device", "Read-only file system", "Input/output error", "Disk quota exceeded"):
+        if reason in text:
+            return reason
+    return text or type(exc).__name__
 
 
 def _jsonable(v: Any) -> Any:

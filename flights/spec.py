@@ -142,6 +142,8 @@ class RecordSpec:
     compression: Literal["lz4", "zstd", "none"] = "lz4"  # MCAP chunks: zstd ~1.6x smaller, ~1.7x the writer CPU
     # depth channels: log16 = 16-bit PNG of a log code (<= 0.095 % error, ~5x smaller); 32FC1 = float RawImage
     depth_codec: Literal["log16", "32FC1"] = "log16"
+    # what the vehicle is told when the record cannot be written (a full disk): the flight ends either way
+    on_failure: Literal["rtl", "hold"] = "rtl"
 
 
 @dataclass(frozen=True)

@@ -171,7 +171,8 @@ def test_sigkilled_recorder_leaves_a_record_readable_to_two_seconds_before_the_k
     assert len(frames) > 30
     last = frames[-1].t_ns
     assert t_kill - last <= 2_000_000_000, f"lost {(t_kill - last) / 1e9:.2f} s"
-    assert all("m" in f.depths and f.pose is not None for f in frames)
+    # a kill can fall between one frame's image, depth and pose: only the last frame may lack a part
+    assert all("m" in f.depths and f.pose is not None for f in frames[:-1])
 
 
 def test_depth_rounding_keeps_inf_nan_and_can_be_lossless(tmp_path):
