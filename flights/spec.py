@@ -31,7 +31,7 @@ class SimOptions:
     gusts: bool = True
     seed: int = 0
     world_seed: int = 7
-    faults: tuple[str, ...] = ()  # "NAME@T", e.g. "gps-loss@40"
+    faults: tuple[str, ...] = ()  # "NAME@T" (T s from sim start) or "NAME@arm+T" (from arming): "gps-loss@arm+40"
 
     def __post_init__(self) -> None:
         # Checked here, by the sim's own parsers, so that `uavdepth spec` refuses what the sim child would

@@ -30,6 +30,7 @@ Choices:
 from __future__ import annotations
 
 import asyncio
+import collections
 import math
 import time
 from collections.abc import AsyncIterator, Callable
@@ -125,6 +126,20 @@ class FlagSample:
 
     t_host_ns: int
     value: bool
+
+
+@dataclass(frozen=True)
+class StatusTextSample:
+    """A STATUSTEXT from the autopilot: its severity (MAVSDK's name: INFO, WARNING, CRITICAL, ...) and text."""
+
+    t_host_ns: int
+    severity: str
+    text: str
+
+    @property
+    def is_warning(self) -> bool:
+        """WARNING or worse (MAV_SEVERITY <= 4): what a pilot must see."""
+        return self.severity in ("WARNING", "ERROR", "CRITICAL", "ALERT", "EMERGENCY")
 
 
 @dataclass(frozen=True)
@@ -262,6 +277,12 @@ class Telemetry:
     def in_air(self) -> AsyncIterator[FlagSample]:
         return self._stream("in_air", lambda t, a: FlagSample(t, bool(a)))
 
+    def status_text(self) -> AsyncIterator[StatusTextSample]:
+        """STATUSTEXT: what the autopilot says ("Arming denied: ...", "Mission finished, loitering")."""
+        return self._stream(
+            "status_text", lambda t, s: StatusTextSample(t, getattr(s.type, "name", str(s.type)), str(s.text))
+        )
+
     def health(self) -> AsyncIterator[HealthSample]:
         def convert(t, h):
             return HealthSample(t, h.is_global_position_ok, h.is_local_position_ok, h.is_home_position_ok, h.is_armable)
@@ -367,6 +388,9 @@ class Autopilot:
         self._index: list[tuple[int, MavItem]] = []
         self._home_task: asyncio.Task | None = None
         self._home: GeoPoint | None = None
+        self._text_task: asyncio.Task | None = None
+        # the autopilot's recent STATUSTEXTs: a refused command is explained by the last warning among them
+        self.status_texts: collections.deque[StatusTextSample] = collections.deque(maxlen=50)
 
     # -- connection ------------------------------------------------------
 
@@ -392,7 +416,16 @@ class Autopilot:
             raise UserError(f"no heartbeat on {url} after {timeout_s:g} s — is the vehicle or `uavdepth sim` running?")
         ap = cls(url, mavsdk, system)
         ap._home_task = asyncio.create_task(ap._follow_home())
+        ap._text_task = asyncio.create_task(ap._keep_status_texts())
         return ap
+
+    async def _keep_status_texts(self) -> None:
+        async for s in self.telemetry.status_text():
+            self.status_texts.append(s)
+
+    def warnings_since(self, t_host_ns: int) -> list[StatusTextSample]:
+        """The autopilot's warnings (WARNING or worse) that arrived after ``t_host_ns`` (host monotonic clock)."""
+        return [s for s in self.status_texts if s.t_host_ns >= t_host_ns and s.is_warning]
 
     async def _follow_home(self) -> None:
         async for h in self.telemetry.home():
@@ -403,13 +436,14 @@ class Autopilot:
 
     async def close(self) -> None:
         """Stop every subscription and release MAVSDK (the vehicle keeps flying whatever it was doing)."""
-        if self._home_task is not None:
-            self._home_task.cancel()
-            try:
-                await self._home_task
-            except (asyncio.CancelledError, Exception):
-                pass
-            self._home_task = None
+        for task in (self._home_task, self._text_task):
+            if task is not None:
+                task.cancel()
+                try:
+                    await task
+                except (asyncio.CancelledError, Exception):
+                    pass
+        self._home_task = self._text_task = None
         for plugin in (self._mission, self._action, self.telemetry._async):
             try:
                 plugin.destroy()
@@ -429,6 +463,7 @@ class Autopilot:
         """Run ``make()`` (a coroutine factory) with a timeout; retry on TIMEOUT/BUSY; failures -> UserError."""
         from mavsdk.asyncio import MavsdkError
 
+        t_start = time.monotonic_ns()
         for attempt in range(retries + 1):
             try:
                 return await asyncio.wait_for(make(), timeout_s)
@@ -443,7 +478,18 @@ class Autopilot:
                 if result in ("TIMEOUT", "BUSY") and attempt < retries:
                     await asyncio.sleep(0.5)
                     continue
+                said = await self._reason_said(t_start)
+                if said:  # the autopilot's own words ("Arming denied: motor failure") beat our generic hint
+                    raise UserError(f"{self.url}: {what} failed: {result} — the autopilot says: {said}") from None
                 raise UserError(f"{self.url}: {what} failed: {result}{' — ' + hint if hint else ''}") from None
+
+    async def _reason_said(self, t_start_ns: int, wait_s: float = 1.0) -> str:
+        """The warnings the autopilot sent since ``t_start_ns``, joined; waits up to ``wait_s`` for one, since
+        PX4 may send its STATUSTEXT just after the COMMAND_ACK that refused."""
+        deadline = time.monotonic() + wait_s
+        while not self.warnings_since(t_start_ns) and time.monotonic() < deadline and self._text_task is not None:
+            await asyncio.sleep(0.05)
+        return "; ".join(dict.fromkeys(f'"{s.text}"' for s in self.warnings_since(t_start_ns)))
 
     # -- state -------------------------------------------------------------
 
@@ -647,6 +693,32 @@ class Autopilot:
             self._index = [(i, m) for (i, _), m in zip(indexed, mav)]
         else:  # a mission we would write differently: keep its items, without route indices
             self._index = [(None, m) for m in mav]
+
+    async def armed_in_air(self) -> AsyncIterator[tuple[bool, bool]]:
+        """Yields (armed, in air) once both are known, and again each time either changes."""
+        state: dict[str, bool | None] = {"armed": None, "in_air": None}
+        changed = asyncio.Event()
+
+        async def watch(name, stream):
+            async for s in stream:
+                if state[name] != s.value:
+                    state[name] = s.value
+                    changed.set()
+
+        tasks = [
+            asyncio.create_task(watch("armed", self.telemetry.armed())),
+            asyncio.create_task(watch("in_air", self.telemetry.in_air())),
+        ]
+        try:
+            while True:
+                await changed.wait()
+                changed.clear()
+                if None not in state.values():
+                    yield bool(state["armed"]), bool(state["in_air"])
+        finally:
+            for t in tasks:
+                t.cancel()
+            await asyncio.gather(*tasks, return_exceptions=True)
 
     async def wait_landed(self, timeout_s: float = 120.0) -> None:
         """Wait until the vehicle reports it is on the ground (and not in air)."""

@@ -9,7 +9,9 @@ the handlers so ``uavdepth --help`` is fast.
 from __future__ import annotations
 
 import argparse
+import asyncio
 import dataclasses
+import time
 from pathlib import Path
 
 from flights.common.errors import UserError
@@ -200,8 +202,6 @@ def _plan(args: argparse.Namespace) -> int:
 
 
 def _mission(args: argparse.Namespace) -> int:
-    import asyncio
-
     return asyncio.run(_mission_async(args))
 
 
@@ -268,25 +268,79 @@ async def _mission_async(args) -> int:
 
 
 async def _follow(ap, console) -> None:
+    """Follow a started mission to its end, as a pilot watches it.
+
+    Prints progress (a bar on a terminal; one line per item otherwise, so a log or CI shows it), mode changes
+    and the autopilot's STATUSTEXTs.  Returns once the vehicle has landed and disarmed, or, for a mission that
+    ends in the air, once its last item is reached (the vehicle holds there).  A vehicle that disarms without
+    having flown is an error.  Ctrl-C stops following; the vehicle carries on.
+    """
     from rich.progress import BarColumn, Progress, TextColumn
 
-    with Progress(
-        TextColumn("mission"),
-        BarColumn(),
-        TextColumn("{task.completed}/{task.total} {task.description}"),
-        console=console,
-    ) as bar:
-        task = None
+    from mission.mavlink import NAV_LAND, NAV_RTL
+
+    done: asyncio.Future = asyncio.get_running_loop().create_future()
+
+    def end(outcome: str | Exception) -> None:
+        if not done.done():
+            (done.set_exception if isinstance(outcome, Exception) else done.set_result)(outcome)
+
+    bar = Progress(TextColumn("mission"), BarColumn(), TextColumn("{task.completed}/{task.total} {task.description}"),
+                   console=console, disable=not console.is_terminal)  # fmt: skip
+
+    async def progress():
+        task, last = None, None
         async for p in ap.progress():
             if task is None:
                 task = bar.add_task("", total=p.total)
             desc = f"next in {p.distance_to_next_m:.0f} m" if p.distance_to_next_m is not None else ""
             bar.update(task, completed=p.current, description=desc)
-    console.print("mission finished")
-    from mission.mavlink import NAV_LAND, NAV_RTL
+            if not console.is_terminal and p.current != last:
+                console.print(f"item {min(p.current + 1, p.total)}/{p.total}" if not p.finished else
+                              f"item {p.total}/{p.total} reached")  # fmt: skip
+            last = p.current
+        items = ap.mission_items
+        if items and items[-1].command in (NAV_LAND, NAV_RTL):
+            console.print("mission finished; waiting for the landing")
+        else:
+            end("mission finished; holding at its last waypoint")
 
-    items = ap.mission_items
-    if items and items[-1].command in (NAV_LAND, NAV_RTL):
-        console.print("waiting for the landing")
-        await ap.wait_landed(600)
-        console.print("landed")
+    async def vehicle():
+        seen_armed = flown = False
+        async for armed, in_air in ap.armed_in_air():
+            seen_armed, flown = seen_armed or armed, flown or in_air
+            if flown and not armed and not in_air:
+                return end("landed and disarmed")
+            if seen_armed and not flown and not armed:
+                return end(UserError(f"{ap.url}: the vehicle disarmed before taking off{_said(ap, t0)}"))
+
+    async def mode():
+        last = None
+        async for m in ap.telemetry.flight_mode():
+            if m.mode != last:  # the first one too: the vehicle may have switched before we were following
+                console.print(f"mode {m.mode}")
+            last = m.mode
+
+    async def texts():
+        async for t in ap.telemetry.status_text():
+            console.print(
+                f"autopilot: {t.text}" if not t.is_warning else f"[yellow]autopilot {t.severity}: {t.text}[/yellow]"
+            )
+
+    t0 = time.monotonic_ns()
+    tasks = [asyncio.create_task(c()) for c in (progress, vehicle, mode, texts)]
+    for t in tasks:  # a stream that fails ends the follow with its error
+        t.add_done_callback(lambda t: t.cancelled() or t.exception() is None or end(t.exception()))
+    try:
+        with bar:
+            outcome = await done
+    finally:
+        for t in tasks:
+            t.cancel()
+        await asyncio.gather(*tasks, return_exceptions=True)
+    console.print(outcome)
+
+
+def _said(ap, t0_ns: int) -> str:
+    said = "; ".join(dict.fromkeys(s.text for s in ap.warnings_since(t0_ns)))
+    return f" — the autopilot says: {said}" if said else ""

@@ -34,7 +34,7 @@ def _register_sim(subparsers) -> None:
     )
     p.add_argument("--no-gusts", action="store_true", help="steady wind, no Dryden turbulence")
     p.add_argument("--fault", action="append", default=[], metavar="NAME[:ARG]@T",
-                   help="inject a fault at T s of sim time: gps-loss, motor-failure:N (1..8), battery-drop[:FRACTION], "
+                   help="inject a fault at T s of sim time from sim start (@arm+T: T s after the first arming): gps-loss, motor-failure:N (1..8), battery-drop[:FRACTION], "
                    "link-loss[:WALL_SECONDS] (like link-loss detection, its length is wall-clock time); repeatable")  # fmt: skip
     p.add_argument("--seed", type=int, default=0, help="random seed for sensor noise and gusts (default 0)")
     p.add_argument("--sensor-noise", type=float, default=1.0, metavar="SCALE",

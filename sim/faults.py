@@ -18,24 +18,31 @@ class Fault:
     name: str
     arg: float | None = None
     at_s: float | None = None
+    after_arming: bool = False  # at_s counts from the vehicle's first arming, not from sim start
 
 
 def parse_fault(spec: str) -> Fault:
     """'NAME[:ARG][@T]' -> Fault, e.g. gps-loss@40, motor-failure:3@20, battery-drop:0.1@60, link-loss:30@10.
 
-    T is sim time.  ARG: the motor (1..8); the fraction of charge left; the length of the link loss in
+    T is seconds of sim time from sim start (the sim's clock starts at 0 when it does, long before anyone
+    arms); ``@arm+T`` counts T from the vehicle's first arming instead (motor-failure:3@arm+30).  ARG: the motor (1..8); the fraction of charge left; the length of the link loss in
     *wall* seconds (GCS link loss is judged on wall-clock heartbeats, so its length is too; no ARG:
     for good).  gps-loss has no ARG: the receiver stays lost.
     """
     text = spec.strip()
     at = None
+    after_arming = False
     if "@" in text:
         text, at_s = text.rsplit("@", 1)
+        at_s = at_s.strip()
+        if at_s.startswith("arm+"):
+            after_arming, at_s = True, at_s[4:]
         try:
             at = float(at_s)
         except ValueError:
             raise UserError(
-                f"--fault {spec!r}: the time after '@' must be seconds of sim time, e.g. gps-loss@40"
+                f"--fault {spec!r}: the time after '@' must be seconds of sim time from sim start (gps-loss@40) "
+                "or from arming (gps-loss@arm+40)"
             ) from None
         if not math.isfinite(at) or at < 0:
             raise UserError(f"--fault {spec!r}: the time must be >= 0 s")
@@ -54,4 +61,4 @@ def parse_fault(spec: str) -> Fault:
         raise UserError(f"--fault {spec!r}: the motor number must be 1..8")
     if name == "battery-drop" and arg is not None and not 0 <= arg <= 1:
         raise UserError(f"--fault {spec!r}: battery-drop takes the fraction left, 0..1 (e.g. battery-drop:0.1)")
-    return Fault(name, arg, at)
+    return Fault(name, arg, at, after_arming)

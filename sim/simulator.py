@@ -22,6 +22,7 @@ Thread safety: the sim thread owns everything; other threads only read
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import queue
@@ -48,6 +49,11 @@ DIVIDER = 5  # the 50 Hz loops run every 5th tick
 TICK_NS = 1_000_000_000 // TICK_HZ
 ESC_DETECT_S = 0.1  # how long until a stopped motor is reported by its ESC
 _FLY, _IDLE = Motors.FLY, Motors.IDLE  # module-level: an enum member read through its class costs ~0.1 us a tick
+
+
+def _fault_order(f: Fault) -> tuple[bool, float]:
+    """Due faults first; those still waiting for the first arming last."""
+    return (f.after_arming, f.at_s or 0.0)
 
 
 @dataclass(frozen=True)
@@ -116,7 +122,8 @@ class Simulator:
         self.autopilot = Autopilot(params, config.home, self.estimator, self.battery)
         self.vehicle_status = self.autopilot.status  # what the loop reads every tick
         self._ticks = 0
-        self._faults = sorted((parse_fault(f) for f in config.faults), key=lambda f: f.at_s or 0.0)
+        self._faults = sorted((parse_fault(f) for f in config.faults), key=_fault_order)
+        self._armed_at: float | None = None  # sim time of the first arming ('@arm+T' faults count from it)
         self._fault_queue: queue.Queue = queue.Queue()
         self.active_faults: dict[str, float | None] = {}
         self._link_loss_until = math.inf
@@ -342,22 +349,27 @@ class Simulator:
             self.controller.reset()
 
     def _apply_faults(self, t: float) -> None:
-        while self._faults and (self._faults[0].at_s or 0.0) <= t:
-            self._fire(self._faults.pop(0))
+        if self._armed_at is None and self.autopilot.status.armed:
+            self._armed_at = t  # faults timed from arming ('@arm+T') get their sim time now
+            self._faults = sorted(map(self._timed, self._faults), key=_fault_order)
         while True:
             try:
-                f = self._fault_queue.get_nowait()
+                self._faults.append(self._timed(self._fault_queue.get_nowait()))
+                self._faults.sort(key=_fault_order)
             except queue.Empty:
                 break
-            if f.at_s is not None and f.at_s > t:
-                self._faults.append(f)
-                self._faults.sort(key=lambda x: x.at_s or 0.0)
-            else:
-                self._fire(f)
+        while self._faults and not self._faults[0].after_arming and (self._faults[0].at_s or 0.0) <= t:
+            self._fire(self._faults.pop(0))
         if self.active_faults.get("link-loss") and self.wall_s() > self._link_loss_until:
             self.active_faults.pop("link-loss", None)
             if self.endpoint is not None:
                 self.endpoint.drop_incoming = False
+
+    def _timed(self, f: Fault) -> Fault:
+        """``f`` with its time in sim time, once the arming it counts from has happened."""
+        if not f.after_arming or self._armed_at is None:
+            return f
+        return dataclasses.replace(f, at_s=self._armed_at + (f.at_s or 0.0), after_arming=False)
 
     def _fire(self, f: Fault) -> None:
         self.active_faults[f.name] = f.arg

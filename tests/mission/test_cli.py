@@ -60,7 +60,7 @@ def _plan_text(tmp_path, cli, edit):
 @pytest.mark.parametrize(
     "edit, words",
     [
-        (lambda d: d.update(fileType="Mission"), "fileType: is 'Mission', expected 'Plan'"),
+        (lambda d: d.update(fileType="Mission"), "QGroundControl's old .mission format"),
         (lambda d: d.update(version=3), "version: 3 is not supported"),
         (lambda d: d["mission"].pop("items"), "mission.items: required key is missing"),
     ],

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from mission import route_from_spec, save_route
+from mission.mavlink import to_mavlink_indexed
 from mission.spec import Home, MissionSpec, TakeoffItem, WaypointItem
 from tests.helpers import free_udp_port
 
@@ -207,7 +208,8 @@ def test_no_gps_ends_in_clear_messages_not_hangs():
                 with pytest.raises(UserError) as err:
                     await ap.wait_healthy(3)
                 assert str(err.value).startswith(f"udpin://127.0.0.1:{port}: vehicle not ready after 3 s: no GPS fix")
-                with pytest.raises(UserError, match=r"arm failed: \w+ — is the vehicle healthy"):
+                # the autopilot's own reason, from its STATUSTEXT, not a generic hint
+                with pytest.raises(UserError, match=r'arm failed: \w+ — the autopilot says: "Arming denied: no GPS'):
                     await ap.arm()
             finally:
                 await ap.close()
@@ -268,3 +270,105 @@ def test_fence_and_rally_points_go_up_and_come_back(caplog):
     assert not circle.inclusion and circle.radius == 15.0 and abs(circle.lat - fence.circles[0].lat) < 1e-7
     (rally,) = got.rally
     assert abs(rally.lat - route.rally[0].lat) < 1e-7 and rally.alt == 15.0
+
+
+def test_mission_start_follows_to_the_last_waypoint_or_to_landed_and_disarmed_printing_without_a_tty(cli, tmp_path):
+    """`mission start` as a pilot expects: it returns when a mission that ends in the air holds at its last waypoint
+    (on the point, not metres short), and when one that ends in an RTL has landed and disarmed (it used to wait
+    for ever); progress, modes and the autopilot's messages are lines, since stdout is no terminal here."""
+    from sim import SimConfig, Simulator
+
+    port = free_udp_port()
+    url = f"udpin://127.0.0.1:{port}"
+    out = route_from_spec(
+        MissionSpec(home=HOME, route=(TakeoffItem(alt=10.0), WaypointItem(north=25.0, east=0.0, alt=10.0)))
+    )
+    back = route_from_spec(MissionSpec(home=HOME, route=(WaypointItem(north=25.0, east=20.0, alt=10.0),), finish="rtl"))
+    save_route(out, tmp_path / "out.plan")
+    save_route(back, tmp_path / "back.plan")
+    cfg = SimConfig(home=HOME.geo(), speed=SPEED, api_port=port, gcs_port=None, gusts=False)
+    with Simulator(cfg) as sim:
+        assert cli("mission", "upload", str(tmp_path / "out.plan"), "--connect", url, "--timeout", "20").returncode == 0
+        start = cli("mission", "start", "--connect", url, "--timeout", "60", timeout=240)
+        assert start.returncode == 0, start.stderr
+        lines = start.stdout.splitlines()
+        n = len(to_mavlink_indexed(out.items, out.home))
+        assert lines[:2] == ["mission started", f"item 1/{n}"] and f"item {n}/{n} reached" in lines, start.stdout
+        assert lines[-1] == "mission finished; holding at its last waypoint"
+        t = sim.time_s
+        while sim.time_s < t + 6.0:  # settle
+            time.sleep(0.05)
+        tr = sim.truth()
+        assert tr.in_air and np.linalg.norm(tr.position_ned[:2] - [25.0, 0.0]) < 0.6, tr.position_ned  # on the point
+
+        assert (
+            cli("mission", "upload", str(tmp_path / "back.plan"), "--connect", url, "--timeout", "20").returncode == 0
+        )
+        start = cli("mission", "start", "--connect", url, "--timeout", "60", timeout=300)
+        assert start.returncode == 0, start.stderr
+        lines = start.stdout.splitlines()
+        assert "mode RETURN_TO_LAUNCH" in lines and "autopilot: Landing detected" in lines, start.stdout
+        assert lines[-1] == "landed and disarmed"
+        tr = sim.truth()
+        assert not tr.in_air and not tr.armed and np.linalg.norm(tr.position_ned[:2]) < 2.0
+
+
+def test_mission_start_relays_the_autopilots_refusal(cli, tmp_path):
+    from sim import SimConfig, Simulator
+
+    port = free_udp_port()
+    url = f"udpin://127.0.0.1:{port}"
+    save_route(_out_and_back(), tmp_path / "m.plan")
+    cfg = SimConfig(home=HOME.geo(), speed=SPEED, api_port=port, gcs_port=None, faults=("motor-failure:3@0",))
+    with Simulator(cfg) as sim:
+        assert cli("mission", "upload", str(tmp_path / "m.plan"), "--connect", url, "--timeout", "20").returncode == 0
+        start = cli("mission", "start", "--connect", url, "--timeout", "60", timeout=120)
+        assert start.returncode == 2
+        assert start.stderr.strip() == (
+            f'uavdepth mission: error: {url}: arm failed: COMMAND_DENIED — the autopilot says: "Arming denied: motor failure"'
+        )
+        assert not sim.truth().armed
+
+
+def test_resume_after_a_pause_during_the_final_rtl_goes_on_home_not_to_item_0():
+    from mission.autopilot import Autopilot
+    from sim import SimConfig, Simulator
+
+    port = free_udp_port()
+    cfg = SimConfig(home=HOME.geo(), speed=SPEED, api_port=port, gcs_port=None, gusts=False)
+    route = route_from_spec(
+        MissionSpec(
+            home=HOME, route=(TakeoffItem(alt=10.0), WaypointItem(north=60.0, east=0.0, alt=10.0)), finish="rtl"
+        )
+    )
+    with Simulator(cfg) as sim:
+
+        async def run():
+            ap = await Autopilot.connect(f"udpin://127.0.0.1:{port}", timeout_s=20)
+            try:
+                tel = ap.telemetry
+                await ap.wait_healthy(60)
+                await ap.upload(route)
+                await ap.arm()
+                await ap.start()
+                await _first(tel.flight_mode(), lambda m: m.mode == "RETURN_TO_LAUNCH", 120)
+                while sim.truth().position_ned[0] > 40.0:  # on the way home
+                    await asyncio.sleep(0.05)
+                await ap.pause()
+                await _first(tel.flight_mode(), lambda m: m.mode == "HOLD")
+                await sim_sleep(sim, 3.0)
+                paused_north = sim.truth().position_ned[0]
+                await ap.resume()
+                await _first(tel.flight_mode(), lambda m: m.mode == "RETURN_TO_LAUNCH", 20)
+                furthest = paused_north
+                while sim.truth().in_air or sim.time_s < 5:
+                    furthest = max(furthest, sim.truth().position_ned[0])
+                    await asyncio.sleep(0.05)
+                return paused_north, furthest
+            finally:
+                await ap.close()
+
+        paused_north, furthest = asyncio.run(asyncio.wait_for(run(), 400))
+        tr = sim.truth()
+    assert furthest < paused_north + 3.0  # never back out to the mission's waypoint at 60 m north
+    assert not tr.in_air and np.linalg.norm(tr.position_ned[:2]) < 2.0  # landed at home

@@ -249,7 +249,52 @@ def test_the_end_of_a_mission_says_so_and_holds():
     assert m.done and "Mission finished, loitering" in texts(st) and m.state() is MissionState.COMPLETE
     assert m.current() == (0, 1, MissionState.COMPLETE)
     est.p = [4.0, 0.0, -8.0]
-    assert m.on_active(0.02).position == (0.0, 0.0, -8.0)
+    # it holds on the last waypoint itself (as PX4 does), not where it was when it came inside NAV_ACC_RAD
+    assert m.on_active(0.02).position == pytest.approx((1.0, 0.0, -8.0), abs=0.02)
+
+
+def test_a_mission_resumed_after_its_end_in_the_air_holds_at_its_last_waypoint_not_item_0():
+    nav, st, est = navigator(p=(0.0, 0.0, -8.0))
+    nav.missions[0] = [item(0, WAYPOINT, 30.0, 0.0, 8.0), item(1, WAYPOINT, 40.0, 0.0, 8.0)]
+    nav.activate(MISSION)
+    m = nav.mission
+    m.progress.seq = 1
+    est.p = [39.0, 0.0, -8.0]
+    m.on_active(0.02)
+    m.on_active(0.02)
+    assert m.done
+    nav.enter(HOLD)
+    est.p = [45.0, 3.0, -8.0]  # paused, drifted
+    nav.activate(MISSION)  # `mission resume`
+    sp = m.on_active(0.02)
+    assert m.done and st.mode is MISSION and sp.position == pytest.approx((40.0, 0.0, -8.0), abs=0.02)
+
+
+def test_a_pause_during_the_final_rtl_item_resumes_the_return_not_the_mission():
+    nav, st, est = navigator({"RTL_RETURN_ALT": 15.0}, p=(0.0, 0.0, -8.0))
+    nav.missions[0] = [item(0, WAYPOINT, 0.5, 0.0, 8.0), item(1, RETURN, frame=MISSION_FRAME)]
+    nav.activate(MISSION)
+    nav.mission.on_active(0.02)
+    assert st.mode is RTL and nav.mission.done
+    nav.rtl.on_active(0.02)
+    est.p = [60.0, 0.0, -15.0]  # out on the way home when paused
+    nav.enter(HOLD)
+    st.reached.clear()
+    nav.activate(MISSION)  # `mission resume`
+    nav.update(0.02)
+    assert st.mode is RTL and st.reached == []  # returning again, no item flown twice
+    assert nav.mission.progress.seq == 2
+
+
+def test_a_mission_started_again_after_landing_flies_from_item_0():
+    nav, st, est = navigator(p=(0.0, 0.0, -8.0))
+    nav.missions[0] = [item(0, WAYPOINT, 1.0, 0.0, 8.0)]
+    nav.activate(MISSION)
+    nav.mission.on_active(0.02)
+    assert nav.mission.done
+    st.in_air = False
+    nav.activate(MISSION)
+    assert not nav.mission.done and nav.mission.progress.seq == 0
 
 
 def test_mission_state_follows_upload_start_and_pause():

@@ -11,6 +11,7 @@ from flights.common.errors import UserError
 from flights.common.frames import GeoPoint
 from sim import SimConfig, Simulator, parse_fault
 from sim.battery import Battery
+from sim.faults import Fault
 from sim.params import Params
 from sim.vehicle import OCTO_X, Vehicle
 from sim.wind import Wind, parse_wind
@@ -134,9 +135,23 @@ def test_fault_specs():
     assert (f.name, f.arg, f.at_s) == ("motor-failure", 3.0, 20.0)
     assert parse_fault("motor-failure 2").arg == 2.0
     assert parse_fault("link-loss").at_s is None
-    for bad in ("nope@1", "gps-loss@-1", "battery-drop:2", "motor-failure:0"):
+    assert parse_fault("motor-failure:3@arm+20") == Fault("motor-failure", 3.0, 20.0, after_arming=True)
+    for bad in ("nope@1", "gps-loss@-1", "battery-drop:2", "motor-failure:0", "gps-loss@arm+", "gps-loss@arm-3"):
         with pytest.raises(UserError):
             parse_fault(bad)
+
+
+def test_a_fault_at_arm_plus_t_counts_from_arming_and_one_at_t_from_sim_start():
+    sim = Simulator(SimConfig(api_port=None, gcs_port=None, faults=("gps-loss@arm+2", "battery-drop:0.5@1")))
+    sim.run_for(5.0)  # on the ground, disarmed: the sim-time fault fires, the one waiting for arming does not
+    assert "battery-drop" in sim.active_faults and "gps-loss" not in sim.active_faults
+    assert sim.autopilot.arm()[0]
+    armed_at = sim.time_s
+    assert sim.run_until(lambda s: "gps-loss" in s.active_faults, 10)
+    assert 2.0 <= sim.time_s - armed_at <= 2.1  # 2 s after arming, at 5 s + 2 s (not at 2 s of sim time)
+    sim.inject_fault("link-loss:1@arm+0.5")  # armed already: counts from that arming, so it is due at once
+    sim.run_for(0.1)
+    assert "link-loss" in sim.active_faults
 
 
 def test_the_same_seed_flies_the_same_flight():

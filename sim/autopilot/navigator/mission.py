@@ -79,6 +79,9 @@ class MissionMode(NavigatorMode):
         super().__init__(nav)
         self.progress = MissionProgress()
         self.done = False  # the last item finished (or the vehicle landed in the mission)
+        self.last_target: tuple[float, float, float] | None = None  # local NED of the last positional item reached
+        self.ended_in_rtl = False  # the mission's last item was NAV_RETURN_TO_LAUNCH
+        self._resume_rtl = False
 
     # --- progress ------------------------------------------------------------------
 
@@ -86,6 +89,8 @@ class MissionMode(NavigatorMode):
         """Start over at item ``seq`` (a new upload, MISSION_SET_CURRENT, MISSION_START)."""
         self.progress = MissionProgress(seq=seq)
         self.done = False
+        self.last_target = None
+        self.ended_in_rtl = self._resume_rtl = False
 
     @property
     def current_seq(self) -> int:
@@ -115,12 +120,14 @@ class MissionMode(NavigatorMode):
         return min(self.progress.seq, max(n - 1, 0)), n, self.state()
 
     def finish(self) -> None:
-        """The mission is over: say so and hold where the vehicle is."""
+        """The mission is over: say so and hold at its last waypoint (as PX4 does), else where the vehicle is."""
         if not self.done:
             self.done = True
             self.status.say("Mission finished, loitering")
             nav = self.nav
-            nav.hold_pos = tuple(self.est.p) if self.status.in_air else nav.hold_pos
+            if self.status.in_air:
+                # the last item was reached inside its acceptance radius, metres short of it: hold on the point
+                nav.hold_pos = self.last_target if self.last_target is not None else tuple(self.est.p)
             nav.hold_yaw = self.est.yaw()
 
     def landed(self) -> None:
@@ -131,9 +138,16 @@ class MissionMode(NavigatorMode):
     # --- the mode ------------------------------------------------------------------
 
     def on_activation(self) -> None:
-        if self.done:
-            self.reset()
         st = self.status
+        if self.done and st.in_air:
+            # Resumed after the end (a pause during the final RTL, say): carry on from where the mission stood,
+            # never from item 0 in the air: an RTL item goes on returning, otherwise hold at the last waypoint.
+            self._resume_rtl = self.ended_in_rtl  # switched to on the first tick (activation must not switch)
+            if self.last_target is not None:
+                self.nav.hold_pos = self.last_target
+            return
+        if self.done:
+            self.reset()  # on the ground after the end: a new start flies it again, as PX4 does
         if not st.in_air and st.armed:
             # mission takeoff: climb first, then run the items
             nav, ex = self.nav, self.progress
@@ -153,6 +167,9 @@ class MissionMode(NavigatorMode):
         nav = self.nav
         items = nav.missions[0]
         ex = self.progress
+        if self._resume_rtl:
+            self._resume_rtl = False
+            nav.enter(_RTL)
         if self.done or not items:
             sp = nav.new_setpoint()
             sp.position, sp.yaw = nav.hold_pos, nav.hold_yaw
@@ -208,7 +225,7 @@ class MissionMode(NavigatorMode):
         if cmd == NAV_RTL:
             self._item_done(reached=False)  # PX4 sends no MISSION_ITEM_REACHED for it (MAVSDK counts on that)
             if ex.seq >= len(nav.missions[0]):
-                self.done = True
+                self.done = self.ended_in_rtl = True
             nav.enter(_RTL)
             return False
         if ex.target is None:
@@ -246,7 +263,7 @@ class MissionMode(NavigatorMode):
                 if cmd == NAV_LOITER_UNLIM:
                     hold = math.inf
                 st.reached.append(it.seq)
-                nav.hold_pos = ex.target
+                nav.hold_pos = self.last_target = ex.target
                 if hold > 0:
                     ex.phase = _HOLD
                     ex.hold_until = nav.t + hold
