@@ -396,9 +396,18 @@ class Autopilot:
 
     @classmethod
     async def connect(cls, url: str, timeout_s: float = 10.0) -> Autopilot:
-        """Open ``url`` (udpin://, udpout://, tcpin://, tcpout://, serial://) and wait for an autopilot's heartbeat."""
+        """Open ``url`` (udpin://, udpout://, tcpin://, tcpout://, serial://) and wait for an autopilot's heartbeat.
+
+        A serial port is read first (:func:`mission.links.probe_serial`), so a port that is missing, silent or at
+        the wrong baud rate is said as such within ``timeout_s``, not as a bare "no heartbeat".
+        """
         from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, MavsdkConnectionError
 
+        from mission.links import parse_url, probe_serial
+
+        link = parse_url(url)
+        if link.is_serial:
+            await asyncio.to_thread(probe_serial, link, timeout_s)
         _route_mavsdk_logs()
         cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         mavsdk = Mavsdk(cfg)

@@ -42,6 +42,14 @@ def _register_sim(subparsers) -> None:
     p.add_argument("--api-port", type=int, default=14540, help="MAVLink API port (default 14540)")
     p.add_argument("--gcs-port", type=int, default=14550, help="MAVLink GCS port (default 14550)")
     p.add_argument("--bind", default="127.0.0.1", help="address to send from and to (default 127.0.0.1)")
+    p.add_argument("--serial", metavar="pty|DEVICE", default=None,
+                   help="also speak MAVLink on a serial line, as a flight controller's TELEM port: 'pty' makes a "
+                   "pseudo-terminal (its path is printed; connect serial://PATH:BAUD), or a tty device such as one "
+                   "end of a socat pair or a USB-serial adapter")  # fmt: skip
+    p.add_argument("--baud", type=int, default=921600, help="the serial line's baud rate (default 921600)")
+    p.add_argument("--tcp-port", type=int, default=None, metavar="PORT",
+                   help="also serve MAVLink on a TCP port of --bind, one client at a time (ArduPilot SITL uses 5760; "
+                   "connect tcpout://HOST:PORT)")  # fmt: skip
     p.add_argument(
         "--param", action="append", default=[], metavar="NAME=VALUE", help="set a parameter, e.g. NAV_DLL_ACT=0"
     )
@@ -85,7 +93,8 @@ def _run_sim(args) -> int:
     cfg = SimConfig(
         home=_parse_home(args.home), speed=args.speed, lockstep=args.lockstep, wind=args.wind,
         gusts=not args.no_gusts, seed=args.seed, faults=tuple(args.fault), bind=args.bind, sensor_noise=args.sensor_noise,
-        api_port=args.api_port, gcs_port=args.gcs_port, params=params,
+        api_port=args.api_port, gcs_port=args.gcs_port, params=params, serial=args.serial, baud=args.baud,
+        tcp_port=args.tcp_port,
     )  # fmt: skip
     stop = threading.Event()
 
@@ -94,10 +103,7 @@ def _run_sim(args) -> int:
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
-    try:
-        sim = Simulator(cfg)
-    except OSError as e:
-        raise UserError(f"cannot open MAVLink sockets on {args.bind}: {e}") from None
+    sim = Simulator(cfg)  # a port in use, a serial device that is not there: one UserError
     camera = None
     try:
         sim.start()
@@ -106,6 +112,12 @@ def _run_sim(args) -> int:
 
             camera = attach_camera(sim, args)
         extra = f", camera tcp://{args.bind}:{args.camera_port}" if camera is not None else ""
+        ep = sim.endpoint
+        serial, tcp = (ep.link("serial"), ep.link("tcp")) if ep is not None else (None, None)
+        if serial is not None:
+            extra += f", MAVLink serial {serial.path} at {serial.baud} baud (serial://{serial.path}:{serial.baud})"
+        if tcp is not None:
+            extra += f", MAVLink tcp {args.bind}:{tcp.local_port} (tcpout://{args.bind}:{tcp.local_port})"
         print(
             f"uavdepth sim: MAVLink udp {args.bind}:{args.api_port} (API) / :{args.gcs_port} (GCS), "
             f"home {cfg.home.lat:.6f},{cfg.home.lon:.6f},{cfg.home.alt:.1f}, speed {cfg.speed:g}x"

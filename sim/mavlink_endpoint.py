@@ -4,7 +4,10 @@ Two UDP links, as PX4 SITL has: "API" (default 14540, for MAVSDK/offboard
 code) and "GCS" (default 14550, for QGroundControl).  Each link binds an
 ephemeral port on ``bind`` and sends to ``bind:port`` (PX4's ``udpout``);
 clients listen there (``udpin://127.0.0.1:14540``) and reply to the source
-address.  Sysid 1 (MAV_SYS_ID), compid 1 (autopilot).
+address.  Optionally a serial line (a pseudo-terminal or a tty device: a
+flight controller's TELEM port, for hardware-in-the-loop) and a TCP server
+(ArduPilot SITL's 5760), both at the API's rates; the transports are in
+:mod:`sim.links`.  Sysid 1 (MAV_SYS_ID), compid 1 (autopilot).
 
 Timing: HEARTBEAT at 1 Hz of *wall* time (MAVSDK drops a link after 3 s of
 wall time without one, whatever the sim speed); every other stream runs on
@@ -30,7 +33,6 @@ from __future__ import annotations
 import math
 import os
 import select
-import socket
 import struct
 import time
 
@@ -58,6 +60,7 @@ from sim.autopilot import (  # noqa: E402
     RELATIVE_FRAMES,
     MissionItem,
 )
+from sim.links import SerialTransport, TcpServerTransport, UdpTransport  # noqa: E402
 from sim.params import DEFS  # noqa: E402
 
 M = mavlink
@@ -130,14 +133,12 @@ class GeodeticOfNed:
 
 
 class _Link:
-    """One UDP link: a socket, a parser, its own stream intervals and mission-transfer state."""
+    """One MAVLink link over a byte transport (:mod:`sim.links`): a parser, its own stream intervals and
+    mission-transfer state."""
 
-    def __init__(self, name: str, bind: str, port: int, rates: dict):
+    def __init__(self, name: str, transport, rates: dict):
         self.name = name
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setblocking(False)
-        self.sock.bind((bind, 0))
-        self.remote = (bind, port)
+        self.transport = transport
         self.out = M.MAVLink(None, srcSystem=SYSID, srcComponent=COMPID)
         self.parser = M.MAVLink(None, srcSystem=SYSID, srcComponent=COMPID)
         self.parser.robust_parsing = True
@@ -148,22 +149,15 @@ class _Link:
 
     def send(self, msg) -> None:
         try:
-            self.sock.sendto(msg.pack(self.out), self.remote)
-            self.sent += 1
-        except OSError:  # nobody listening (ECONNREFUSED from an earlier datagram), buffer full: drop, like UDP
-            pass
+            data = msg.pack(self.out)
         except (struct.error, ValueError, OverflowError):  # a field out of its type's range: never stop the loop
-            pass
+            return
+        if self.transport.send(data):
+            self.sent += 1
 
     def receive(self) -> list:
         msgs = []
-        for _ in range(256):
-            try:
-                data, addr = self.sock.recvfrom(65535)
-            except (BlockingIOError, InterruptedError):
-                break
-            except OSError:  # ICMP port unreachable reported on a later call
-                continue
+        for data in self.transport.receive():
             try:
                 parsed = self.parser.parse_buffer(data) or []
             except Exception:  # noqa: BLE001 - malformed bytes must never reach the sim loop
@@ -174,19 +168,33 @@ class _Link:
         return msgs
 
     def close(self) -> None:
-        self.sock.close()
+        self.transport.close()
 
 
 class MavlinkEndpoint:
-    def __init__(self, sim, bind: str, api_port: int | None, gcs_port: int | None):
+    def __init__(
+        self,
+        sim,
+        bind: str,
+        api_port: int | None,
+        gcs_port: int | None,
+        serial: str | None = None,
+        baud: int = 921600,
+        tcp_port: int | None = None,
+    ):
         self.sim = sim
         self.ap = sim.autopilot
         self.status = sim.autopilot.status  # read it, drain its outbox; commands go through self.ap
         self.links: list[_Link] = []
         if api_port is not None:
-            self.links.append(_Link("api", bind, api_port, API_RATES))
+            self.links.append(_Link("api", UdpTransport(bind, api_port), API_RATES))
         if gcs_port is not None:
-            self.links.append(_Link("gcs", bind, gcs_port, GCS_RATES))
+            self.links.append(_Link("gcs", UdpTransport(bind, gcs_port), GCS_RATES))
+        # a companion computer's serial line and a TCP client get the API's (onboard) rates
+        if serial is not None:
+            self.links.append(_Link("serial", SerialTransport(serial, baud), API_RATES))
+        if tcp_port is not None:
+            self.links.append(_Link("tcp", TcpServerTransport(bind, tcp_port), API_RATES))
         self.drop_incoming = False  # the link-loss fault
         self.last_gcs_heartbeat: float | None = None
         self._next_heartbeat = 0.0
@@ -203,7 +211,7 @@ class MavlinkEndpoint:
         if timeout <= 0:
             return
         try:
-            select.select([lk.sock for lk in self.links], [], [], timeout)
+            select.select([fd for lk in self.links for fd in lk.transport.filenos()], [], [], timeout)
         except (OSError, ValueError):
             time.sleep(timeout)
 
@@ -288,7 +296,11 @@ class MavlinkEndpoint:
 
     @property
     def local_ports(self) -> dict[str, int]:
-        return {lk.name: lk.sock.getsockname()[1] for lk in self.links}
+        return {lk.name: lk.transport.local_port for lk in self.links if hasattr(lk.transport, "local_port")}
+
+    def link(self, name: str):
+        """The transport of link ``name`` ("api", "gcs", "serial", "tcp"), or None."""
+        return next((lk.transport for lk in self.links if lk.name == name), None)
 
     # --- incoming ---------------------------------------------------------------------
 

@@ -83,6 +83,9 @@ class SimConfig:
     bind: str = "127.0.0.1"
     api_port: int | None = 14540  # None: no API link
     gcs_port: int | None = 14550  # None: no GCS link
+    serial: str | None = None  # a serial MAVLink link: "pty" (a new pseudo-terminal) or a tty device path
+    baud: int = 921600  # the serial link's rate
+    tcp_port: int | None = None  # a TCP server link on bind:port (0: any free port)
     sensor_noise: float = 1.0  # multiplies every sensor noise (0 = perfect sensors)
     params: dict = field(default_factory=dict)  # initial parameter values, PX4 names
     yaw_deg: float = 0.0  # initial heading
@@ -96,9 +99,14 @@ class SimConfig:
             parse_wind(self.wind)
         for f in self.faults:
             parse_fault(f)
-        for p in (self.api_port, self.gcs_port):
+        for p in (self.api_port, self.gcs_port, self.tcp_port):
             if p is not None and not 0 <= p <= 65535:
                 raise UserError(f"port {p}: must be 0..65535")
+        if self.serial is not None:
+            from sim.links import BAUD_RATES
+
+            if self.baud not in BAUD_RATES:
+                raise UserError(f"--baud {self.baud}: choose one of {', '.join(map(str, BAUD_RATES))}")
 
 
 class Simulator:
@@ -136,10 +144,18 @@ class Simulator:
         self._failed_since: float | None = None
         self.last_gps = None
         self.endpoint = None
-        if config.api_port is not None or config.gcs_port is not None:
+        if any(v is not None for v in (config.api_port, config.gcs_port, config.serial, config.tcp_port)):
             from sim.mavlink_endpoint import MavlinkEndpoint
 
-            self.endpoint = MavlinkEndpoint(self, config.bind, config.api_port, config.gcs_port)
+            try:
+                self.endpoint = MavlinkEndpoint(
+                    self, config.bind, config.api_port, config.gcs_port, config.serial, config.baud, config.tcp_port
+                )
+            except OSError as e:  # a serial device that is not there, a TCP port in use
+                what = (
+                    f"serial {config.serial}" if config.serial and e.filename else f"MAVLink sockets on {config.bind}"
+                )
+                raise UserError(f"cannot open {what}: {e.strerror or e}") from None
         self._raw = self._raw_state()
 
     # --- public API ----------------------------------------------------------------

@@ -10,14 +10,17 @@ from __future__ import annotations
 import asyncio
 import os
 import pty
+import re
 import socket
 import threading
+import time
 import tty
 
 import pytest
 
 from flights.common.errors import UserError
 from mission.autopilot import Autopilot
+from mission.links import pymavlink_args
 from tests.helpers import free_udp_port
 
 
@@ -125,17 +128,61 @@ def test_serial_url_on_a_pty():
         os.close(slave)
 
 
-def test_silent_serial_port_times_out_with_the_usual_message():
+def test_a_silent_serial_port_is_said_to_be_silent_within_its_timeout():
     master, slave = pty.openpty()
     name = os.ttyname(slave)
     try:
-        with pytest.raises(UserError, match=rf"no heartbeat on serial://{name}:57600 after 1 s — is the vehicle"):
+        t0 = time.monotonic()
+        with pytest.raises(UserError) as err:
             asyncio.run(Autopilot.connect(f"serial://{name}:57600", timeout_s=1))
+        assert time.monotonic() - t0 < 5
+        assert str(err.value).startswith(f"serial://{name}:57600: nothing arrived on {name} in 1 s — a silent port")
     finally:
         os.close(master)
         os.close(slave)
 
 
-def test_malformed_url_names_the_forms_that_work():
-    with pytest.raises(UserError, match=r"cannot open udp-in://x .* use udpin://HOST:PORT"):
-        asyncio.run(Autopilot.connect("udp-in://x", timeout_s=1))
+def test_bytes_that_never_parse_as_mavlink_are_said_to_be_a_wrong_baud_rate():
+    master, slave = pty.openpty()
+    tty.setraw(master)
+    name = os.ttyname(slave)
+    noise = bytes(range(256)) * 4  # a UART at the wrong rate: a steady stream of framing garbage
+    try:
+        with Beacon(lambda b: os.write(master, bytes(x ^ 0xA5 for x in b) + noise)):
+            with pytest.raises(UserError, match=rf"serial://{name}:115200: \d+ bytes arrived on {name} in 2 s at "
+                               r"115200 baud, none of them MAVLink — a wrong baud rate\?"):  # fmt: skip
+                asyncio.run(Autopilot.connect(f"serial://{name}:115200", timeout_s=2))
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+def test_a_serial_port_that_is_not_there_is_said_at_once(tmp_path):
+    t0 = time.monotonic()
+    with pytest.raises(UserError, match=r"no serial port /dev/ttyNOPE0 — is the flight controller plugged in"):
+        asyncio.run(Autopilot.connect("serial:///dev/ttyNOPE0:921600", timeout_s=10))
+    assert time.monotonic() - t0 < 2
+
+
+@pytest.mark.parametrize(
+    "url, words",
+    [
+        ("udp-in://x", "not a MAVLink connection URL — use udpin://127.0.0.1:14540"),
+        ("udpin://127.0.0.1", "expected udpin://HOST:PORT with a port 1..65535"),
+        ("tcpout://:5760", "no host — e.g. tcpout://127.0.0.1:5760"),
+        ("serial:///dev/ttyACM0:fast", "the baud rate after the last ':' must be a number"),
+        ("serial://", "no serial device"),
+    ],
+)
+def test_malformed_urls_name_what_is_wrong_and_the_forms_that_work(url, words):
+    with pytest.raises(UserError, match=re.escape(f"{url}: {words}")):
+        asyncio.run(Autopilot.connect(url, timeout_s=1))
+
+
+def test_pymavlink_gets_the_same_links_in_its_own_spelling():
+    assert pymavlink_args("udpin://127.0.0.1:14540") == ("udpin:127.0.0.1:14540", {})
+    assert pymavlink_args("udpout://10.0.0.2:14550") == ("udpout:10.0.0.2:14550", {})
+    assert pymavlink_args("tcpout://127.0.0.1:5760") == ("tcp:127.0.0.1:5760", {})
+    assert pymavlink_args("tcpin://0.0.0.0:5760") == ("tcpin:0.0.0.0:5760", {})
+    assert pymavlink_args("serial:///dev/ttyACM0:921600") == ("/dev/ttyACM0", {"baud": 921600})
+    assert pymavlink_args("serial:///dev/ttyUSB0") == ("/dev/ttyUSB0", {"baud": 57600})

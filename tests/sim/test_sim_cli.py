@@ -69,6 +69,9 @@ def test_runs_like_px4_sitl_and_exits_cleanly_on_a_signal(sig):
         (["--param", "MIS_TAKEOFF_ALT=9999"], "MIS_TAKEOFF_ALT"),
         (["--bind", "203.0.113.7"], "203.0.113.7"),
         (["--sensor-noise", "-1"], "--sensor-noise"),
+        (["--serial", "/dev/ttyNOPE0"], "cannot open serial /dev/ttyNOPE0: No such file or directory"),
+        (["--serial", "pty", "--baud", "12345"], "--baud 12345: choose one of"),
+        (["--tcp-port", "70000"], "port 70000"),
     ],
 )
 def test_bad_options_end_in_one_clear_line_and_exit_2(cli, args, words):
