@@ -31,16 +31,20 @@ from __future__ import annotations
 
 import asyncio
 import collections
+import dataclasses
 import math
 import time
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass
 
 import numpy as np
+from pymavlink.dialects.v20 import common as mavlink_common
 
 from flights.common.errors import UserError
 from flights.common.frames import GeoPoint, geodetic_to_ned, quat_rotate
 from mission.mavlink import (
+    FRAME_GLOBAL,
+    NAV_WAYPOINT,
     MavItem,
     fence_from_mavlink,
     fence_to_mavlink,
@@ -51,6 +55,8 @@ from mission.mavlink import (
 )
 from mission.route import Route
 from mission.spec import Geofence
+
+MAV_CMD_DO_JUMP, MAV_CMD_MISSION_START = mavlink_common.MAV_CMD_DO_JUMP, mavlink_common.MAV_CMD_MISSION_START
 
 # ---------------------------------------------------------------------------
 # Typed telemetry samples
@@ -316,6 +322,13 @@ def _route_mavsdk_logs() -> None:
     _LOGS_ROUTED = True
 
 
+def _jump_shift(m: MavItem, by: int) -> MavItem:
+    """A DO_JUMP's target item renumbered by ``by`` (ArduPilot counts its home item 0)."""
+    if m.command != MAV_CMD_DO_JUMP:
+        return m
+    return dataclasses.replace(m, params=(m.params[0] + by, *m.params[1:]))
+
+
 def _to_raw(items: list[MavItem], mission_type: int):
     from mavsdk.plugins.mission_raw import MissionItem
 
@@ -391,6 +404,9 @@ class Autopilot:
         self._text_task: asyncio.Task | None = None
         # the autopilot's recent STATUSTEXTs: a refused command is explained by the last warning among them
         self.status_texts: collections.deque[StatusTextSample] = collections.deque(maxlen=50)
+        # "px4" or "ardupilot", from the heartbeat (set by connect): mission item 0 and mission start differ
+        self.flavour = "px4"
+        self._direct = None  # MAVSDK's MavlinkDirect, for the one command ArduPilot needs that MAVSDK does not send
 
     # -- connection ------------------------------------------------------
 
@@ -424,6 +440,12 @@ class Autopilot:
             mavsdk.destroy()
             raise UserError(f"no heartbeat on {url} after {timeout_s:g} s — is the vehicle or `uavdepth sim` running?")
         ap = cls(url, mavsdk, system)
+        from mavsdk.autopilot import Autopilot as AutopilotType
+
+        kind = system.autopilot_type()
+        if asyncio.iscoroutine(kind):
+            kind = await kind
+        ap.flavour = "ardupilot" if kind == AutopilotType.ARDUPILOT else "px4"
         ap._home_task = asyncio.create_task(ap._follow_home())
         ap._text_task = asyncio.create_task(ap._keep_status_texts())
         return ap
@@ -453,9 +475,10 @@ class Autopilot:
                 except (asyncio.CancelledError, Exception):
                     pass
         self._home_task = self._text_task = None
-        for plugin in (self._mission, self._action, self.telemetry._async):
+        for plugin in (self._mission, self._action, self.telemetry._async, self._direct):
             try:
-                plugin.destroy()
+                if plugin is not None:
+                    plugin.destroy()
             except Exception:
                 pass
         if self._mavsdk is not None:
@@ -559,6 +582,9 @@ class Autopilot:
                     abs(float(off[2])),
                 )
         self._index = to_mavlink_indexed(route.items, route.home)
+        if self.flavour == "ardupilot":  # item 0 is home: ArduPilot overwrites it and flies from item 1
+            home = MavItem(NAV_WAYPOINT, FRAME_GLOBAL, x=route.home.lat, y=route.home.lon, z=route.home.alt)
+            self._index = [(None, home)] + [(i, _jump_shift(m, +1)) for i, m in self._index]
         items = _to_raw([m for _, m in self._index], 0)
         await self._call(
             "mission upload",
@@ -586,6 +612,7 @@ class Autopilot:
 
         raw = await self._call("mission download", lambda: self._mission.download_mission(), timeout_s)
         home = await self.home()
+        mav_items = self._without_home_item(_from_raw(raw))
         polygons, circles, points = (), (), ()
         if fence:
             try:
@@ -602,7 +629,7 @@ class Autopilot:
             except (MavsdkError, asyncio.TimeoutError):
                 pass
         try:
-            items = from_mavlink(_from_raw(raw), home)
+            items = from_mavlink(mav_items, home)
             fence_ = Geofence(polygons=polygons, circles=circles)
             return Route(home, tuple(items), geofence=fence_, rally=points, name="downloaded")
         except ValueError as exc:  # e.g. a NaN position: never shown or saved as a route (mission.route_checks)
@@ -622,10 +649,37 @@ class Autopilot:
         await self._call("disarm", lambda: self._action.disarm(), 10.0)
 
     async def start(self) -> None:
-        """Start (or continue) the uploaded mission: AUTO.MISSION."""
+        """Start (or continue) the uploaded mission: PX4's AUTO.MISSION; ArduPilot's AUTO, then
+        MAV_CMD_MISSION_START, without which ArduCopter armed on the ground in AUTO waits for a throttle raise."""
         await self._call(
             "mission start", lambda: self._mission.start_mission(), 10.0, "is a mission uploaded and the vehicle armed?"
         )
+        if self.flavour == "ardupilot":
+            await self._command_long("mission start", MAV_CMD_MISSION_START, 0.0, 0.0)
+
+    async def _command_long(self, what: str, command: int, *params: float) -> None:
+        """A COMMAND_LONG through MAVSDK's MavlinkDirect, its COMMAND_ACK checked like any other call."""
+        import json
+
+        from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
+        from mavsdk.plugins.mavlink_direct import MavlinkMessage
+
+        if self._direct is None:
+            self._direct = MavlinkDirectAsync(self.system)
+        p = list(params) + [0.0] * (7 - len(params))
+        sysid = self.system.get_system_id()
+        if asyncio.iscoroutine(sysid):
+            sysid = await sysid
+        fields = {"target_system": sysid, "target_component": 1, "command": command,
+                  "confirmation": 0, **{f"param{i + 1}": v for i, v in enumerate(p)}}  # fmt: skip
+        msg = MavlinkMessage("COMMAND_LONG", 0, 0, fields["target_system"], 1, json.dumps(fields))
+        t0 = time.monotonic_ns()
+        ack = await self._call(what, lambda: self._direct.send_command(msg), 10.0)
+        result = json.loads(ack.fields_json or "{}").get("result") if ack is not None else None
+        if result != 0:
+            said = await self._reason_said(t0)
+            raise UserError(f"{self.url}: {what} failed: MAV_RESULT {result}"
+                            + (f" — the autopilot says: {said}" if said else ""))  # fmt: skip
 
     async def pause(self) -> None:
         """Hold position (AUTO.LOITER); :meth:`resume` continues from the current item."""
@@ -695,13 +749,22 @@ class Autopilot:
 
     async def _learn_mission(self) -> None:
         raw = await self._call("mission download", lambda: self._mission.download_mission(), 60.0)
-        mav = _from_raw(raw)
+        everything = _from_raw(raw)
+        mav = self._without_home_item(everything)
         home = self._home or GeoPoint(0.0, 0.0, 0.0)
         indexed = to_mavlink_indexed(from_mavlink(mav, home), home)
         if len(indexed) == len(mav):
-            self._index = [(i, m) for (i, _), m in zip(indexed, mav)]
+            self._index = [(i, m) for (i, _), m in zip(indexed, everything[len(everything) - len(mav) :])]
         else:  # a mission we would write differently: keep its items, without route indices
-            self._index = [(None, m) for m in mav]
+            self._index = [(None, m) for m in everything[len(everything) - len(mav) :]]
+        if len(everything) > len(mav):
+            self._index.insert(0, (None, everything[0]))  # ArduPilot's home item keeps the wire numbering
+
+    def _without_home_item(self, items: list[MavItem]) -> list[MavItem]:
+        """The items flown: ArduPilot's item 0 is home, and its DO_JUMP targets count it."""
+        if self.flavour != "ardupilot" or not items:
+            return items
+        return [_jump_shift(m, -1) for m in items[1:]]
 
     async def armed_in_air(self) -> AsyncIterator[tuple[bool, bool]]:
         """Yields (armed, in air) once both are known, and again each time either changes."""

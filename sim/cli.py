@@ -46,6 +46,9 @@ def _register_sim(subparsers) -> None:
                    help="also speak MAVLink on a serial line, as a flight controller's TELEM port: 'pty' makes a "
                    "pseudo-terminal (its path is printed; connect serial://PATH:BAUD), or a tty device such as one "
                    "end of a socat pair or a USB-serial adapter")  # fmt: skip
+    p.add_argument("--flavour", choices=["px4", "ardupilot"], default="px4",
+                   help="speak as PX4 (default) or as ArduCopter: heartbeat, Copter mode numbers, mission item 0 = "
+                   "home, GUIDED takeoff, AUTO started by MISSION_START, ArduPilot parameter names")  # fmt: skip
     p.add_argument("--baud", type=int, default=921600, help="the serial line's baud rate (default 921600)")
     p.add_argument("--tcp-port", type=int, default=None, metavar="PORT",
                    help="also serve MAVLink on a TCP port of --bind, one client at a time (ArduPilot SITL uses 5760; "
@@ -94,7 +97,7 @@ def _run_sim(args) -> int:
         home=_parse_home(args.home), speed=args.speed, lockstep=args.lockstep, wind=args.wind,
         gusts=not args.no_gusts, seed=args.seed, faults=tuple(args.fault), bind=args.bind, sensor_noise=args.sensor_noise,
         api_port=args.api_port, gcs_port=args.gcs_port, params=params, serial=args.serial, baud=args.baud,
-        tcp_port=args.tcp_port,
+        tcp_port=args.tcp_port, flavour=args.flavour,
     )  # fmt: skip
     stop = threading.Event()
 
@@ -121,7 +124,7 @@ def _run_sim(args) -> int:
         print(
             f"uavdepth sim: MAVLink udp {args.bind}:{args.api_port} (API) / :{args.gcs_port} (GCS), "
             f"home {cfg.home.lat:.6f},{cfg.home.lon:.6f},{cfg.home.alt:.1f}, speed {cfg.speed:g}x"
-            f"{', lockstep' if cfg.lockstep else ''}{extra} — ready",
+            f"{', lockstep' if cfg.lockstep else ''}{', as ArduCopter' if cfg.flavour == 'ardupilot' else ''}{extra} — ready",
             flush=True,
         )
         while not stop.wait(0.2):

@@ -7,7 +7,9 @@ clients listen there (``udpin://127.0.0.1:14540``) and reply to the source
 address.  Optionally a serial line (a pseudo-terminal or a tty device: a
 flight controller's TELEM port, for hardware-in-the-loop) and a TCP server
 (ArduPilot SITL's 5760), both at the API's rates; the transports are in
-:mod:`sim.links`.  Sysid 1 (MAV_SYS_ID), compid 1 (autopilot).
+:mod:`sim.links`.  Sysid 1 (MAV_SYS_ID), compid 1 (autopilot).  What changes
+when it speaks as ArduCopter (modes, mission item 0 = home, parameter names)
+is in :mod:`sim.flavours`.
 
 Timing: HEARTBEAT at 1 Hz of *wall* time (MAVSDK drops a link after 3 s of
 wall time without one, whatever the sim speed); every other stream runs on
@@ -30,6 +32,7 @@ so pymavlink scripts that send ``2.0`` for an INT32 work too.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import select
@@ -48,7 +51,6 @@ from sim.autopilot import (  # noqa: E402
     GLOBAL_FRAMES,
     MISSION_COMMANDS,
     MISSION_FRAMES,
-    MODE_BY_PX4,
     NAV_LAND,
     NAV_LOITER_TIME,
     NAV_LOITER_UNLIM,
@@ -58,8 +60,10 @@ from sim.autopilot import (  # noqa: E402
     PX4_MODES,
     RALLY_COMMANDS,
     RELATIVE_FRAMES,
+    FlightMode,
     MissionItem,
 )
+from sim.flavours import ARDUPILOT_PARAMS, FLAVOURS  # noqa: E402
 from sim.links import SerialTransport, TcpServerTransport, UdpTransport  # noqa: E402
 from sim.params import DEFS  # noqa: E402
 
@@ -68,6 +72,7 @@ SYSID, COMPID = 1, 1
 FORCE_MAGIC = 21196
 MAX_MISSION_ITEMS = 2000
 PX4_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255  # reported as PX4 v1.15.0 release
+ARDUCOPTER_VERSION = (4 << 24) | (5 << 16) | (7 << 8) | 255  # as ArduCopter V4.5.7 (official)
 
 # message id -> default rate (Hz of sim time)
 API_RATES = {
@@ -181,8 +186,12 @@ class MavlinkEndpoint:
         serial: str | None = None,
         baud: int = 921600,
         tcp_port: int | None = None,
+        flavour: str = "px4",
     ):
         self.sim = sim
+        self.flavour = FLAVOURS[flavour]
+        self.guided = False  # ArduPilot: GUIDED was asked for (shown while holding, taking off or following targets)
+        self.auto_waiting = False  # ArduPilot: AUTO asked for on the ground; the mission waits for MISSION_START
         self.ap = sim.autopilot
         self.status = sim.autopilot.status  # read it, drain its outbox; commands go through self.ap
         self.links: list[_Link] = []
@@ -255,9 +264,9 @@ class MavlinkEndpoint:
             events.append(self._heartbeat())
         while st.statustext:
             sev, text = st.statustext.pop(0)
-            events.append(M.MAVLink_statustext_message(sev, text.encode()[:50], 0, 0))
+            events.append(M.MAVLink_statustext_message(sev, self.flavour.text(text).encode()[:50], 0, 0))
         while st.reached:
-            events.append(M.MAVLink_mission_item_reached_message(st.reached.pop(0)))
+            events.append(M.MAVLink_mission_item_reached_message(st.reached.pop(0) + self._home_offset))
         mc = self._mission_current_key()
         if mc != self._last_mission_current:
             self._last_mission_current = mc
@@ -325,17 +334,17 @@ class MavlinkEndpoint:
             params = [msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z]
             self._command(lk, msg, msg.command, params, True, frame=msg.frame)
         elif kind == "PARAM_REQUEST_LIST":
-            names = self.ap.params.names()
+            names = self._param_names()
             for i, name in enumerate(names):
                 lk.send(self._param_value(name, i, len(names)))
         elif kind == "PARAM_REQUEST_READ":
-            names = self.ap.params.names()
+            names = self._param_names()
             name = (
                 _param_name(msg.param_id)
                 if msg.param_index < 0
                 else (names[msg.param_index] if msg.param_index < len(names) else None)
             )
-            if name in DEFS:
+            if name in names:
                 lk.send(self._param_value(name, names.index(name), len(names)))
         elif kind == "PARAM_SET":
             self._param_set(lk, msg)
@@ -352,14 +361,13 @@ class MavlinkEndpoint:
                     )
                 )
                 return
-            lk.send(
-                M.MAVLink_mission_count_message(
-                    msg.get_srcSystem(), msg.get_srcComponent(), len(self.ap.missions[mt]), mt
-                )
-            )
+            count = len(self.ap.missions[mt]) + (self._home_offset if mt == 0 else 0)
+            lk.send(M.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(), count, mt))
         elif kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
             mt = msg.mission_type
             items = self.ap.missions.get(mt)
+            if items is not None and mt == 0 and self._home_offset:
+                items = [self._home_item(), *(_shift(it, +1) for it in items)]
             if items is None or not 0 <= msg.seq < len(items):
                 lk.send(
                     M.MAVLink_mission_ack_message(
@@ -368,7 +376,7 @@ class MavlinkEndpoint:
                 )
                 return
             it = items[msg.seq]
-            current = 1 if (mt == 0 and msg.seq == self.ap.mission_seq) else 0
+            current = 1 if (mt == 0 and msg.seq == self.ap.mission_seq + self._home_offset) else 0
             lk.send(
                 M.MAVLink_mission_item_int_message(
                     msg.get_srcSystem(),
@@ -406,14 +414,44 @@ class MavlinkEndpoint:
                 M.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(), M.MAV_MISSION_ACCEPTED, mt)
             )
         elif kind == "MISSION_SET_CURRENT":
-            self.ap.set_mission_current(msg.seq)
+            self.ap.set_mission_current(max(msg.seq - self._home_offset, 0))
             lk.send(self._message(M.MAVLINK_MSG_ID_MISSION_CURRENT))
+        elif kind == "SET_MODE":  # the older way (pymavlink's set_mode for ArduPilot sends it)
+            if msg.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+                mode, guided = self.flavour.decode_set_mode(msg.custom_mode)
+                if mode is not None:
+                    self._set_mode(mode, guided)
         elif kind == "SET_POSITION_TARGET_LOCAL_NED":
             self._offboard(msg)
         elif kind == "TIMESYNC":
             if msg.tc1 == 0:
                 lk.send(M.MAVLink_timesync_message(self.sim.time_ns, msg.ts1))
         # anything else (MANUAL_CONTROL, SYSTEM_TIME, REQUEST_DATA_STREAM, ...) is ignored, as PX4 mostly does
+
+    @property
+    def _home_offset(self) -> int:
+        """1 where mission item 0 is home (ArduPilot): the autopilot's item k is item k + 1 on the wire."""
+        return 1 if self.flavour.home_item else 0
+
+    def _home_item(self) -> MissionItem:
+        """ArduPilot's mission item 0: the current home, absolute altitude."""
+        h = self.status.home
+        return MissionItem(0, M.MAV_FRAME_GLOBAL, NAV_WAYPOINT, 0, 1, 0.0, 0.0, 0.0, 0.0,
+                           int(round(h.lat * 1e7)), int(round(h.lon * 1e7)), float(h.alt), 0)  # fmt: skip
+
+    def _set_mode(self, mode: FlightMode, guided: bool) -> tuple[bool, str]:
+        """A mode request as the flavour means it (ArduCopter: GUIDED holds; AUTO on the ground waits)."""
+        st = self.status
+        if self.flavour.home_item and mode is FlightMode.MISSION and not st.in_air:
+            if not self.ap.missions[0]:
+                return False, "no mission"
+            ok, why = self.ap.set_mode(FlightMode.HOLD)  # on the ground: idle until MISSION_START
+            self.guided, self.auto_waiting = False, ok
+            return ok, why
+        ok, why = self.ap.set_mode(mode)
+        if ok:
+            self.guided, self.auto_waiting = guided, False
+        return ok, why
 
     def _ack(self, lk: _Link, msg, command: int, result: int) -> None:
         lk.send(M.MAVLink_command_ack_message(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
@@ -445,7 +483,10 @@ class MavlinkEndpoint:
                 result = M.MAV_RESULT_DENIED
         elif cmd == M.MAV_CMD_NAV_TAKEOFF:
             alt = p[6]
-            result = verdict(ap.takeoff(float(alt))) if not math.isinf(alt) else M.MAV_RESULT_DENIED
+            if math.isinf(alt) or (self.flavour.takeoff_needs_guided and not (self.guided and self.status.armed)):
+                result = M.MAV_RESULT_DENIED  # ArduCopter takes off in GUIDED, armed, only
+            else:
+                result = verdict(ap.takeoff(self.flavour.takeoff_alt_amsl(float(alt), self.status.home.alt)))
         elif cmd == M.MAV_CMD_NAV_LAND:
             result = verdict(ap.land())
         elif cmd == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
@@ -454,13 +495,10 @@ class MavlinkEndpoint:
             result = verdict(ap.set_mode("HOLD"))
         elif cmd == M.MAV_CMD_DO_SET_MODE:
             base, main, sub = int(p[0]), p[1], p[2]
-            key = (int(main), int(sub)) if not (math.isnan(main) or math.isnan(sub)) else None
-            if key is not None and key[0] in (2, 3, 6):
-                key = (key[0], 0)
-            if not base & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED or key not in MODE_BY_PX4:
-                result = M.MAV_RESULT_UNSUPPORTED
-            else:
-                result = verdict(ap.set_mode(MODE_BY_PX4[key]))
+            mode, guided = (None, False)
+            if base & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and not (math.isnan(main) or math.isnan(sub)):
+                mode, guided = self.flavour.requested_mode(main, sub)
+            result = M.MAV_RESULT_UNSUPPORTED if mode is None else verdict(self._set_mode(mode, guided))
         elif cmd == M.MAV_CMD_DO_REPOSITION:
             lat, lon = latlon(4), latlon(5)
             if (not math.isnan(lat) and not -90 <= lat <= 90) or (not math.isnan(lon) and not -180 <= lon <= 180):
@@ -471,12 +509,15 @@ class MavlinkEndpoint:
                     alt += self.status.home.alt
                 result = verdict(ap.reposition(lat, lon, alt, float(p[0]), float(p[3])))
         elif cmd == M.MAV_CMD_MISSION_START:
-            first = 0 if math.isnan(p[0]) else int(p[0])
+            first = 0 if math.isnan(p[0]) else max(int(p[0]) - self._home_offset, 0)
+            if self.flavour.home_item and first == 0:
+                first = self.ap.mission_seq  # ArduCopter: 0 starts from the current item
+            self.auto_waiting = False
             result = verdict(ap.start_mission(first))
         elif cmd == M.MAV_CMD_DO_CHANGE_SPEED:
             result = verdict(ap.change_speed(float(p[1])))
         elif cmd == M.MAV_CMD_DO_PAUSE_CONTINUE:
-            result = verdict(ap.set_mode("HOLD" if p[0] == 0 else "MISSION"))
+            result = verdict(self._set_mode(FlightMode.HOLD if p[0] == 0 else FlightMode.MISSION, False))
         elif cmd == M.MAV_CMD_DO_FLIGHTTERMINATION:
             result = verdict(ap.disarm(force=True)) if p[0] > 0.5 else M.MAV_RESULT_ACCEPTED
         elif cmd == M.MAV_CMD_DO_SET_HOME:
@@ -521,8 +562,29 @@ class MavlinkEndpoint:
             if out is not None:
                 lk.send(out)
 
+    @property
+    def _param_encoding(self) -> int:
+        """PX4 sends INT32 values bytewise in the float; ArduPilot casts them to float."""
+        if self.flavour.home_item:
+            return M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+        return M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+
+    def _param_names(self) -> list[str]:
+        return self.flavour.params(self.ap.params.names())
+
     def _param_set(self, lk: _Link, msg) -> None:
         name = _param_name(msg.param_id)
+        alias = ARDUPILOT_PARAMS.get(name) if self.flavour.home_item else None
+        if self.flavour.home_item:
+            if alias is None:
+                return  # an unknown name: no answer, the client times out (as both autopilots do)
+            value = alias.to_px4(msg.param_value)
+            if value is not None and math.isfinite(value):
+                d = DEFS[alias.px4]
+                self.ap.params.set(alias.px4, round(value) if d.kind is int else value)
+            names = self._param_names()
+            lk.send(self._param_value(name, names.index(name), len(names)))
+            return
         d = DEFS.get(name)
         if d is None:
             return  # PX4 stays silent for an unknown name; the client times out
@@ -537,6 +599,11 @@ class MavlinkEndpoint:
         lk.send(self._param_value(name, names.index(name), len(names)))
 
     def _param_value(self, name: str, index: int, count: int):
+        alias = ARDUPILOT_PARAMS.get(name) if self.flavour.home_item else None
+        if alias is not None:  # ArduPilot: its name and unit, the value C-cast to float
+            v = alias.from_px4(self.ap.params[alias.px4])
+            ptype = M.MAV_PARAM_TYPE_INT8 if alias.values else M.MAV_PARAM_TYPE_REAL32
+            return M.MAVLink_param_value_message(name.encode(), float(v), ptype, count, index)
         d = DEFS[name]
         v = self.ap.params[name]
         if d.kind is int:
@@ -561,6 +628,8 @@ class MavlinkEndpoint:
             pos = (p[0] + pos[0], p[1] + pos[1], p[2] + pos[2])
         yaw = msg.yaw if not tm & 1024 and math.isfinite(msg.yaw) else math.nan
         self.ap.offboard_setpoint(pos, vel, yaw)
+        if self.guided and self.status.armed and self.status.in_air and self.status.mode is FlightMode.HOLD:
+            self.ap.set_mode(FlightMode.OFFBOARD)  # ArduCopter's GUIDED follows a target at once, no stream first
 
     # --- mission upload ------------------------------------------------------------------
 
@@ -615,19 +684,29 @@ class MavlinkEndpoint:
             self._request_item(lk, up)
             return
         lk.upload = None
-        self.ap.set_mission(up["type"], up["items"])
+        items = up["items"]
+        if up["type"] == 0 and self._home_offset:  # ArduPilot: item 0 is home, not flown
+            items = [_shift(it, -1) for it in items[1:]]
+        self.ap.set_mission(up["type"], items)
         lk.send(M.MAVLink_mission_ack_message(sys_, comp, M.MAV_MISSION_ACCEPTED, up["type"]))
 
     # --- outgoing ----------------------------------------------------------------------
 
     def _heartbeat(self):
         base, custom, status = self._last_heartbeat_fields = self._heartbeat_fields()
-        return M.MAVLink_heartbeat_message(M.MAV_TYPE_OCTOROTOR, M.MAV_AUTOPILOT_PX4, base, custom, status, 3)
+        return M.MAVLink_heartbeat_message(M.MAV_TYPE_OCTOROTOR, self.flavour.autopilot, base, custom, status, 3)
 
     def _heartbeat_fields(self) -> tuple[int, int, int]:
         """HEARTBEAT's base_mode, custom_mode (PX4 main/sub mode) and system_status for the autopilot's state."""
         st = self.status
-        main, sub = PX4_MODES[st.mode]
+        main, _ = PX4_MODES[st.mode]
+        if st.mode not in (FlightMode.HOLD, FlightMode.TAKEOFF, FlightMode.OFFBOARD):
+            self.guided = False  # left GUIDED (a failsafe, the end of a takeoff into a mission, ...)
+        if st.mode is not FlightMode.HOLD or not st.armed:
+            self.auto_waiting = False
+        custom = self.flavour.custom_mode(st.mode, self.guided)
+        if self.auto_waiting:
+            custom = self.flavour.custom_mode(FlightMode.MISSION, False)
         base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         if st.armed:
             base |= M.MAV_MODE_FLAG_SAFETY_ARMED
@@ -641,7 +720,7 @@ class MavlinkEndpoint:
             status = M.MAV_STATE_CRITICAL
         else:
             status = M.MAV_STATE_ACTIVE
-        return base, (main << 16) | (sub << 24), status
+        return base, custom, status
 
     def _mission_current_key(self):
         return self.ap.mission_current()
@@ -758,7 +837,8 @@ class MavlinkEndpoint:
             )  # fmt: skip
         if mid == M.MAVLINK_MSG_ID_MISSION_CURRENT:
             seq, total, state = ap.mission_current()
-            return M.MAVLink_mission_current_message(seq, total, state, 0)
+            off = self._home_offset
+            return M.MAVLink_mission_current_message(seq + off, total + off if total else 0, state, 0)
         if mid == M.MAVLINK_MSG_ID_VFR_HUD:
             v = est.v
             gs = math.hypot(v[0], v[1])
@@ -770,17 +850,34 @@ class MavlinkEndpoint:
             caps = (
                 M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
                 | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                | self._param_encoding | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
                 | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
                 | M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
             )  # fmt: skip
             uid = 0x5541564445505448  # "UAVDEPTH"
             return M.MAVLink_autopilot_version_message(
-                caps, PX4_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, uid, [0] * 18
+                caps,
+                PX4_VERSION if not self.flavour.home_item else ARDUCOPTER_VERSION,
+                0,
+                0,
+                0,
+                [0] * 8,
+                [0] * 8,
+                [0] * 8,
+                0,
+                0,
+                uid,
+                [0] * 18,
             )
         if mid == M.MAVLINK_MSG_ID_HEARTBEAT:
             return self._heartbeat()
         return None
+
+
+def _shift(item: MissionItem, by: int) -> MissionItem:
+    """``item`` renumbered by ``by`` (ArduPilot's home item 0 in or out), a DO_JUMP's target with it."""
+    jump = item.param1 + by if item.command == M.MAV_CMD_DO_JUMP else item.param1
+    return dataclasses.replace(item, seq=item.seq + by, param1=jump)
 
 
 def validate_item(item: MissionItem) -> int:

@@ -86,6 +86,7 @@ class SimConfig:
     serial: str | None = None  # a serial MAVLink link: "pty" (a new pseudo-terminal) or a tty device path
     baud: int = 921600  # the serial link's rate
     tcp_port: int | None = None  # a TCP server link on bind:port (0: any free port)
+    flavour: str = "px4"  # how the vehicle shows on the wire: "px4" or "ardupilot" (ArduCopter), see sim.flavours
     sensor_noise: float = 1.0  # multiplies every sensor noise (0 = perfect sensors)
     params: dict = field(default_factory=dict)  # initial parameter values, PX4 names
     yaw_deg: float = 0.0  # initial heading
@@ -102,6 +103,8 @@ class SimConfig:
         for p in (self.api_port, self.gcs_port, self.tcp_port):
             if p is not None and not 0 <= p <= 65535:
                 raise UserError(f"port {p}: must be 0..65535")
+        if self.flavour not in ("px4", "ardupilot"):
+            raise UserError(f"--flavour {self.flavour!r}: choose px4 or ardupilot")
         if self.serial is not None:
             from sim.links import BAUD_RATES
 
@@ -149,8 +152,9 @@ class Simulator:
 
             try:
                 self.endpoint = MavlinkEndpoint(
-                    self, config.bind, config.api_port, config.gcs_port, config.serial, config.baud, config.tcp_port
-                )
+                    self, config.bind, config.api_port, config.gcs_port, config.serial, config.baud, config.tcp_port,
+                    config.flavour,
+                )  # fmt: skip
             except OSError as e:  # a serial device that is not there, a TCP port in use
                 what = (
                     f"serial {config.serial}" if config.serial and e.filename else f"MAVLink sockets on {config.bind}"
