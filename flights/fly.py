@@ -127,6 +127,8 @@ class SimProcess:
             args.append("--no-gusts")
         for fault in sim.faults if sim else ():
             args += ["--fault", fault]
+        if sim and sim.flavour != "px4":
+            args += ["--flavour", sim.flavour]
         self.args = args
         self._stderr_path = Path(os.environ.get("TMPDIR", "/tmp")) / f"uavdepth-sim-{os.getpid()}-{self.api_port}.log"
         self._stderr = open(self._stderr_path, "w+")
@@ -433,12 +435,13 @@ class Flight:
         self.commanded_mode = False  # from here on, an RTL/LAND the route did not ask for is a failsafe
 
         async def follow_progress():
-            current = None
+            current = current_route_index = None
             async for p in ap.progress():
                 if p.current != current and current is not None:
+                    # the item left behind is the one reached: its own route index, not the next one's
                     self.event("item_reached", f"mission item {current} reached", seq=current,
-                               route_index=p.route_index)  # fmt: skip
-                current = p.current
+                               route_index=current_route_index)  # fmt: skip
+                current, current_route_index = p.current, p.route_index
                 item = route.items[p.route_index] if p.route_index is not None and p.route_index < len(route.items) else None  # fmt: skip
                 # The route's own RTL/land item switches mode: that is not a failsafe.
                 self.commanded_mode = isinstance(item, (RtlItem, LandItem))
