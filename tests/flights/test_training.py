@@ -75,7 +75,8 @@ def test_a_few_hundred_cpu_steps_on_a_sim_record_lower_the_validation_abs_rel(si
     from perception.train import TrainConfig, fit
 
     cache = build_cache([sim_record], (128, 48), tmp_path / "cache", log=lambda *_: None)
-    cfg = TrainConfig(steps=300, batch=4, lr=2e-4, poses="record", consistency_batch=2, val_every=300,
+    # 150 steps: Abs Rel 0.786x the constant baseline measured here (100: 0.817x, 300: what the test took before)
+    cfg = TrainConfig(steps=150, batch=4, lr=2e-4, poses="record", consistency_batch=2, val_every=150,
                       val_frames=60, threads=2, min_depth=1.0, max_depth=1000.0)  # fmt: skip
     result = fit("rtsmono-xs", cache, tmp_path / "run", cfg, val_cache=cache)
     val = result["val"]
