@@ -78,6 +78,23 @@ def register(subparsers) -> None:
     p.set_defaults(func=_cmd_repair)
 
     p = subparsers.add_parser(
+        "calibrate",
+        help="calibrate a camera from a video or an image folder of a checkerboard (OpenCV); writes the YAML a spec uses",
+        description="Find an OpenCV checkerboard in the frames of VIDEO or FOLDER, calibrate, print the intrinsics, "
+        "distortion and RMS reprojection error, and write a calibration a flight spec takes as camera.calibration.",
+    )
+    p.add_argument("source", metavar="VIDEO|FOLDER", help="a video file, or a folder of images, of the board moving")
+    p.add_argument("--board", default="9x6", help="inner corners COLSxROWS (a board of 10 x 7 squares is 9x6)")
+    p.add_argument("--square", type=float, required=True, metavar="M", help="side of one square, metres (e.g. 0.025)")
+    p.add_argument("--out", default="camera.yaml", metavar="FILE", help="where to write it (default camera.yaml)")
+    p.add_argument("--format", choices=["opencv", "ros"], default="opencv",
+                   help="OpenCV FileStorage YAML (default) or ROS camera_info YAML")  # fmt: skip
+    p.add_argument("--every", type=int, default=1, metavar="N", help="look at every Nth frame (default 1)")
+    p.add_argument("--max-views", type=int, default=40, metavar="N", help="calibrate on at most N views (default 40)")
+    p.add_argument("--k3", action="store_true", help="also fit the k3 distortion term (wide-angle lenses)")
+    p.set_defaults(func=_cmd_calibrate)
+
+    p = subparsers.add_parser(
         "demo",
         help="the main job on the embedded defaults: simulated flight, replay with Lite-Mono, compare (make demo)",
     )
@@ -130,6 +147,28 @@ def _cmd_replay(args) -> int:
         threads=args.threads,
     )  # fmt: skip
     print(f"replayed {', '.join(models)} -> {out}")
+    return 0
+
+
+def _cmd_calibrate(args) -> int:
+    from flights.calibrate import calibrate, parse_board, write_calibration
+    from flights.common.errors import UserError
+    from flights.common.paths import writable_file
+
+    if args.every < 1 or args.max_views < 3:
+        raise UserError("--every must be at least 1 and --max-views at least 3")
+    board = parse_board(args.board)
+    out = writable_file(args.out, "--out")
+    cal = calibrate(args.source, board, args.square, every=args.every, max_views=args.max_views, free_k3=args.k3)
+    i = cal.intrinsics
+    print(f"board {board[0]}x{board[1]} found in {cal.frames_with_board} of {cal.frames_seen} frames; "
+          f"calibrated on {cal.views_used} views at {i.width}x{i.height}")  # fmt: skip
+    print(f"fx {i.fx:.2f}  fy {i.fy:.2f}  cx {i.cx:.2f}  cy {i.cy:.2f}  (pixels)")
+    print("distortion k1 k2 p1 p2 k3: " + " ".join(f"{d:.5f}" for d in i.distortion))
+    print(f"RMS reprojection error {cal.rms_px:.3f} px" + ("  (over 1 px: check the board is flat and sharp)"
+                                                        if cal.rms_px > 1.0 else ""))  # fmt: skip
+    write_calibration(cal, out, args.format)
+    print(f"wrote {out}  (camera.calibration: {out} in a flight spec)")
     return 0
 
 

@@ -96,10 +96,20 @@ class CameraSpec:
     height: int = field(default=270, metadata={"range": (16, 8192)})
     hfov_deg: float = field(default=90.0, metadata={"range": (10, 170)})  # used when no intrinsics are given
     intrinsics: IntrinsicsSpec | None = None
+    # an OpenCV or ROS camera_info YAML (`uavdepth calibrate` writes one), scaled to width x height
+    calibration: str | None = None
     rate_hz: float = field(default=15.0, metadata={"range": (0.1, 240)})
     mount: MountSpec = MountSpec()
 
+    def __post_init__(self) -> None:
+        if self.calibration is not None and self.intrinsics is not None:
+            raise ValueError("camera: give intrinsics or calibration, not both")
+
     def camera_intrinsics(self) -> Intrinsics:
+        if self.calibration is not None:
+            from flights.calibrate import read_calibration
+
+            return read_calibration(self.calibration, self.width, self.height)
         if self.intrinsics is None:
             return Intrinsics.from_hfov(self.width, self.height, math.radians(self.hfov_deg))
         i = self.intrinsics
