@@ -585,7 +585,9 @@ def fly(opts: FlightOptions) -> FlightSummary:
         else:
             url = opts.connect or spec.vehicle.connect
         source = opts.camera or spec.camera.source
-        cam = open_camera(source, spec.camera.camera_intrinsics(), sim_url=sim.camera_url if sim else None)
+        c = spec.camera
+        cam = open_camera(source, c.camera_intrinsics(), sim_url=sim.camera_url if sim else None,
+                          size=(c.width, c.height), fps=c.rate_hz, fourcc=c.fourcc)  # fmt: skip
         if opts.force:
             path.unlink(missing_ok=True)  # --force: the old record goes only once a new one is about to be written
         rec = RecordWriter(path, live=opts.live, image_encoding=spec.record.image_encoding,

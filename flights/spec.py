@@ -99,11 +99,14 @@ class CameraSpec:
     # an OpenCV or ROS camera_info YAML (`uavdepth calibrate` writes one), scaled to width x height
     calibration: str | None = None
     rate_hz: float = field(default=15.0, metadata={"range": (0.1, 240)})
+    fourcc: str | None = None  # a V4L2 device's pixel format, e.g. MJPG or YUYV (devices are also asked for size/rate)
     mount: MountSpec = MountSpec()
 
     def __post_init__(self) -> None:
         if self.calibration is not None and self.intrinsics is not None:
             raise ValueError("camera: give intrinsics or calibration, not both")
+        if self.fourcc is not None and not (len(self.fourcc) == 4 and self.fourcc.isascii()):
+            raise ValueError(f"camera.fourcc {self.fourcc!r}: four ASCII characters, e.g. MJPG or YUYV")
 
     def camera_intrinsics(self) -> Intrinsics:
         if self.calibration is not None:

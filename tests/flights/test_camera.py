@@ -6,7 +6,14 @@ import cv2
 import numpy as np
 import pytest
 
-from flights.camera import EndOfStream, OpenCVCamera, open_camera
+from flights.camera import (
+    EndOfStream,
+    OpenCVCamera,
+    driver_timestamp_ns,
+    open_camera,
+    opencv_has_gstreamer,
+    request_mode,
+)
 from flights.common.errors import UserError
 from flights.common.types import Intrinsics
 from tests.helpers import free_tcp_port
@@ -66,6 +73,47 @@ def test_missing_file_and_device_fail_clearly(tmp_path):
         open_camera("57")
     with pytest.raises(UserError, match="needs the simulator"):
         open_camera("sim")
+
+
+@pytest.mark.skipif(opencv_has_gstreamer(), reason="this OpenCV has GStreamer: the pipeline would try to open")
+def test_a_gstreamer_pipeline_on_an_opencv_without_gstreamer_is_one_message():
+    jetson = "nvarguscamerasrc ! video/x-raw(memory:NVMM),width=1280,height=720 ! nvvidconv ! appsink"
+    with pytest.raises(UserError, match=r"this OpenCV was built without GStreamer .*JetPack's python3-opencv"):
+        open_camera(jetson)
+    with pytest.raises(UserError, match="cannot open"):
+        open_camera("/dev/video57")  # a V4L2 path that is not there: a device, not a missing video file
+
+
+def test_driver_capture_timestamps_are_used_only_when_they_are_recent_monotonic_times():
+    now = 5_000_000_000_000
+    assert driver_timestamp_ns((now - 33_000_000) / 1e6, now) == now - 33_000_000  # the driver's, 33 ms ago
+    assert driver_timestamp_ns(0.0, now) == now  # none given
+    assert driver_timestamp_ns(1234.0, now) == now  # a position, not a capture time
+    assert driver_timestamp_ns((now + 5_000_000) / 1e6, now) == now  # in the future: another clock
+
+
+def test_a_device_is_asked_for_size_rate_and_fourcc_and_what_it_gives_is_kept(caplog):
+    """request_mode against a stand-in VideoCapture that, like a real UVC driver, gives its nearest mode."""
+    import cv2
+
+    class Device:  # the driver offers 1280x720 @ 30 in MJPG only
+        def __init__(self):
+            self.props = {}
+
+        def set(self, prop, value):
+            self.props[prop] = value
+            return True
+
+        def get(self, prop):
+            return {cv2.CAP_PROP_FRAME_WIDTH: 1280, cv2.CAP_PROP_FRAME_HEIGHT: 720, cv2.CAP_PROP_FPS: 30.0,
+                    cv2.CAP_PROP_FOURCC: cv2.VideoWriter_fourcc(*"MJPG")}[prop]  # fmt: skip
+
+    dev = Device()
+    got = request_mode(dev, (1920, 1080), 30.0, "MJPG")
+    assert dev.props[cv2.CAP_PROP_FOURCC] == cv2.VideoWriter_fourcc(*"MJPG") and dev.props[cv2.CAP_PROP_FPS] == 30.0
+    assert dev.props[cv2.CAP_PROP_FRAME_WIDTH] == 1920 and dev.props[cv2.CAP_PROP_FRAME_HEIGHT] == 1080
+    assert got == {"size": (1280, 720), "fps": 30.0, "fourcc": "MJPG"}
+    assert "the camera gives size (1280, 720), not the (1920, 1080) asked for" in caplog.text
 
 
 def test_sim_stream_camera_over_real_tcp():
