@@ -627,9 +627,15 @@ class MavlinkEndpoint:
             p = self.ap.est.p
             pos = (p[0] + pos[0], p[1] + pos[1], p[2] + pos[2])
         yaw = msg.yaw if not tm & 1024 and math.isfinite(msg.yaw) else math.nan
+        st = self.status
+        if self.guided and st.armed and st.in_air and pos is not None and vel is None:
+            # ArduCopter's GUIDED flies to a position target and holds it (no stream needed, it never goes stale)
+            lat, lon, alt = self._geodetic(*pos)
+            self.ap.reposition(lat, lon, alt, math.nan, math.degrees(yaw) if math.isfinite(yaw) else math.nan)
+            return
         self.ap.offboard_setpoint(pos, vel, yaw)
-        if self.guided and self.status.armed and self.status.in_air and self.status.mode is FlightMode.HOLD:
-            self.ap.set_mode(FlightMode.OFFBOARD)  # ArduCopter's GUIDED follows a target at once, no stream first
+        if self.guided and st.armed and st.in_air and st.mode is FlightMode.HOLD:
+            self.ap.set_mode(FlightMode.OFFBOARD)  # a velocity target: followed at once, as a stream
 
     # --- mission upload ------------------------------------------------------------------
 

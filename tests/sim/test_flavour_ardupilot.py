@@ -149,6 +149,15 @@ def test_guided_takeoff_above_home_and_ardupilots_own_words_on_a_refusal():
             height = -sim.truth().position_ned[2]
             assert 5.0 < height < 7.0, height  # 6 m above home, not 6 m AMSL
             assert _heartbeat(m).custom_mode == COPTER["GUIDED"]  # holding there, still GUIDED
+            # GUIDED follows a position target at once, as ArduCopter does (PX4 wants a stream before OFFBOARD)
+            mask = 0b110111111000  # position only
+            for _ in range(3):
+                m.mav.set_position_target_local_ned_send(0, 1, 1, M.MAV_FRAME_LOCAL_NED, mask, 8.0, 0.0, -6.0,
+                                                         0, 0, 0, 0, 0, 0, 0, 0)  # fmt: skip
+            t = sim.time_s
+            while sim.time_s < t + 10:
+                time.sleep(0.05)
+            assert sim.truth().position_ned[0] > 6.0 and _heartbeat(m).custom_mode == COPTER["GUIDED"]
             assert _command(m, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, COPTER["LAND"]) == 0
             deadline = time.monotonic() + 60
             while sim.autopilot.armed and time.monotonic() < deadline:
