@@ -572,7 +572,7 @@ def fly(opts: FlightOptions) -> FlightSummary:
     warn_if_disk_short(out_dir, spec, route, len(spec.perception.models if opts.models is None else opts.models),
                        opts.timeout_s)  # fmt: skip
     p = spec.perception
-    estimators = load_estimators(models, p.input_size, p.backend, p.threads) if models else {}
+    estimators = load_estimators(models, p.input_size, p.backend, p.threads, p.precision) if models else {}
     is_sim = opts.sim
     sim = None
     cam = None

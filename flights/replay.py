@@ -56,12 +56,12 @@ def parse_models(text: str) -> list[str]:
     return names
 
 
-def load_estimators(models: Iterable[str], input_size=None, backend="auto", threads=2) -> dict:
+def load_estimators(models: Iterable[str], input_size=None, backend="auto", threads=2, precision="auto") -> dict:
     """Each model's estimator, at ``input_size`` or (None) its card's own; unknown names are a UserError."""
     from perception import load_estimator
 
     size = tuple(input_size) if input_size is not None else None
-    return {m: load_estimator(m, input_size=size, backend=backend, threads=threads) for m in models}
+    return {m: load_estimator(m, input_size=size, backend=backend, threads=threads, precision=precision) for m in models}
 
 
 def replay(

@@ -127,8 +127,10 @@ class PerceptionSpec:
     # (width, height) every model runs at; null: each model at its card's input.size, which for a trained
     # built-in is the size of its shipped ONNX (runs without torch; another size is exported, needing torch).
     input_size: tuple[int, int] | None = None
-    backend: Literal["auto", "onnxruntime", "openvino"] = "auto"
+    backend: Literal["auto", "onnxruntime", "openvino", "cuda", "tensorrt"] = "auto"
     providers: tuple[str, ...] = ()  # ONNX Runtime providers; empty = CPU
+    # fp16: TensorRT engines in half precision (backend tensorrt); bf16: OpenVINO on CPUs with bf16 units
+    precision: Literal["auto", "fp32", "bf16", "fp16"] = "auto"
     threads: int = field(default=2, metadata={"range": (1, 256)})
     max_rate_hz: float | None = field(default=None, metadata={"range": (0.1, 1000)})
 

@@ -38,7 +38,14 @@ import numpy as np
 from perception.card import ModelCard
 from perception.registry import get_card, resolve_onnx, torch_available
 from perception.runtime import Postprocessor, Preprocessor
-from perception.runtime_backends import OpenVinoBackend, OrtBackend, cpu_has_bf16, openvino_installed, time_backend
+from perception.runtime_backends import (
+    OpenVinoBackend,
+    OrtBackend,
+    cpu_has_bf16,
+    gpu_providers_for,
+    openvino_installed,
+    time_backend,
+)
 
 
 def synthetic_scene(w: int = 480, h: int = 270, seed: int = 0) -> np.ndarray:
@@ -191,6 +198,11 @@ def bench_model(
         add("openvino-fp32", lambda: OpenVinoBackend(path, threads, "fp32"))
         if cpu_has_bf16():
             add("openvino-bf16", lambda: OpenVinoBackend(path, threads, "bf16"))
+    if "cuda" in backends:
+        add("onnxruntime-cuda-fp32", lambda: OrtBackend(path, threads, gpu_providers_for("cuda")))
+    if "tensorrt" in backends:
+        add("tensorrt-fp32", lambda: OrtBackend(path, threads, gpu_providers_for("tensorrt"), "fp32"))
+        add("tensorrt-fp16", lambda: OrtBackend(path, threads, gpu_providers_for("tensorrt"), "fp16"))
     tmp = None
     if int8 and torch_available():
         tmp = tempfile.TemporaryDirectory()

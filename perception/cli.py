@@ -51,9 +51,10 @@ def register(subparsers) -> None:
     p.add_argument("--seconds", type=float, default=3.0, help="timing per backend and model")
     p.add_argument(
         "--backend",
-        choices=("all", "onnxruntime", "openvino"),
+        choices=("all", "onnxruntime", "openvino", "cuda", "tensorrt"),
         default="all",
-        help="which backends to time (ONNX Runtime fp32 is always the reference)",
+        help="which backends to time (ONNX Runtime fp32 is always the reference); cuda / tensorrt (fp32 and fp16 "
+        "engines, cached in $UAVDEPTH_TRT_CACHE) need onnxruntime-gpu; a backend that cannot open is reported",
     )
     p.add_argument("--provider", default=None, help="ONNX Runtime execution providers, e.g. cuda or tensorrt,cuda")
     p.add_argument("--int8", action="store_true", help="also time int8 QDQ files (calibrated on synthetic scenes)")
@@ -196,6 +197,10 @@ def cmd_bench(args) -> int:
     for n in names:
         get_card(n)  # unknown names fail before any timing
     backends = ("onnxruntime", "openvino") if args.backend == "all" else (args.backend,)
+    if args.backend in ("cuda", "tensorrt"):  # asked for by name: say at once when this machine cannot
+        from perception.runtime_backends import gpu_providers_for
+
+        gpu_providers_for(args.backend)
     console = Console(stderr=True)
     with console.status("benchmarking") as status:
         result = bench.run(
@@ -210,6 +215,9 @@ def cmd_bench(args) -> int:
             log=lambda msg: status.update(msg),
         )
     _console().print(bench.table(result))
+    for name, m in result["models"].items():
+        for label, why in m.get("errors", {}).items():
+            console.print(f"[yellow]{name} {label}: not timed — {why}[/yellow]")
     if args.json:
         sys.stdout.write(json.dumps(result) + "\n")
     return 0

@@ -11,10 +11,20 @@ Both take a float32 (N, C, H, W) array and return the first output as float32.
   file runs in int8 either way.  The model is reshaped to a static batch per
   batch size seen (compiled once each), with one stream and the latency hint.
 
+* ``cuda`` — ONNX Runtime on CUDAExecutionProvider (CPU for what it lacks).
+* ``tensorrt`` — ONNX Runtime on TensorrtExecutionProvider, then CUDA, then
+  CPU; ``precision="fp16"`` builds fp16 engines (``trt_fp16_enable``), and
+  engines are cached in ``$UAVDEPTH_TRT_CACHE`` (default
+  ``~/.cache/uavdepth/tensorrt``) so a flight does not wait minutes for the
+  first frame (``trt_engine_cache_*``, ``trt_timing_cache_*``).
+
 ``auto`` picks, in order: ONNX Runtime when it has a GPU provider (CUDA /
 TensorRT), OpenVINO on an x86 CPU when the package is installed, else ONNX
 Runtime on the CPU.  ``precision="auto"`` is bf16 on OpenVINO when the CPU
 has bf16 matrix units (amx_bf16 or avx512_bf16), else fp32.
+
+No GPU has been lent to this project: the CUDA and TensorRT paths are tested
+for their option plumbing and their error messages only, not on hardware.
 """
 
 from __future__ import annotations
@@ -28,8 +38,12 @@ import numpy as np
 
 from flights.common.errors import UserError
 
-BACKENDS = ("auto", "onnxruntime", "openvino")
-PRECISIONS = ("auto", "fp32", "bf16")
+BACKENDS = ("auto", "onnxruntime", "openvino", "cuda", "tensorrt")
+PRECISIONS = ("auto", "fp32", "bf16", "fp16")
+GPU_BACKENDS = {  # backend -> the ONNX Runtime providers it runs on, in order
+    "cuda": ("CUDAExecutionProvider", "CPUExecutionProvider"),
+    "tensorrt": ("TensorrtExecutionProvider", "CUDAExecutionProvider", "CPUExecutionProvider"),
+}
 PROVIDER_ALIASES = {
     "cpu": "CPUExecutionProvider",
     "cuda": "CUDAExecutionProvider",
@@ -86,6 +100,47 @@ def resolve_providers(providers) -> list[str]:
     return out
 
 
+def trt_cache_dir() -> str:
+    return os.environ.get("UAVDEPTH_TRT_CACHE") or os.path.expanduser("~/.cache/uavdepth/tensorrt")
+
+
+def provider_options(providers: list[str], precision: str = "fp32", cache_dir: str | None = None) -> list[dict]:
+    """ONNX Runtime provider options, one dict per provider: TensorRT's fp16 and engine/timing caches, CUDA's
+    device and memory arena; CPU none."""
+    out = []
+    for p in providers:
+        if p == "TensorrtExecutionProvider":
+            cache = cache_dir or trt_cache_dir()
+            out.append({
+                "device_id": "0",
+                "trt_fp16_enable": "True" if precision == "fp16" else "False",
+                "trt_engine_cache_enable": "True", "trt_engine_cache_path": cache,
+                "trt_timing_cache_enable": "True", "trt_timing_cache_path": cache,
+                "trt_max_workspace_size": str(1 << 30),
+            })  # fmt: skip
+        elif p == "CUDAExecutionProvider":
+            out.append({"device_id": "0", "arena_extend_strategy": "kSameAsRequested",
+                        "cudnn_conv_algo_search": "HEURISTIC"})  # fmt: skip
+        else:
+            out.append({})
+    return out
+
+
+def gpu_providers_for(backend: str) -> list[str]:
+    """The providers of a ``cuda`` / ``tensorrt`` backend, or one UserError saying what this build lacks."""
+    import onnxruntime as ort
+
+    have = ort.get_available_providers()
+    wanted = GPU_BACKENDS[backend]
+    if wanted[0] not in have:
+        raise UserError(
+            f"backend {backend}: this ONNX Runtime ({ort.__version__}) has no {wanted[0]} (it has "
+            f"{', '.join(have)}) — install onnxruntime-gpu{' built with TensorRT' if backend == 'tensorrt' else ''} "
+            "(on a Jetson, the JetPack onnxruntime wheel), or use --backend auto"
+        )
+    return [p for p in wanted if p in have]
+
+
 def default_threads() -> int:
     return max(1, min(4, os.cpu_count() or 1))
 
@@ -95,7 +150,7 @@ class OrtBackend:
 
     name = "onnxruntime"
 
-    def __init__(self, path, threads: int | None = None, providers=None):
+    def __init__(self, path, threads: int | None = None, providers=None, precision: str = "fp32"):
         import onnxruntime as ort
 
         opts = ort.SessionOptions()
@@ -105,15 +160,20 @@ class OrtBackend:
         opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
         opts.log_severity_level = 3
         self.providers = resolve_providers(providers)
+        options = provider_options(self.providers, precision)
+        if "TensorrtExecutionProvider" in self.providers:
+            os.makedirs(
+                options[self.providers.index("TensorrtExecutionProvider")]["trt_engine_cache_path"], exist_ok=True
+            )
         try:
-            self.session = ort.InferenceSession(str(path), opts, providers=self.providers)
+            self.session = ort.InferenceSession(str(path), opts, providers=self.providers, provider_options=options)
         except Exception as exc:  # ORT raises its own Fail/InvalidProtobuf/... types
             raise UserError(
                 f"{path}: ONNX Runtime cannot load it ({_first_line(exc)}); re-export or re-import the model"
             ) from None
         self.input_name = self.session.get_inputs()[0].name
-        self.precision = "fp32"
         self.device = self.session.get_providers()[0].replace("ExecutionProvider", "")
+        self.precision = precision if self.device == "Tensorrt" else "fp32"
 
     @property
     def label(self) -> str:
@@ -191,6 +251,15 @@ def open_backend(path, backend: str = "auto", threads: int | None = None, precis
             backend = "openvino"
         else:
             backend = "onnxruntime"
+    if backend in GPU_BACKENDS:
+        if precision == "bf16" or (precision == "fp16" and backend != "tensorrt"):
+            raise UserError(f"precision {precision} with backend {backend}: fp16 engines are TensorRT's "
+                            "(--backend tensorrt --precision fp16); CUDA runs the file's precision")  # fmt: skip
+        return OrtBackend(path, threads, gpu_providers_for(backend), "fp16" if precision == "fp16" else "fp32")
+    if precision == "fp16":
+        raise UserError(
+            "precision fp16 needs --backend tensorrt (or an fp16 ONNX file: `uavdepth models export --fp16`)"
+        )
     if backend == "openvino":
         if not openvino_installed():
             raise UserError("backend openvino: the openvino package is not installed (pip install openvino)")

@@ -123,7 +123,49 @@ def test_pose_network_is_not_a_depth_estimator():
 
 
 def test_unknown_backend_and_precision():
-    with pytest.raises(UserError, match="choose one of auto, onnxruntime, openvino"):
+    with pytest.raises(UserError, match="choose one of auto, onnxruntime, openvino, cuda, tensorrt"):
         load_estimator("rtsmono-xs", input_size=SMALL, backend="tensorflow")
     with pytest.raises(UserError, match="bf16 needs --backend openvino"):
         load_estimator("rtsmono-xs", input_size=SMALL, backend="onnxruntime", precision="bf16")
+
+
+def test_gpu_backends_say_what_this_onnxruntime_lacks_and_fp16_is_tensorrts():
+    """No GPU is lent to this project: the CUDA/TensorRT paths are tested for their messages and options only."""
+    import onnxruntime as ort
+
+    from perception.runtime_backends import GPU_BACKENDS
+
+    have = ort.get_available_providers()
+    for backend, providers in GPU_BACKENDS.items():
+        if providers[0] in have:
+            continue  # this machine has it: nothing to refuse
+        with pytest.raises(UserError, match=rf"backend {backend}: this ONNX Runtime .* has no {providers[0]} .* "
+                           r"install onnxruntime-gpu"):  # fmt: skip
+            load_estimator("rtsmono-xs", input_size=SMALL, backend=backend)
+    with pytest.raises(UserError, match=r"precision fp16 needs --backend tensorrt"):
+        load_estimator("rtsmono-xs", input_size=SMALL, backend="onnxruntime", precision="fp16")
+    with pytest.raises(UserError, match=r"precision fp16 with backend cuda: fp16 engines are TensorRT's"):
+        load_estimator("rtsmono-xs", input_size=SMALL, backend="cuda", precision="fp16")
+
+
+def test_tensorrt_and_cuda_provider_options(tmp_path, monkeypatch):
+    from perception.runtime_backends import provider_options
+
+    monkeypatch.setenv("UAVDEPTH_TRT_CACHE", str(tmp_path / "trt"))
+    trt, cuda, cpu = provider_options(
+        ["TensorrtExecutionProvider", "CUDAExecutionProvider", "CPUExecutionProvider"], "fp16"
+    )
+    assert trt["trt_fp16_enable"] == "True" and trt["trt_engine_cache_enable"] == "True"
+    assert trt["trt_engine_cache_path"] == trt["trt_timing_cache_path"] == str(tmp_path / "trt")
+    assert provider_options(["TensorrtExecutionProvider"], "fp32")[0]["trt_fp16_enable"] == "False"
+    assert cuda["device_id"] == "0" and cpu == {}
+    assert all(isinstance(v, str) for v in (*trt.values(), *cuda.values()))  # ONNX Runtime takes strings
+
+
+def test_models_bench_with_a_gpu_backend_this_machine_lacks_is_one_message(cli):
+    import onnxruntime as ort
+
+    if "TensorrtExecutionProvider" in ort.get_available_providers():
+        pytest.skip("this machine has TensorRT")
+    r = cli("models", "bench", "--models", "rtsmono-xs", "--backend", "tensorrt", "--no-torch", timeout=120)
+    assert r.returncode == 2 and "has no TensorrtExecutionProvider" in r.stderr and "Traceback" not in r.stderr
