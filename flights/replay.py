@@ -61,7 +61,9 @@ def load_estimators(models: Iterable[str], input_size=None, backend="auto", thre
     from perception import load_estimator
 
     size = tuple(input_size) if input_size is not None else None
-    return {m: load_estimator(m, input_size=size, backend=backend, threads=threads, precision=precision) for m in models}
+    return {
+        m: load_estimator(m, input_size=size, backend=backend, threads=threads, precision=precision) for m in models
+    }
 
 
 def replay(

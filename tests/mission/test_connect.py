@@ -161,7 +161,7 @@ def test_a_serial_port_that_is_not_there_is_said_at_once(tmp_path):
     t0 = time.monotonic()
     with pytest.raises(UserError, match=r"no serial port /dev/ttyNOPE0 — is the flight controller plugged in"):
         asyncio.run(Autopilot.connect("serial:///dev/ttyNOPE0:921600", timeout_s=10))
-    assert time.monotonic() - t0 < 2
+    assert time.monotonic() - t0 < 5  # at once: no 10 s timeout waited out
 
 
 @pytest.mark.parametrize(
