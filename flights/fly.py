@@ -39,16 +39,19 @@ import numpy as np
 
 from flights.common.clock import monotonic_ns
 from flights.common.errors import UserError
+from flights.common.frames import R_NED_ENU, rotmat_to_quat
 from flights.common.net import free_port
 from flights.common.paths import writable_dir
 from flights.live import LiveOptions
 from flights.poses import PoseBuffer
 from flights.provenance import estimator_metadata, software_versions, utc_now
-from flights.record import FRAME_BODY, FRAME_CAMERA, FRAME_WORLD, TOPIC_TRUTH_POSE, RecordWriter
+from flights.record import FRAME_BODY, FRAME_CAMERA, FRAME_MAP, FRAME_WORLD, TOPIC_TRUTH_POSE, RecordWriter
 
 LINK_LOST_S = 5.0
 CLEANUP_TIMEOUT_S = 10.0  # most the flight waits for MAVSDK to wind down at the end
 FAILSAFE_MODES = {"RETURN_TO_LAUNCH", "LAND"}
+# map (ENU) -> world (NED): the rotation taking NED vectors to ENU (its own inverse), as (w, x, y, z)
+Q_ENU_NED = tuple(float(v) for v in rotmat_to_quat(R_NED_ENU))
 
 
 @dataclass
@@ -287,8 +290,9 @@ class Flight:
                     frame.meta["pose"] = pose  # for the depth scale on the worker
                 else:
                     self.pose_status["none"] = self.pose_status.get("none", 0) + 1
-                if t - last_static_tf >= 1_000_000_000:  # the static mount again each second, for players that seek
+                if t - last_static_tf >= 1_000_000_000:  # the static frames again each second, for players that seek
                     self.rec.log_tf(t, FRAME_BODY, FRAME_CAMERA, self.mount.position, self.mount.quat_body_optical())
+                    self.rec.log_tf(t, FRAME_MAP, FRAME_WORLD, (0.0, 0.0, 0.0), Q_ENU_NED)
                     last_static_tf = t
                 if frame.truth_depth is not None:
                     self.rec.log_truth_depth(t, frame.truth_depth)
@@ -364,7 +368,7 @@ class Flight:
             self.rec.log_tf(t, FRAME_WORLD, FRAME_BODY, s.position_ned, s.q_ned_body)
             v = s.velocity_ned
             self.state.update(velocity_ned_m_s=list(v), ground_speed_m_s=float(np.hypot(v[0], v[1])),
-                              climb_rate_m_s=float(-v[2]))  # fmt: skip
+                              climb_rate_m_s=float(-v[2]), height_m=float(-s.position_ned[2]))  # fmt: skip
 
     async def follow_position(self, ap) -> None:
         async for s in ap.telemetry.position():
@@ -442,6 +446,7 @@ class Flight:
                     self.event("item_reached", f"mission item {current} reached", seq=current,
                                route_index=current_route_index)  # fmt: skip
                 current, current_route_index = p.current, p.route_index
+                self.state.update(mission_item=p.current, mission_items=p.total)  # progress, for /telemetry
                 item = route.items[p.route_index] if p.route_index is not None and p.route_index < len(route.items) else None  # fmt: skip
                 # The route's own RTL/land item switches mode: that is not a failsafe.
                 self.commanded_mode = isinstance(item, (RtlItem, LandItem))

@@ -9,7 +9,7 @@ topic                      schema                      what
 =========================  ==========================  ===========================================
 /camera/image              foxglove.CompressedImage    JPEG or PNG, frame_id ``camera``
 /camera/calibration        foxglove.CameraCalibration  intrinsics (plumb_bob)
-/tf                        foxglove.FrameTransform     world→base_link (telemetry), base_link→camera
+/tf                        foxglove.FrameTransform     map→world (ENU→NED), world→base_link, base_link→camera
 /pose                      foxglove.PoseInFrame        vehicle pose interpolated to the frame time
 /gps                       foxglove.LocationFix        WGS84 fix
 /telemetry                 JSON                        battery, mode, armed, speeds
@@ -21,7 +21,9 @@ topic                      schema                      what
 =========================  ==========================  ===========================================
 
 Frames: ``world`` is local NED at home, ``base_link`` body FRD, ``camera`` the
-optical frame.  Metadata records: ``uavdepth`` (what made the file, clock),
+optical frame; ``map`` is the same place as ENU (z up), the parent of ``world``,
+so Foxglove's 3D panel with display frame ``map`` shows the vehicle above its
+ground grid (``docs/foxglove/uavdepth.json`` does so).  Metadata records: ``uavdepth`` (what made the file, clock),
 ``spec``, ``software``, ``camera``, ``model/<name>`` (model cards).
 
 Writing (:class:`RecordWriter`) goes through foxglove-sdk's MCAP writer (Rust,
@@ -101,6 +103,7 @@ TOPIC_TRUTH_POSE = "/truth/pose"
 TOPIC_EVENTS = "/mission/events"
 DEPTH_PREFIX = "/depth/"
 
+FRAME_MAP = "map"  # local ENU at home, z up: the frame Foxglove's 3D panel should display (map -> world is static)
 FRAME_WORLD = "world"  # local NED at home
 FRAME_BODY = "base_link"  # body FRD
 FRAME_CAMERA = "camera"  # optical: x right, y down, z forward

@@ -166,6 +166,37 @@ def test_end_to_end_simulated_flight(cli, tmp_path):
     assert rec.topics["/depth/rtsmono-xs"] == n_inf
     last = [f.stats["rtsmono-xs"] for f in frames if "rtsmono-xs" in f.stats][-1]
     assert last["frames_inferred"] == n_inf and last["frames_in"] == n_frames
+    _layout_matches_the_record(rec)
+
+
+def _layout_matches_the_record(rec) -> None:
+    """docs/foxglove/uavdepth.json opens this record: every topic, message path and frame it names is in it."""
+    from pathlib import Path
+
+    layout = json.loads((Path(__file__).resolve().parents[2] / "docs" / "foxglove" / "uavdepth.json").read_text())
+    topics, paths, frames = set(), set(), set()
+    for cfg in layout["configById"].values():
+        mode = cfg.get("imageMode", {})
+        topics |= {mode[k] for k in ("imageTopic", "calibrationTopic") if k in mode}
+        topics |= set(cfg.get("topics", {})) | ({cfg["topicPath"]} if "topicPath" in cfg else set())
+        paths |= {p["value"] for p in cfg.get("paths", [])}
+        frames |= {cfg["followTf"]} if "followTf" in cfg else set()
+        frames |= {layer["frameId"] for layer in cfg.get("layers", {}).values() if "frameId" in layer}
+    topics |= {p.split(".")[0] for p in paths}
+    assert topics <= set(rec.topics), topics - set(rec.topics)
+    telemetry = [m.decoded for m in rec.messages(["/telemetry"])]
+    for p in paths:
+        key = p.split(".", 1)[1]
+        assert any(key in t for t in telemetry), f"{p}: no /telemetry message has {key!r}"
+    tf = {(m.decoded.parent_frame_id, m.decoded.child_frame_id) for m in rec.messages(["/tf"])}
+    assert ("map", "world") in tf and ("world", "base_link") in tf and ("base_link", "camera") in tf
+    assert frames <= {f for pair in tf for f in pair}
+    # map is ENU: the vehicle's height above home is +z in map, where Foxglove draws it above the grid
+    q = next(m.decoded.rotation for m in rec.messages(["/tf"]) if m.decoded.child_frame_id == "world")
+    from flights.common.frames import quat_rotate
+
+    up = quat_rotate((q.w, q.x, q.y, q.z), np.array([0.0, 0.0, -10.0]))  # 10 m up in NED
+    assert np.allclose(up, [0.0, 0.0, 10.0])
 
 
 def _start_fly(tmp_path, *extra):
