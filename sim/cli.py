@@ -49,6 +49,11 @@ def _register_sim(subparsers) -> None:
     p.add_argument("--flavour", choices=["px4", "ardupilot"], default="px4",
                    help="speak as PX4 (default) or as ArduCopter: heartbeat, Copter mode numbers, mission item 0 = "
                    "home, GUIDED takeoff, AUTO started by MISSION_START, ArduPilot parameter names")  # fmt: skip
+    p.add_argument("--signing", metavar="PASSPHRASE", default=None,
+                   help="MAVLink 2 signing with the key SHA-256(PASSPHRASE), as MAVProxy's `signing setup`: every message "
+                   "is signed and unsigned ones are ignored (or set UAVDEPTH_MAVLINK_SIGNING; the command line is "
+                   "visible to other users). MAVSDK-Python cannot sign, so `uavdepth mission`/`fly` cannot drive a "
+                   "signing sim; pymavlink and MAVProxy can")  # fmt: skip
     p.add_argument("--baud", type=int, default=921600, help="the serial line's baud rate (default 921600)")
     p.add_argument("--tcp-port", type=int, default=None, metavar="PORT",
                    help="also serve MAVLink on a TCP port of --bind, one client at a time (ArduPilot SITL uses 5760; "
@@ -79,6 +84,15 @@ def _parse_home(text: str):
         raise UserError(f"--home {text!r}: expected LAT,LON[,ALT] in degrees and metres{detail}") from None
 
 
+def _signing_key(args) -> bytes | None:
+    import os
+
+    from sim.simulator import signing_key_from_passphrase
+
+    passphrase = args.signing if args.signing is not None else os.environ.get("UAVDEPTH_MAVLINK_SIGNING")
+    return None if passphrase is None else signing_key_from_passphrase(passphrase)
+
+
 def _run_sim(args) -> int:
     import signal
     import threading
@@ -97,7 +111,7 @@ def _run_sim(args) -> int:
         home=_parse_home(args.home), speed=args.speed, lockstep=args.lockstep, wind=args.wind,
         gusts=not args.no_gusts, seed=args.seed, faults=tuple(args.fault), bind=args.bind, sensor_noise=args.sensor_noise,
         api_port=args.api_port, gcs_port=args.gcs_port, params=params, serial=args.serial, baud=args.baud,
-        tcp_port=args.tcp_port, flavour=args.flavour,
+        tcp_port=args.tcp_port, flavour=args.flavour, signing_key=_signing_key(args),
     )  # fmt: skip
     stop = threading.Event()
 
@@ -124,7 +138,8 @@ def _run_sim(args) -> int:
         print(
             f"uavdepth sim: MAVLink udp {args.bind}:{args.api_port} (API) / :{args.gcs_port} (GCS), "
             f"home {cfg.home.lat:.6f},{cfg.home.lon:.6f},{cfg.home.alt:.1f}, speed {cfg.speed:g}x"
-            f"{', lockstep' if cfg.lockstep else ''}{', as ArduCopter' if cfg.flavour == 'ardupilot' else ''}{extra} — ready",
+            f"{', lockstep' if cfg.lockstep else ''}{', as ArduCopter' if cfg.flavour == 'ardupilot' else ''}"
+            f"{', MAVLink 2 signed' if cfg.signing_key else ''}{extra} — ready",
             flush=True,
         )
         while not stop.wait(0.2):

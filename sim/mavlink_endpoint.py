@@ -72,6 +72,7 @@ SYSID, COMPID = 1, 1
 FORCE_MAGIC = 21196
 MAX_MISSION_ITEMS = 2000
 PX4_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255  # reported as PX4 v1.15.0 release
+SIGNING_EPOCH = 1420070400  # MAVLink 2 signing timestamps count from 2015-01-01 (unix time)
 ARDUCOPTER_VERSION = (4 << 24) | (5 << 16) | (7 << 8) | 255  # as ArduCopter V4.5.7 (official)
 
 # message id -> default rate (Hz of sim time)
@@ -141,12 +142,19 @@ class _Link:
     """One MAVLink link over a byte transport (:mod:`sim.links`): a parser, its own stream intervals and
     mission-transfer state."""
 
-    def __init__(self, name: str, transport, rates: dict):
+    def __init__(self, name: str, transport, rates: dict, signing_key: bytes | None = None, link_id: int = 0):
         self.name = name
         self.transport = transport
         self.out = M.MAVLink(None, srcSystem=SYSID, srcComponent=COMPID)
         self.parser = M.MAVLink(None, srcSystem=SYSID, srcComponent=COMPID)
         self.parser.robust_parsing = True
+        if signing_key is not None:  # MAVLink 2 signing: sign all we send, drop what is not signed with the key
+            stamp = int((max(time.time(), SIGNING_EPOCH) - SIGNING_EPOCH) * 1e5)  # 10 us since 2015-01-01
+            for mav in (self.out, self.parser):
+                mav.signing.secret_key = signing_key
+                mav.signing.link_id = link_id
+                mav.signing.timestamp = stamp
+            self.out.signing.sign_outgoing = True
         self.intervals = {mid: 1.0 / hz for mid, hz in rates.items()}
         self.next_due = dict.fromkeys(self.intervals, 0.0)
         self.upload: dict | None = None
@@ -187,6 +195,7 @@ class MavlinkEndpoint:
         baud: int = 921600,
         tcp_port: int | None = None,
         flavour: str = "px4",
+        signing_key: bytes | None = None,
     ):
         self.sim = sim
         self.flavour = FLAVOURS[flavour]
@@ -195,15 +204,16 @@ class MavlinkEndpoint:
         self.ap = sim.autopilot
         self.status = sim.autopilot.status  # read it, drain its outbox; commands go through self.ap
         self.links: list[_Link] = []
+        key = signing_key
         if api_port is not None:
-            self.links.append(_Link("api", UdpTransport(bind, api_port), API_RATES))
+            self.links.append(_Link("api", UdpTransport(bind, api_port), API_RATES, key, 0))
         if gcs_port is not None:
-            self.links.append(_Link("gcs", UdpTransport(bind, gcs_port), GCS_RATES))
+            self.links.append(_Link("gcs", UdpTransport(bind, gcs_port), GCS_RATES, key, 1))
         # a companion computer's serial line and a TCP client get the API's (onboard) rates
         if serial is not None:
-            self.links.append(_Link("serial", SerialTransport(serial, baud), API_RATES))
+            self.links.append(_Link("serial", SerialTransport(serial, baud), API_RATES, key, 2))
         if tcp_port is not None:
-            self.links.append(_Link("tcp", TcpServerTransport(bind, tcp_port), API_RATES))
+            self.links.append(_Link("tcp", TcpServerTransport(bind, tcp_port), API_RATES, key, 3))
         self.drop_incoming = False  # the link-loss fault
         self.last_gcs_heartbeat: float | None = None
         self._next_heartbeat = 0.0

@@ -51,6 +51,15 @@ ESC_DETECT_S = 0.1  # how long until a stopped motor is reported by its ESC
 _FLY, _IDLE = Motors.FLY, Motors.IDLE  # module-level: an enum member read through its class costs ~0.1 us a tick
 
 
+def signing_key_from_passphrase(passphrase: str) -> bytes:
+    """The 32-byte MAVLink 2 signing key for a passphrase: its SHA-256, as MAVProxy's `signing setup` makes it."""
+    import hashlib
+
+    if not passphrase:
+        raise UserError("--signing: give a passphrase (or set UAVDEPTH_MAVLINK_SIGNING)")
+    return hashlib.sha256(passphrase.encode()).digest()
+
+
 def _fault_order(f: Fault) -> tuple[bool, float]:
     """Due faults first; those still waiting for the first arming last."""
     return (f.after_arming, f.at_s or 0.0)
@@ -87,6 +96,7 @@ class SimConfig:
     baud: int = 921600  # the serial link's rate
     tcp_port: int | None = None  # a TCP server link on bind:port (0: any free port)
     flavour: str = "px4"  # how the vehicle shows on the wire: "px4" or "ardupilot" (ArduCopter), see sim.flavours
+    signing_key: bytes | None = None  # MAVLink 2 signing: 32 bytes (signing_key_from_passphrase); None: unsigned
     sensor_noise: float = 1.0  # multiplies every sensor noise (0 = perfect sensors)
     params: dict = field(default_factory=dict)  # initial parameter values, PX4 names
     yaw_deg: float = 0.0  # initial heading
@@ -153,7 +163,7 @@ class Simulator:
             try:
                 self.endpoint = MavlinkEndpoint(
                     self, config.bind, config.api_port, config.gcs_port, config.serial, config.baud, config.tcp_port,
-                    config.flavour,
+                    config.flavour, config.signing_key,
                 )  # fmt: skip
             except OSError as e:  # a serial device that is not there, a TCP port in use
                 what = (
