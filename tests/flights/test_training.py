@@ -70,13 +70,13 @@ def test_train_from_a_record_writes_logs_and_resumes(cli, sim_record, tmp_path):
 
 
 @pytest.mark.slow
-def test_a_few_hundred_cpu_steps_on_a_sim_record_lower_the_validation_abs_rel(sim_record, tmp_path):
+def test_a_hundred_cpu_steps_on_a_sim_record_lower_the_validation_abs_rel(sim_record, tmp_path):
     from flights.datasets import build_cache
     from perception.train import TrainConfig, fit
 
     cache = build_cache([sim_record], (128, 48), tmp_path / "cache", log=lambda *_: None)
-    # 150 steps: Abs Rel 0.786x the constant baseline measured here (100: 0.817x, 300: what the test took before)
-    cfg = TrainConfig(steps=150, batch=4, lr=2e-4, poses="record", consistency_batch=2, val_every=150,
+    # 100 steps: Abs Rel 0.817x the constant baseline, measured here (150: 0.786x; the test took 300 before: 245 s)
+    cfg = TrainConfig(steps=100, batch=4, lr=2e-4, poses="record", consistency_batch=2, val_every=100,
                       val_frames=60, threads=2, min_depth=1.0, max_depth=1000.0)  # fmt: skip
     result = fit("rtsmono-xs", cache, tmp_path / "run", cfg, val_cache=cache)
     val = result["val"]

@@ -130,7 +130,7 @@ def test_unreachable_url_is_one_message_and_exit_2(cli, tmp_path):
     bogus = cli("mission", "upload", str(spec), "--connect", "bogus://nowhere", "--timeout", "1")
     assert bogus.returncode == 2
     _no_traceback(bogus)
-    assert "cannot open bogus://nowhere" in bogus.stderr
+    assert "bogus://nowhere: not a MAVLink connection URL — use udpin://127.0.0.1:14540" in bogus.stderr
 
 
 def _null_coordinate_plan(tmp_path, cli):
