@@ -110,8 +110,12 @@ class Flavour:
 
     name = "px4"
     autopilot = M.MAV_AUTOPILOT_PX4
+    version = (1 << 24) | (15 << 16) | (0 << 8) | 255  # AUTOPILOT_VERSION flight_sw_version: PX4 v1.15.0 release
+    param_encoding = M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE  # INT32 values travel bytewise in the float
+    param_aliases: dict[str, ParamAlias] = {}  # parameters shown under other names (none: PX4's own)
     home_item = False  # mission item 0 is home
     takeoff_needs_guided = False
+    auto_waits_for_start = False  # the mission mode, entered on the ground, waits for MAV_CMD_MISSION_START
 
     def custom_mode(self, mode: FlightMode, guided: bool) -> int:
         main, sub = PX4_MODES[mode]
@@ -135,14 +139,21 @@ class Flavour:
         return text
 
     def params(self, names: list[str]) -> list[str]:
-        return names
+        """The parameters as this autopilot lists them, from the sim's (PX4-named) ``names``."""
+        if not self.param_aliases:
+            return names
+        return [a for a, alias in self.param_aliases.items() if alias.px4 in names]
 
 
 class ArduPilotFlavour(Flavour):
     name = "ardupilot"
     autopilot = M.MAV_AUTOPILOT_ARDUPILOTMEGA
+    version = (4 << 24) | (5 << 16) | (7 << 8) | 255  # as ArduCopter V4.5.7 (official)
+    param_encoding = M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST  # values cast to float
+    param_aliases = ARDUPILOT_PARAMS
     home_item = True
     takeoff_needs_guided = True
+    auto_waits_for_start = True
 
     def custom_mode(self, mode: FlightMode, guided: bool) -> int:
         if guided and mode in (FlightMode.HOLD, FlightMode.TAKEOFF, FlightMode.OFFBOARD):
@@ -164,9 +175,6 @@ class ArduPilotFlavour(Flavour):
             if text.startswith(px4):
                 return ours + text[len(px4) :]
         return text
-
-    def params(self, names: list[str]) -> list[str]:
-        return [a for a, alias in ARDUPILOT_PARAMS.items() if alias.px4 in names]
 
 
 FLAVOURS = {"px4": Flavour(), "ardupilot": ArduPilotFlavour()}

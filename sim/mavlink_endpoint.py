@@ -63,7 +63,7 @@ from sim.autopilot import (  # noqa: E402
     FlightMode,
     MissionItem,
 )
-from sim.flavours import ARDUPILOT_PARAMS, FLAVOURS  # noqa: E402
+from sim.flavours import FLAVOURS  # noqa: E402
 from sim.links import SerialTransport, TcpServerTransport, UdpTransport  # noqa: E402
 from sim.params import DEFS  # noqa: E402
 
@@ -71,9 +71,7 @@ M = mavlink
 SYSID, COMPID = 1, 1
 FORCE_MAGIC = 21196
 MAX_MISSION_ITEMS = 2000
-PX4_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255  # reported as PX4 v1.15.0 release
 SIGNING_EPOCH = 1420070400  # MAVLink 2 signing timestamps count from 2015-01-01 (unix time)
-ARDUCOPTER_VERSION = (4 << 24) | (5 << 16) | (7 << 8) | 255  # as ArduCopter V4.5.7 (official)
 
 # message id -> default rate (Hz of sim time)
 API_RATES = {
@@ -148,12 +146,12 @@ class _Link:
         self.out = M.MAVLink(None, srcSystem=SYSID, srcComponent=COMPID)
         self.parser = M.MAVLink(None, srcSystem=SYSID, srcComponent=COMPID)
         self.parser.robust_parsing = True
-        if signing_key is not None:  # MAVLink 2 signing: sign all we send, drop what is not signed with the key
-            stamp = int((max(time.time(), SIGNING_EPOCH) - SIGNING_EPOCH) * 1e5)  # 10 us since 2015-01-01
+        self.signed = signing_key is not None
+        if self.signed:  # MAVLink 2 signing: sign all we send, drop what is not signed with the key
             for mav in (self.out, self.parser):
                 mav.signing.secret_key = signing_key
                 mav.signing.link_id = link_id
-                mav.signing.timestamp = stamp
+                mav.signing.timestamp = _signing_now()
             self.out.signing.sign_outgoing = True
         self.intervals = {mid: 1.0 / hz for mid, hz in rates.items()}
         self.next_due = dict.fromkeys(self.intervals, 0.0)
@@ -161,6 +159,10 @@ class _Link:
         self.sent = 0
 
     def send(self, msg) -> None:
+        if self.signed:
+            # pymavlink only counts its timestamp up by one per message; a receiver refuses a stream more than a
+            # minute behind its own clock, so keep ours on the wall clock, as an autopilot does
+            self.out.signing.timestamp = max(self.out.signing.timestamp, _signing_now())
         try:
             data = msg.pack(self.out)
         except (struct.error, ValueError, OverflowError):  # a field out of its type's range: never stop the loop
@@ -452,7 +454,7 @@ class MavlinkEndpoint:
     def _set_mode(self, mode: FlightMode, guided: bool) -> tuple[bool, str]:
         """A mode request as the flavour means it (ArduCopter: GUIDED holds; AUTO on the ground waits)."""
         st = self.status
-        if self.flavour.home_item and mode is FlightMode.MISSION and not st.in_air:
+        if self.flavour.auto_waits_for_start and mode is FlightMode.MISSION and not st.in_air:
             if not self.ap.missions[0]:
                 return False, "no mission"
             ok, why = self.ap.set_mode(FlightMode.HOLD)  # on the ground: idle until MISSION_START
@@ -520,7 +522,7 @@ class MavlinkEndpoint:
                 result = verdict(ap.reposition(lat, lon, alt, float(p[0]), float(p[3])))
         elif cmd == M.MAV_CMD_MISSION_START:
             first = 0 if math.isnan(p[0]) else max(int(p[0]) - self._home_offset, 0)
-            if self.flavour.home_item and first == 0:
+            if self.flavour.auto_waits_for_start and first == 0:
                 first = self.ap.mission_seq  # ArduCopter: 0 starts from the current item
             self.auto_waiting = False
             result = verdict(ap.start_mission(first))
@@ -572,20 +574,14 @@ class MavlinkEndpoint:
             if out is not None:
                 lk.send(out)
 
-    @property
-    def _param_encoding(self) -> int:
-        """PX4 sends INT32 values bytewise in the float; ArduPilot casts them to float."""
-        if self.flavour.home_item:
-            return M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
-        return M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
-
     def _param_names(self) -> list[str]:
         return self.flavour.params(self.ap.params.names())
 
     def _param_set(self, lk: _Link, msg) -> None:
         name = _param_name(msg.param_id)
-        alias = ARDUPILOT_PARAMS.get(name) if self.flavour.home_item else None
-        if self.flavour.home_item:
+        aliases = self.flavour.param_aliases
+        if aliases:
+            alias = aliases.get(name)
             if alias is None:
                 return  # an unknown name: no answer, the client times out (as both autopilots do)
             value = alias.to_px4(msg.param_value)
@@ -609,7 +605,7 @@ class MavlinkEndpoint:
         lk.send(self._param_value(name, names.index(name), len(names)))
 
     def _param_value(self, name: str, index: int, count: int):
-        alias = ARDUPILOT_PARAMS.get(name) if self.flavour.home_item else None
+        alias = self.flavour.param_aliases.get(name)
         if alias is not None:  # ArduPilot: its name and unit, the value C-cast to float
             v = alias.from_px4(self.ap.params[alias.px4])
             ptype = M.MAV_PARAM_TYPE_INT8 if alias.values else M.MAV_PARAM_TYPE_REAL32
@@ -866,28 +862,22 @@ class MavlinkEndpoint:
             caps = (
                 M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
                 | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                | self._param_encoding | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                | self.flavour.param_encoding | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
                 | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
                 | M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
             )  # fmt: skip
             uid = 0x5541564445505448  # "UAVDEPTH"
             return M.MAVLink_autopilot_version_message(
-                caps,
-                PX4_VERSION if not self.flavour.home_item else ARDUCOPTER_VERSION,
-                0,
-                0,
-                0,
-                [0] * 8,
-                [0] * 8,
-                [0] * 8,
-                0,
-                0,
-                uid,
-                [0] * 18,
+                caps, self.flavour.version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, uid, [0] * 18
             )
         if mid == M.MAVLINK_MSG_ID_HEARTBEAT:
             return self._heartbeat()
         return None
+
+
+def _signing_now() -> int:
+    """MAVLink 2 signing time: 10 us units since 2015-01-01."""
+    return int((max(time.time(), SIGNING_EPOCH) - SIGNING_EPOCH) * 1e5)
 
 
 def _shift(item: MissionItem, by: int) -> MissionItem:

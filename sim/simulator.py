@@ -113,8 +113,10 @@ class SimConfig:
         for p in (self.api_port, self.gcs_port, self.tcp_port):
             if p is not None and not 0 <= p <= 65535:
                 raise UserError(f"port {p}: must be 0..65535")
-        if self.flavour not in ("px4", "ardupilot"):
-            raise UserError(f"--flavour {self.flavour!r}: choose px4 or ardupilot")
+        from sim.flavours import FLAVOURS
+
+        if self.flavour not in FLAVOURS:
+            raise UserError(f"--flavour {self.flavour!r}: choose {' or '.join(FLAVOURS)}")
         if self.serial is not None:
             from sim.links import BAUD_RATES
 

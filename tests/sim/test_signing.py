@@ -27,17 +27,19 @@ def _client(port: int, key: bytes | None):
     return m
 
 
-def _arm_ack(m, timeout: float = 3.0):
+def _arm_ack(m, timeout: float = 3.0, tries: int = 3):
+    """The COMMAND_ACK of an arm command, sent up to ``tries`` times (as a ground station retransmits), or None."""
     deadline = time.monotonic() + 5
     while getattr(m, "last_address", None) is None and time.monotonic() < deadline:
         m.recv_msg()  # udpin answers where datagrams come from: learn the sim's address first
         time.sleep(0.01)
-    m.mav.command_long_send(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        ack = m.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.3)
-        if ack is not None and ack.command == M.MAV_CMD_COMPONENT_ARM_DISARM:
-            return ack
+    for confirmation in range(tries):
+        m.mav.command_long_send(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, confirmation, 1, 0, 0, 0, 0, 0, 0)
+        deadline = time.monotonic() + timeout / tries
+        while time.monotonic() < deadline:
+            ack = m.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.3)
+            if ack is not None and ack.command == M.MAV_CMD_COMPONENT_ARM_DISARM:
+                return ack
     return None
 
 
@@ -70,3 +72,18 @@ def test_the_passphrase_makes_mavproxys_key():
     import hashlib
 
     assert signing_key_from_passphrase("abc") == hashlib.sha256(b"abc").digest()
+
+
+def test_the_signing_clock_follows_the_wall_clock_not_the_message_count():
+    """A receiver refuses a signed stream over a minute behind its own clock: a link's timestamp must keep up."""
+    from sim.links import UdpTransport
+    from sim.mavlink_endpoint import SIGNING_EPOCH, _Link
+
+    link = _Link("api", UdpTransport("127.0.0.1", free_udp_port()), {}, signing_key_from_passphrase("k"))
+    try:
+        link.out.signing.timestamp -= 120 * 100_000  # as if it had counted up only by messages for two minutes
+        link.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_OCTOROTOR, M.MAV_AUTOPILOT_PX4, 0, 0, 0, 3))
+        now = (time.time() - SIGNING_EPOCH) * 1e5
+        assert abs(link.out.signing.timestamp - now) < 100_000  # within a second of the wall clock
+    finally:
+        link.close()
