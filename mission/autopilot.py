@@ -458,6 +458,10 @@ class Autopilot:
         """The autopilot's warnings (WARNING or worse) that arrived after ``t_host_ns`` (host monotonic clock)."""
         return [s for s in self.status_texts if s.t_host_ns >= t_host_ns and s.is_warning]
 
+    def said_since(self, t_host_ns: int) -> str:
+        """Those warnings as one quoted list for a message (``"Arming denied: motor failure"``), "" if none."""
+        return "; ".join(dict.fromkeys(f'"{s.text}"' for s in self.warnings_since(t_host_ns)))
+
     async def _follow_home(self) -> None:
         async for h in self.telemetry.home():
             if _finite(h.latitude_deg, h.longitude_deg):
@@ -521,7 +525,7 @@ class Autopilot:
         deadline = time.monotonic() + wait_s
         while not self.warnings_since(t_start_ns) and time.monotonic() < deadline and self._text_task is not None:
             await asyncio.sleep(0.05)
-        return "; ".join(dict.fromkeys(f'"{s.text}"' for s in self.warnings_since(t_start_ns)))
+        return self.said_since(t_start_ns)
 
     # -- state -------------------------------------------------------------
 
@@ -751,14 +755,15 @@ class Autopilot:
         raw = await self._call("mission download", lambda: self._mission.download_mission(), 60.0)
         everything = _from_raw(raw)
         mav = self._without_home_item(everything)
+        home_items = everything[: len(everything) - len(mav)]  # ArduPilot's item 0, kept for the wire numbering
+        flown = everything[len(home_items) :]  # as on the wire (the progress messages' items)
         home = self._home or GeoPoint(0.0, 0.0, 0.0)
         indexed = to_mavlink_indexed(from_mavlink(mav, home), home)
         if len(indexed) == len(mav):
-            self._index = [(i, m) for (i, _), m in zip(indexed, everything[len(everything) - len(mav) :])]
+            route_indices = [i for i, _ in indexed]
         else:  # a mission we would write differently: keep its items, without route indices
-            self._index = [(None, m) for m in everything[len(everything) - len(mav) :]]
-        if len(everything) > len(mav):
-            self._index.insert(0, (None, everything[0]))  # ArduPilot's home item keeps the wire numbering
+            route_indices = [None] * len(flown)
+        self._index = [(None, m) for m in home_items] + list(zip(route_indices, flown))
 
     def _without_home_item(self, items: list[MavItem]) -> list[MavItem]:
         """The items flown: ArduPilot's item 0 is home, and its DO_JUMP targets count it."""

@@ -312,7 +312,9 @@ async def _follow(ap, console) -> None:
             if flown and not armed and not in_air:
                 return end("landed and disarmed")
             if seen_armed and not flown and not armed:
-                return end(UserError(f"{ap.url}: the vehicle disarmed before taking off{_said(ap, t0)}"))
+                said = ap.said_since(t0)
+                return end(UserError(f"{ap.url}: the vehicle disarmed before taking off"
+                                     + (f" — the autopilot says: {said}" if said else "")))  # fmt: skip
 
     async def mode():
         last = None
@@ -339,8 +341,3 @@ async def _follow(ap, console) -> None:
             t.cancel()
         await asyncio.gather(*tasks, return_exceptions=True)
     console.print(outcome)
-
-
-def _said(ap, t0_ns: int) -> str:
-    said = "; ".join(dict.fromkeys(s.text for s in ap.warnings_since(t0_ns)))
-    return f" — the autopilot says: {said}" if said else ""
