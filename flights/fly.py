@@ -414,7 +414,7 @@ class Flight:
         while not self.stop.is_set():
             if self.rec.failed:  # a full disk: flying on without a record is flying blind for the user
                 self.record_failed = True
-                self.end(f"failed: the record cannot be written ({self.rec._reason()})")
+                self.end(f"failed: the record cannot be written ({self.rec.failure_reason()})")
                 return
             if time.monotonic() - self.last_odometry_wall > LINK_LOST_S:
                 self.end(f"link lost (no odometry for {LINK_LOST_S:g} s)")
@@ -574,8 +574,7 @@ def fly(opts: FlightOptions) -> FlightSummary:
         raise UserError(f"{path}: already exists ({_describe_existing(path)}); choose another --out, or --force "
                         f"to replace that record")  # fmt: skip
     route = route_from_spec(spec.mission)
-    warn_if_disk_short(out_dir, spec, route, len(spec.perception.models if opts.models is None else opts.models),
-                       opts.timeout_s)  # fmt: skip
+    warn_if_disk_short(out_dir, spec, route, len(models), opts.timeout_s)
     p = spec.perception
     estimators = load_estimators(models, p.input_size, p.backend, p.threads, p.precision) if models else {}
     is_sim = opts.sim

@@ -395,8 +395,7 @@ class RecordWriter:
                 self._server.stop()
         if self.error is not None:
             raise UserError(
-                f"{self.path}: writing the record failed ({self._reason()}); it holds what was written "
-                f"before that — `uavdepth repair` it where there is space"
+                f"{self._failure()}; it holds what was written before that — `uavdepth repair` it where there is space"
             )
 
     def __enter__(self) -> RecordWriter:
@@ -412,7 +411,7 @@ class RecordWriter:
             raise RuntimeError("record writer is closed")
         if self._failed.is_set():
             if self._block:  # offline work (replay, import) must stop, not wait for a writer that is gone
-                raise UserError(f"{self.path}: writing the record failed ({self._reason()})")
+                raise UserError(self._failure())
             self.dropped += 1
             return
         if not self._block:
@@ -427,7 +426,7 @@ class RecordWriter:
                 return
             except queue.Full:
                 if self._failed.is_set():
-                    raise UserError(f"{self.path}: writing the record failed ({self._reason()})") from None
+                    raise UserError(self._failure()) from None
 
     def _run(self) -> None:
         try:
@@ -441,7 +440,11 @@ class RecordWriter:
         while self._queue.get() is not None:
             self.dropped += 1
 
-    def _reason(self) -> str:
+    def _failure(self) -> str:
+        return f"{self.path}: writing the record failed ({self.failure_reason()})"
+
+    def failure_reason(self) -> str:
+        """Why writing failed, in words: the OS error, and the disk's free space when it is (nearly) full."""
         reason = _io_reason(self.error)
         try:  # foxglove's flush error says only "I/O error from writing"; the disk says why
             free = shutil.disk_usage(self.path.parent).free
