@@ -29,6 +29,18 @@ def wait_for(condition: Callable[[], object], timeout_s: float, what: str, poll_
     raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}")
 
 
+def stop_process(proc, timeout_s: float = 10.0) -> None:
+    """SIGTERM a child (``uavdepth sim`` stops cleanly on it), SIGKILL it if it is still there after ``timeout_s``."""
+    import subprocess
+
+    proc.terminate()
+    try:
+        proc.wait(timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
 def tear_image(src, dst, index: int = 2):
     """``src`` rewritten uncompressed with the ``index``-th camera JPEG's headers zeroed: undecodable, as a torn
     write or a bad sector leaves it; every other message intact."""

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from flights.record import RecordReader
-from tests.helpers import free_udp_port
+from tests.helpers import free_udp_port, stop_process
 
 pytestmark = pytest.mark.slow
 
@@ -79,12 +79,7 @@ def test_fly_over_a_serial_line_to_the_sim_with_a_video_camera_then_compare(cli,
         r = cli("fly", str(spec), "--out", str(out), "--timeout", "90", timeout=200)
         assert r.returncode == 0, r.stdout + r.stderr
     finally:
-        sim.terminate()
-        try:
-            sim.wait(10)
-        except subprocess.TimeoutExpired:
-            sim.kill()
-            sim.wait()
+        stop_process(sim)
 
     rec = RecordReader(out / "record.mcap")
     assert rec.complete and rec.metadata["spec"]["yaml"].count(url) == 1

@@ -15,7 +15,7 @@ import pytest
 from mission import route_from_spec, save_route
 from mission.mavlink import to_mavlink_indexed
 from mission.spec import Home, MissionSpec, TakeoffItem, WaypointItem
-from tests.helpers import free_udp_port
+from tests.helpers import free_udp_port, stop_process
 
 pytestmark = pytest.mark.slow
 
@@ -185,12 +185,7 @@ def test_cli_upload_download_start_against_uavdepth_sim(cli, tmp_path):
             assert out.returncode == 0, (verb, out.stderr)
             assert words in out.stdout
     finally:
-        sim.terminate()
-        try:
-            sim.wait(10)
-        except subprocess.TimeoutExpired:
-            sim.kill()
-            sim.wait()
+        stop_process(sim)
 
 
 def test_no_gps_ends_in_clear_messages_not_hangs():
