@@ -1,4 +1,4 @@
-"""What every uavdepth package shares: frames and geodesy, the flight clock, config loading, errors, lazy APIs.
+"""What every uavdepth package shares: frames and geodesy, the flight clock, config loading, errors, JSON values, lazy APIs.
 
 This sub-package is the one place ``mission``, ``perception`` and ``sim`` may
 import from ``flights``; it imports nothing else of uavdepth.
@@ -9,6 +9,7 @@ from flights.common.clock import monotonic_ns, ns_to_s, s_to_ns
 from flights.common.config import ConfigError, build, load_yaml, parse_yaml, to_plain
 from flights.common.errors import UserError
 from flights.common.frames import CameraMount, GeoPoint
+from flights.common.jsonable import jsonable
 from flights.common.types import Frame, Intrinsics
 
 __all__ = [
@@ -20,6 +21,7 @@ __all__ = [
     "UserError",
     "build",
     "frames",
+    "jsonable",
     "load_yaml",
     "monotonic_ns",
     "ns_to_s",
