@@ -1,7 +1,7 @@
 """Benchmark of the flight record: depth codecs, sustained write rate, flight-loop blocking, and replay vs bare inference.
 
 * ``kb_per_frame`` / ``write_fps_by_codec`` / ``log16_vs_32fc1_size_ratio`` /
-  ``depth_max_rel_err`` — the record's depth codecs (:mod:`flights.record_codecs`)
+  ``depth_max_rel_err`` — the record's depth codecs (:mod:`flights.record.codecs`)
   on frames the sim renders along a demo-like loop over world 7 at 640×192: each
   frame is a JPEG image, the truth depth and RTS-Mono-XS's depth (or, without
   the perception package, a smoothed, scaled truth), written once with
@@ -79,7 +79,7 @@ def _rendered_frames(n: int) -> tuple[list, str]:
 
 def bench_codecs(tmp: Path, n: int = 120, repeat: int = 3) -> dict:
     """log16 against 32FC1 (12 mantissa bits) on the same rendered frames, in one run."""
-    from flights.record_codecs import DEPTH_MAX_REL_ERROR
+    from flights.record.codecs import DEPTH_MAX_REL_ERROR
 
     frames, source = _rendered_frames(n)
     kb, fps, err = {}, {}, 0.0
@@ -108,7 +108,7 @@ def bench_codecs(tmp: Path, n: int = 120, repeat: int = 3) -> dict:
     import lz4.frame
 
     from flights.record import round_mantissa
-    from flights.record_codecs import encode_log16
+    from flights.record.codecs import encode_log16
 
     per_map = {}
     for name, k in (("truth", 1), ("model", 2)):

@@ -14,7 +14,7 @@ from flights.common import frames as fr  # noqa: E402
 from flights.common.errors import UserError  # noqa: E402
 from flights.importers import import_kitti, import_video, read_tlog, read_ulog  # noqa: E402
 from flights.record import RecordReader  # noqa: E402
-from flights.record_codecs import DEPTH_MAX_REL_ERROR  # noqa: E402
+from flights.record.codecs import DEPTH_MAX_REL_ERROR  # noqa: E402
 
 HOME = fr.GeoPoint(47.397742, 8.545594, 488.0)
 T0_US = 1_700_000_000_000_000  # tlog times: µs since the UNIX epoch

@@ -15,7 +15,7 @@ from flights.common.errors import UserError
 from flights.common.types import Intrinsics
 from flights.live import LiveOptions
 from flights.record import RecordReader, RecordWriter, recover
-from flights.record_codecs import DEPTH_MAX_REL_ERROR
+from flights.record.codecs import DEPTH_MAX_REL_ERROR
 from tests.helpers import free_tcp_port
 
 INTR = Intrinsics.from_hfov(64, 48, 1.4)

@@ -10,7 +10,7 @@ import pytest
 from flights.common.errors import UserError
 from flights.compare import compare
 from flights.record import RecordReader, RecordWriter, depth_from_msg
-from flights.record_codecs import (
+from flights.record.codecs import (
     DEPTH_MAX_REL_ERROR,
     LOG16_MIN_M,
     LOG16_STEP,
@@ -141,7 +141,7 @@ def _corrupt_depth_record(path, payload: bytes, metadata: dict | None) -> None:
     from foxglove import channels as fc
     from foxglove import messages as fm
 
-    from flights.record_codecs import log16_metadata
+    from flights.record.codecs import log16_metadata
 
     ctx = foxglove.Context()
     with foxglove.open_mcap(path, context=ctx):
@@ -179,7 +179,7 @@ def test_a_bad_depth_payload_is_a_clear_user_error(tmp_path, what, payload, meta
         png8 = cv2.imencode(".png", np.zeros((4, 4), np.uint8))[1].tobytes()
         payload = png8 if what == "8-bit png" else encode_log16(np.ones((4, 4), np.float32))
     if metadata == "log16":
-        from flights.record_codecs import log16_metadata
+        from flights.record.codecs import log16_metadata
 
         metadata = log16_metadata()
     path = tmp_path / "bad.mcap"
@@ -194,7 +194,7 @@ def test_a_bad_depth_payload_is_a_clear_user_error(tmp_path, what, payload, meta
 
 def test_the_cli_reports_a_bad_depth_payload_in_one_line(tmp_path, capsys):
     from flights.cli import main
-    from flights.record_codecs import log16_metadata
+    from flights.record.codecs import log16_metadata
 
     path = tmp_path / "bad.mcap"
     _corrupt_depth_record(path, b"junk", log16_metadata())

@@ -8,7 +8,7 @@ import pytest
 from flights.common.errors import UserError
 from flights.compare import compare
 from flights.record import RecordReader
-from flights.record_codecs import DEPTH_MAX_REL_ERROR
+from flights.record.codecs import DEPTH_MAX_REL_ERROR
 from flights.replay import load_estimators, replay
 from flights.synthetic import write_synthetic_record
 from perception.registry import get_card

@@ -1,4 +1,7 @@
-"""Depth codecs of the flight record: ``log16`` (the default) and the old ``32FC1``.
+"""The record's codecs: camera images to JPEG/PNG and back, depth maps to ``log16`` (the default) or ``32FC1``.
+
+Images are RGB uint8 in code and JPEG or PNG bytes in the record (OpenCV,
+which wants BGR, converts at this edge).
 
 ``log16`` stores a depth map as a ``foxglove.CompressedImage`` whose ``format``
 is ``"png"`` and whose data is a 16-bit single-channel PNG (OpenCV, compression
@@ -24,9 +27,12 @@ the grey levels are not metric.
 
 ``32FC1`` is the record's original depth format: a ``foxglove.RawImage`` with
 float32 pixels (rounded to 12 mantissa bits by default, see
-:func:`flights.record.round_mantissa`), 2-7x larger per depth map after lz4
+:func:`round_mantissa`), 2-7x larger per depth map after lz4
 (``bench/record.py``: a model's 2.3x, the sim's truth 6.6x); it is kept for
 writers that need lossless or sub-centimetre depth and read for old records.
+
+OpenCV is imported inside the functions that use it, so importing the record
+package (as every CLI command does) does not load it.
 """
 
 from __future__ import annotations
@@ -37,6 +43,8 @@ from functools import lru_cache
 import numpy as np
 
 from flights.common.errors import UserError
+
+# -- depth: log16 -----------------------------------------------------------
 
 DEPTH_CODECS = ("log16", "32FC1")
 LOG16_MIN_M = 0.01
@@ -127,15 +135,71 @@ def decode_log16(data: bytes, codec: dict | None = None) -> np.ndarray:
     return log16_depth(codes, min_m, step)
 
 
+# -- depth: 32FC1 -----------------------------------------------------------
+
+DEPTH_MANTISSA_BITS = 12
+
+
+def round_mantissa(depth: np.ndarray, bits: int | None) -> np.ndarray:
+    """float32 rounded to ``bits`` mantissa bits (relative error <= 2**-(bits+1)); inf/nan kept as they are.
+
+    Depth is stored this way by default (12 bits: <= 0.012 %, 1 cm at 80 m — far below any depth
+    network's or renderer's precision) because float32 noise in the low bits makes depth nearly
+    incompressible: rounding lets lz4 shrink depth 3-5x, which keeps records a few hundred MB.
+    ``None`` stores depth losslessly.
+    """
+    if bits is None or bits >= 23:
+        return depth
+    drop = 23 - bits
+    u = depth.view(np.uint32)
+    half = np.uint32(1 << (drop - 1))
+    mask = np.uint32((0xFFFFFFFF << drop) & 0xFFFFFFFF)
+    rounded = ((u + half) & mask).view(np.float32)
+    return np.where(np.isfinite(depth), rounded, depth)
+
+
+# -- camera images -----------------------------------------------------------
+
+
+def encode_image(rgb: np.ndarray, encoding: str = "jpeg", quality: int = 90) -> bytes:
+    """RGB uint8 -> JPEG/PNG bytes (OpenCV wants BGR)."""
+    import cv2
+
+    bgr = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR)
+    if encoding == "jpeg":
+        ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    elif encoding == "png":
+        ok, buf = cv2.imencode(".png", bgr, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    else:
+        raise ValueError(f"image encoding {encoding!r}: expected 'jpeg' or 'png'")
+    if not ok:
+        raise ValueError("OpenCV could not encode the image")
+    return buf.tobytes()
+
+
+def decode_image(data: bytes) -> np.ndarray:
+    """JPEG/PNG bytes -> RGB uint8."""
+    import cv2
+
+    bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise ValueError("not a decodable JPEG/PNG image")
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+
 __all__ = [
     "DEPTH_CODECS",
+    "DEPTH_MANTISSA_BITS",
     "DEPTH_MAX_REL_ERROR",
     "LOG16_MIN_M",
     "LOG16_STEP",
     "codec_of",
+    "decode_image",
     "decode_log16",
+    "encode_image",
     "encode_log16",
     "log16_codes",
     "log16_depth",
     "log16_metadata",
+    "round_mantissa",
 ]
