@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from flights.common.errors import UserError
+from flights.progress import ProgressBar
 
 CAP_M, MIN_DEPTH_M = 80.0, 1e-3
 
@@ -156,7 +157,7 @@ def evaluate(
     )  # fmt: skip
     scored, baseline = [], []
     skipped = 0
-    with _Progress(progress, sum(s.count for s in sources), f"eval {est.card.name}") as bar:
+    with ProgressBar(progress, sum(s.count for s in sources), f"eval {est.card.name}", stderr=True) as bar:
         for source in sources:
             for rgb, gt, mask in source.samples():
                 pred = _resize_to(est.infer(rgb).depth_m, gt.shape)
@@ -190,33 +191,6 @@ def evaluate(
         "constant_baseline": {k: v for k, v in mean_metrics(baseline).items() if k in METRIC_NAMES},
         "scale_ratio": None if metric else ratio,
     }
-
-
-class _Progress:
-    """A rich progress bar on stderr (stdout keeps the table and the JSON line), or nothing."""
-
-    def __init__(self, enabled: bool, total: int, label: str):
-        self._p = None
-        if enabled:
-            from rich.console import Console
-            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-            cols = (TextColumn(label), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
-            self._p = Progress(*cols, console=Console(stderr=True), transient=True)
-            self._task = self._p.add_task(label, total=total or None)
-
-    def __enter__(self):
-        if self._p is not None:
-            self._p.start()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        if self._p is not None:
-            self._p.stop()
-
-    def advance(self) -> None:
-        if self._p is not None:
-            self._p.advance(self._task)
 
 
 HEADERS = ("Abs Rel", "Sq Rel", "RMSE", "RMSE log", "δ<1.25", "δ<1.25²", "δ<1.25³")

@@ -1,57 +1,38 @@
 """``uavdepth fly``: run a mission through the autopilot with depth on every frame, recording everything.
 
-Threads and tasks of one flight::
-
-    camera thread   cam.read() -> pose at capture time -> record image/calibration/pose/truth -> worker.submit
-    perception      PerceptionWorker: newest frame only; results -> /depth/<model>, /depth/<model>/stats
-    record writer   RecordWriter's own thread (bounded queue, never blocks the others)
-    asyncio loop    MAVSDK telemetry -> PoseBuffer, /tf, /gps, /telemetry, /mission/events; mission progress;
-                    link watchdog; Ctrl-C
-
-Clock: in simulation the flight clock is the sim clock — camera frames are
-stamped with it and odometry carries it (``t_vehicle_ns``); samples that have
-only a host arrival time are moved onto it with the running host→sim offset.
-On real flights it is the host's monotonic clock (camera frames and telemetry
-are both stamped on arrival).
+This module starts and ends a flight: it opens the record, the camera, the
+depth models and (with ``--sim``) the simulator child (:mod:`flights.sim_process`),
+runs the flight's workers (:mod:`flights.flight`) and writes the summary.
 
 How a flight ends (always with the record closed and the sim child stopped):
-mission complete and landed; Ctrl-C (a second Ctrl-C aborts the wait); the
-link lost (no odometry for ``LINK_LOST_S``); ``--timeout``; a failure while
-flying.  A failsafe (the autopilot switching to RTL/LAND on its own) is
-recorded as an event and the flight is followed until it lands.  On a real
-vehicle an interrupted flight commands RTL before letting go.
+mission complete and landed; Ctrl-C or SIGTERM (a second one aborts the wait);
+the link lost (no odometry for ``flights.flight.LINK_LOST_S``); ``--timeout``; the record
+failing (a full disk); a failure while flying.  A failsafe (the autopilot
+switching to RTL/LAND on its own) is recorded as an event and the flight is
+followed until it lands.  On a real vehicle an interrupted flight commands RTL
+before letting go.
 """
 
 from __future__ import annotations
 
 import asyncio
-import os
 import signal
-import socket
-import subprocess
 import sys
 import threading
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from flights.common.clock import monotonic_ns
 from flights.common.errors import UserError
-from flights.common.frames import R_NED_ENU, rotmat_to_quat
-from flights.common.net import free_port
 from flights.common.paths import writable_dir
+from flights.flight import Flight
 from flights.live import LiveOptions
-from flights.poses import PoseBuffer
 from flights.provenance import estimator_metadata, software_versions, utc_now
-from flights.record import FRAME_BODY, FRAME_CAMERA, FRAME_MAP, FRAME_WORLD, TOPIC_TRUTH_POSE, RecordWriter
+from flights.record import RecordWriter
+from flights.sim_process import SimProcess
 
-LINK_LOST_S = 5.0
 CLEANUP_TIMEOUT_S = 10.0  # most the flight waits for MAVSDK to wind down at the end
-FAILSAFE_MODES = {"RETURN_TO_LAUNCH", "LAND"}
-# map (ENU) -> world (NED): the rotation taking NED vectors to ENU (its own inverse), as (w, x, y, z)
-Q_ENU_NED = tuple(float(v) for v in rotmat_to_quat(R_NED_ENU))
 
 
 @dataclass
@@ -84,396 +65,6 @@ class FlightSummary:
     errors: dict = field(default_factory=dict)
 
 
-# ---------------------------------------------------------------------------
-# The simulator as a child process
-# ---------------------------------------------------------------------------
-
-
-def _die_with_parent() -> None:
-    """In the sim child: die with ``uavdepth fly`` (even when fly is SIGKILLed), so no sim is left behind.
-
-    SIGKILL, not SIGTERM: a sim whose flight is gone has nothing to save, and a graceful shutdown
-    on a loaded machine can take long enough to look like a leak.
-    """
-    try:
-        import ctypes
-
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass  # not Linux: fly's own cleanup still stops the child on every normal exit
-
-
-class SimProcess:
-    """``uavdepth sim --camera`` in a child process on free loopback ports; stopped on exit."""
-
-    def __init__(self, spec, speed=None, seed=None, lockstep=False, ready_timeout_s: float = 120.0):
-        self.api_port, self.gcs_port = free_port(), free_port()
-        self.camera_port = free_port(socket.SOCK_STREAM)
-        sim = spec.vehicle.sim
-        cam = spec.camera
-        args = [
-            sys.executable, "-m", "flights", "sim",
-            "--speed", str(speed if speed is not None else (sim.speed if sim else 1.0)),
-            "--seed", str(seed if seed is not None else (sim.seed if sim else 0)),
-            "--api-port", str(self.api_port), "--gcs-port", str(self.gcs_port),
-            "--home", f"{spec.mission.home.lat},{spec.mission.home.lon},{spec.mission.home.alt}",
-            "--camera", "--camera-port", str(self.camera_port),
-            "--world", str(sim.world_seed if sim else 7),
-            "--camera-size", f"{cam.width}x{cam.height}", "--camera-hfov", str(cam.hfov_deg),
-            "--camera-rate", str(cam.rate_hz), "--camera-pitch", str(cam.mount.pitch_deg),
-        ]  # fmt: skip
-        if lockstep or (sim and sim.lockstep):
-            args.append("--lockstep")
-        if sim and sim.wind:
-            args += ["--wind", sim.wind]
-        if sim and not sim.gusts:
-            args.append("--no-gusts")
-        for fault in sim.faults if sim else ():
-            args += ["--fault", fault]
-        if sim and sim.flavour != "px4":
-            args += ["--flavour", sim.flavour]
-        self.args = args
-        self._stderr_path = Path(os.environ.get("TMPDIR", "/tmp")) / f"uavdepth-sim-{os.getpid()}-{self.api_port}.log"
-        self._stderr = open(self._stderr_path, "w+")
-        self.proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=self._stderr, text=True,
-                                     env={**os.environ, "PYTHONUNBUFFERED": "1"}, preexec_fn=_die_with_parent)  # fmt: skip
-        self.ready_line = self._wait_ready(ready_timeout_s)
-
-    @property
-    def mavlink_url(self) -> str:
-        return f"udpin://127.0.0.1:{self.api_port}"
-
-    @property
-    def camera_url(self) -> str:
-        return f"tcp://127.0.0.1:{self.camera_port}"
-
-    def _wait_ready(self, timeout_s: float) -> str:
-        lines: list[str] = []
-        done = threading.Event()
-
-        def reader():
-            for line in self.proc.stdout:
-                lines.append(line.rstrip())
-                if "ready" in line.lower():
-                    done.set()
-                    break
-            done.set()
-
-        threading.Thread(target=reader, daemon=True).start()
-        if not done.wait(timeout_s) or self.proc.poll() is not None or not lines or "ready" not in lines[-1].lower():
-            self.stop()
-            tail = self.stderr_tail()
-            raise UserError(f"the simulator did not start ({' '.join(self.args[2:6])} …): {tail or 'no output'}")
-        # Keep draining stdout so the child never blocks on a full pipe.
-        threading.Thread(target=lambda: [None for _ in self.proc.stdout], daemon=True).start()
-        return lines[-1]
-
-    def stderr_tail(self, n: int = 3) -> str:
-        try:
-            self._stderr.flush()
-            text = self._stderr_path.read_text()
-        except OSError:
-            return ""
-        return " | ".join(text.strip().splitlines()[-n:])
-
-    def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGCONT)  # in case it was stopped (a frozen sim is a lost link)
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                self.proc.terminate()
-                try:
-                    self.proc.wait(5)
-                except subprocess.TimeoutExpired:
-                    self.proc.kill()
-                    self.proc.wait(5)
-        self._stderr.close()
-        self._stderr_path.unlink(missing_ok=True)
-
-
-# ---------------------------------------------------------------------------
-# The flight
-# ---------------------------------------------------------------------------
-
-
-class Flight:
-    """One flight's shared state: record, pose buffer, perception worker, counters."""
-
-    def __init__(self, opts: FlightOptions, estimators: dict, rec: RecordWriter, is_sim: bool):
-        from flights.perception_worker import PerceptionWorker
-
-        self.opts, self.spec, self.rec, self.is_sim = opts, opts.spec, rec, is_sim
-        self.record_failed = False
-        self.poses = PoseBuffer()
-        self.stop = threading.Event()
-        self.end_reason: str | None = None
-        self.frames = 0
-        self.pose_status: dict[str, int] = {}
-        self.pose_errors: list[float] = []
-        self.host_to_flight_ns = 0  # sim: t_sim - t_host, from odometry
-        self.clock_known = not is_sim  # in sim, known from the first odometry sample
-        self._early_events: list[tuple[int, str, str, dict]] = []
-        self._event_lock = threading.Lock()
-        self.last_odometry_wall = time.monotonic()
-        self.mode: str | None = None
-        self.commanded_mode = True
-        self.state: dict = {}
-        self.mount = self.spec.camera.mount.mount()
-        self.worker = PerceptionWorker(estimators, self._on_result) if estimators else None
-
-    def end(self, reason: str) -> None:
-        if self.end_reason is None:
-            self.end_reason = reason
-            self.event("end", f"flight ended: {reason}")
-        self.stop.set()
-
-    def event(self, kind: str, text: str, t_host_ns: int | None = None, **extra) -> None:
-        """A /mission/events entry at host time ``t_host_ns`` (now), moved onto the flight clock.
-
-        In sim, events before the first odometry sample (which gives the host→sim
-        offset) wait in a list and are written once the offset is known.
-        """
-        t_host = monotonic_ns() if t_host_ns is None else int(t_host_ns)
-        with self._event_lock:
-            if not self.clock_known:
-                self._early_events.append((t_host, kind, text, extra))
-                return
-        self.rec.log_event(t_host + self.host_to_flight_ns, kind, text, **extra)
-
-    def _clock_now_known(self) -> None:
-        with self._event_lock:
-            self.clock_known = True
-            early, self._early_events = self._early_events, []
-        for t_host, kind, text, extra in early:
-            self.rec.log_event(t_host + self.host_to_flight_ns, kind, text, **extra)
-
-    def flight_now(self) -> int:
-        return monotonic_ns() + self.host_to_flight_ns
-
-    # -- camera thread ---------------------------------------------------------
-
-    def camera_loop(self, cam) -> None:
-        from flights.camera import EndOfStream
-
-        every = self.spec.record.every_n
-        seen = 0
-        last_static_tf = -(10**18)
-        first = True
-        try:
-            while not self.stop.is_set():
-                try:
-                    frame = cam.read(timeout_s=0.5)
-                except EndOfStream as exc:
-                    self.event("camera", f"camera stream ended ({exc})")
-                    return
-                if frame is None:
-                    continue
-                seen += 1
-                if (seen - 1) % every:
-                    continue
-                t = int(frame.t_capture_ns)
-                if first:
-                    self._camera_metadata(frame, cam)
-                    first = False
-                newest = self.poses.newest_ns
-                if newest is not None and t - newest < 1_000_000_000:
-                    pose = self.poses.wait_at(t, timeout_s=0.5)  # telemetry flows: the bracketing sample is ms away
-                else:  # no telemetry (yet, or the link is gone): never hold frames up waiting for it
-                    pose = self.poses.at(t, max_extrapolate_ns=0)
-                self.rec.log_image(t, frame.image)
-                self.rec.log_calibration(t, frame.intrinsics)
-                if pose is not None:
-                    self.rec.log_pose(t, pose.position_ned, pose.q_ned_body)
-                    self.pose_status[pose.status] = self.pose_status.get(pose.status, 0) + 1
-                    frame.meta["pose"] = pose  # for the depth scale on the worker
-                else:
-                    self.pose_status["none"] = self.pose_status.get("none", 0) + 1
-                if t - last_static_tf >= 1_000_000_000:  # the static frames again each second, for players that seek
-                    self.rec.log_tf(t, FRAME_BODY, FRAME_CAMERA, self.mount.position, self.mount.quat_body_optical())
-                    self.rec.log_tf(t, FRAME_MAP, FRAME_WORLD, (0.0, 0.0, 0.0), Q_ENU_NED)
-                    last_static_tf = t
-                if frame.truth_depth is not None:
-                    self.rec.log_truth_depth(t, frame.truth_depth)
-                if frame.truth_pose is not None:
-                    p_true, q_true = frame.truth_pose
-                    self.rec.log_pose(t, p_true, q_true, topic=TOPIC_TRUTH_POSE)
-                    if pose is not None:
-                        self.pose_errors.append(float(np.linalg.norm(np.asarray(pose.position_ned) - p_true)))
-                self.frames += 1
-                if self.worker is not None:
-                    self.worker.submit(frame)
-        except Exception as exc:  # the flight goes on being recorded; say why frames stopped
-            self.event("camera", f"camera failed: {type(exc).__name__}: {exc}")
-
-    def _camera_metadata(self, frame, cam) -> None:
-        if getattr(cam, "mount", None) is not None:
-            self.mount = cam.mount  # the sim stream says where its camera sits
-        i, m = frame.intrinsics, self.mount
-        self.rec.write_metadata("camera", {
-            "source": getattr(cam, "source", "?"),
-            "intrinsics": i.to_dict(),
-            "mount": m.to_dict(),
-        })  # fmt: skip
-        self.rec.log_tf(int(frame.t_capture_ns), FRAME_BODY, FRAME_CAMERA, m.position, m.quat_body_optical())
-
-    def _on_result(self, inf) -> None:
-        t = int(inf.frame.t_capture_ns)
-        c = inf.counts
-        for name, res in inf.results.items():
-            self.rec.log_depth(name, t, res.depth_m)
-            self.rec.log_depth_stats(name, t, {
-                "latency_ms": res.latency_ms, "relative": bool(res.relative), "age_ms": inf.age_ms,
-                "frames_in": c.frames_in, "frames_inferred": c.frames_inferred, "frames_dropped": c.frames_dropped,
-                "scale": self._scale(res, inf.frame),
-            })  # fmt: skip
-
-    def _scale(self, res, frame) -> float | None:
-        """Metric scale of a relative model's depth from a flat ground below (height above home), or 1 if metric.
-
-        Recorded, not applied: /depth/<model> holds what the model said; multiply by ``scale`` for metres.
-        """
-        if not res.relative:
-            return 1.0
-        pose = frame.meta.get("pose")
-        if pose is None or -pose.position_ned[2] < 2.0:
-            return None
-        from flights.common import frames as fr
-        from perception.metrics import ground_plane_scale
-
-        d = res.depth_m
-        K = frame.intrinsics.scaled(d.shape[1], d.shape[0]).K
-        R = fr.quat_to_rotmat(pose.q_ned_body) @ self.mount.rotation_body_optical()
-        s = ground_plane_scale(d, K, R, float(-pose.position_ned[2]))
-        return float(s) if np.isfinite(s) else None
-
-    # -- telemetry tasks ---------------------------------------------------------
-
-    def _t(self, sample) -> int:
-        tv = getattr(sample, "t_vehicle_ns", None)
-        if self.is_sim and tv is not None:
-            return int(tv)
-        return int(sample.t_host_ns) + self.host_to_flight_ns
-
-    async def follow_odometry(self, ap) -> None:
-        async for s in ap.telemetry.odometry():
-            if self.is_sim and s.t_vehicle_ns is not None:
-                self.host_to_flight_ns = int(s.t_vehicle_ns) - int(s.t_host_ns)
-                if not self.clock_known:
-                    self._clock_now_known()
-            t = self._t(s)
-            self.last_odometry_wall = time.monotonic()
-            self.poses.add(t, s.position_ned, s.q_ned_body)
-            self.rec.log_tf(t, FRAME_WORLD, FRAME_BODY, s.position_ned, s.q_ned_body)
-            v = s.velocity_ned
-            self.state.update(velocity_ned_m_s=list(v), ground_speed_m_s=float(np.hypot(v[0], v[1])),
-                              climb_rate_m_s=float(-v[2]), height_m=float(-s.position_ned[2]))  # fmt: skip
-
-    async def follow_position(self, ap) -> None:
-        async for s in ap.telemetry.position():
-            if self.clock_known:
-                self.rec.log_gps(self._t(s), s.lat, s.lon, s.alt_amsl)
-
-    async def follow_battery(self, ap) -> None:
-        async for s in ap.telemetry.battery():
-            self.state.update(battery_voltage_v=s.voltage_v, battery_remaining=s.remaining)
-
-    async def follow_flags(self, ap) -> None:
-        async def armed():
-            async for s in ap.telemetry.armed():
-                if self.state.get("armed") != s.value:
-                    word = "armed" if s.value else "disarmed"
-                    self.event(word, word, s.t_host_ns)
-                self.state["armed"] = s.value
-
-        async def in_air():
-            async for s in ap.telemetry.in_air():
-                if self.state.get("in_air") != s.value:
-                    self.event("in_air" if s.value else "landed", "in air" if s.value else "landed", s.t_host_ns)
-                self.state["in_air"] = s.value
-
-        async def mode():
-            async for s in ap.telemetry.flight_mode():
-                if s.mode != self.mode:
-                    failsafe = s.mode in FAILSAFE_MODES and not self.commanded_mode
-                    kind = "failsafe" if failsafe else "mode"
-                    self.event(kind, f"{'failsafe: ' if failsafe else ''}mode {s.mode}", s.t_host_ns)
-                    self.mode = s.mode
-                self.state["flight_mode"] = s.mode
-
-        await asyncio.gather(armed(), in_air(), mode())
-
-    async def telemetry_ticker(self) -> None:
-        while not self.stop.is_set():
-            if self.clock_known:
-                self.rec.log_telemetry(self.flight_now(), dict(self.state))
-            await asyncio.sleep(0.5)
-
-    async def watchdog(self) -> None:
-        while not self.stop.is_set():
-            if self.rec.failed:  # a full disk: flying on without a record is flying blind for the user
-                self.record_failed = True
-                self.end(f"failed: the record cannot be written ({self.rec.failure_reason()})")
-                return
-            if time.monotonic() - self.last_odometry_wall > LINK_LOST_S:
-                self.end(f"link lost (no odometry for {LINK_LOST_S:g} s)")
-                return
-            await asyncio.sleep(0.25)
-
-    async def fly_mission(self, ap, route) -> None:
-        """Upload, arm, start; the flight ends when the mission is done and the vehicle is down.
-
-        "Down" is also enough on its own: a vehicle that landed and disarmed after flying has ended
-        its flight whatever the mission progress says (an RTL failsafe, a progress stream that
-        never reports the last item).
-        """
-        from mission.spec import LandItem, RtlItem
-
-        await ap.wait_healthy(60)
-        await ap.upload(route)
-        self.event("mission", f"uploaded {len(route.items)} route items")
-        await ap.arm()
-        await ap.start()
-        self.event("mission", "mission started")
-        self.commanded_mode = False  # from here on, an RTL/LAND the route did not ask for is a failsafe
-
-        async def follow_progress():
-            current = current_route_index = None
-            async for p in ap.progress():
-                if p.current != current and current is not None:
-                    # the item left behind is the one reached: its own route index, not the next one's
-                    self.event("item_reached", f"mission item {current} reached", seq=current,
-                               route_index=current_route_index)  # fmt: skip
-                current, current_route_index = p.current, p.route_index
-                self.state.update(mission_item=p.current, mission_items=p.total)  # progress, for /telemetry
-                item = route.items[p.route_index] if p.route_index is not None and p.route_index < len(route.items) else None  # fmt: skip
-                # The route's own RTL/land item switches mode: that is not a failsafe.
-                self.commanded_mode = isinstance(item, (RtlItem, LandItem))
-            self.commanded_mode = True
-            self.event("mission", "mission complete")
-            await ap.wait_landed(600)
-            return "mission complete, landed"
-
-        async def follow_landing():
-            flew = False
-            while True:
-                if self.state.get("in_air"):
-                    flew = True
-                elif flew and self.state.get("in_air") is False and self.state.get("armed") is False:
-                    return "landed and disarmed"
-                await asyncio.sleep(0.2)
-
-        tasks = [asyncio.create_task(follow_progress()), asyncio.create_task(follow_landing())]
-        try:
-            done, _ = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
-            self.end(next(iter(done)).result())
-        finally:
-            for t in tasks:
-                t.cancel()
-            await asyncio.gather(*tasks, return_exceptions=True)
-
-
 async def _fly_async(flight: Flight, url: str, route, cam) -> None:
     from mission.autopilot import Autopilot
 
@@ -503,6 +94,7 @@ async def _fly_async(flight: Flight, url: str, route, cam) -> None:
         cam_thread.join(5)
         raise
     flight.event("link", f"connected to {url}")
+    await flight.use_home_frame(ap)
     tasks = [
         asyncio.create_task(flight.follow_odometry(ap)),
         asyncio.create_task(flight.follow_position(ap)),

@@ -14,6 +14,7 @@ import numpy as np
 
 from flights.common import frames
 from flights.common.types import Intrinsics
+from flights.depth_stats import DepthStats
 from flights.record import RecordWriter
 
 
@@ -78,8 +79,8 @@ def write_synthetic_record(
                 rec.log_pose(t_ns, p, q, topic="/truth/pose")
             for name, fn in (models or {}).items():
                 rec.log_depth(name, t_ns, fn(depth, rng).astype(np.float32))
-                rec.log_depth_stats(name, t_ns, {"latency_ms": {"total": 10.0 + len(name)}, "frames_in": i + 1,
-                                                 "frames_inferred": i + 1, "frames_dropped": 0})  # fmt: skip
+                DepthStats(latency_ms={"total": 10.0 + len(name)}, frames_in=i + 1, frames_inferred=i + 1,
+                           frames_dropped=0, scale=1.0).write(rec, name, t_ns)  # fmt: skip
             if i == n_frames // 2:
                 rec.log_event(t_ns, "item_reached", "waypoint 1", seq=1)
     return Path(path)

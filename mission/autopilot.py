@@ -20,8 +20,14 @@ Choices:
   them); where the MAVLink message has a vehicle time (ODOMETRY ``time_usec``,
   ATTITUDE_QUATERNION timestamp) it is kept as ``t_vehicle_ns``.  In
   simulation the vehicle clock is the flight clock.
-* Positions are local NED **at home**: ODOMETRY's position (relative to the
-  EKF origin) less HOME_POSITION's local position.
+* Positions are local NED **at the flight's home** (:meth:`Autopilot.use_home_frame`):
+  ODOMETRY's position is relative to the estimator's origin (PX4 sets it at the
+  first GPS fix, home at arming: they differ by however far the vehicle was
+  carried), so each pose is moved by one constant, the origin's position in the
+  home frame, from GPS_GLOBAL_ORIGIN (or, for an autopilot that does not answer,
+  from HOME_POSITION, whose geodetic and local coordinates name the same point).
+  The arming-time estimate never enters: shifting by HOME_POSITION's local
+  position alone would add the estimate's error at arming to every later pose.
 * ``abort()`` cancels any transfer and switches to HOLD (brake and hover);
   nothing here ever cuts the motors.
 * Every failure ends in a :class:`UserError` naming the URL and what to do.
@@ -41,7 +47,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink_common
 
 from flights.common.errors import UserError
-from flights.common.frames import GeoPoint, geodetic_to_ned, quat_rotate
+from flights.common.frames import GeoPoint, geodetic_to_ned, ned_to_geodetic, quat_rotate
 from mission.mavlink import (
     FRAME_GLOBAL,
     NAV_WAYPOINT,
@@ -65,13 +71,9 @@ MAV_CMD_DO_JUMP, MAV_CMD_MISSION_START = mavlink_common.MAV_CMD_DO_JUMP, mavlink
 
 @dataclass(frozen=True)
 class PoseSample:
-    """Vehicle pose in its local NED frame (metres), quaternion (w, x, y, z) NED<-body FRD, NED velocity m/s.
+    """Vehicle pose: local NED metres at home, quaternion (w, x, y, z) NED<-body FRD, NED velocity m/s.
 
-    The local frame is the autopilot's own (PX4's LOCAL_POSITION_NED / ODOMETRY frame), whose origin is the
-    estimator's origin (GPS_GLOBAL_ORIGIN; in ``uavdepth sim`` the configured home, the truth frame's origin).
-    It is *not* shifted to HOME_POSITION: home is re-set from the estimate at arming, so shifting by it would
-    add the estimate's error at that instant to every later pose and make the stream jump at arming.
-    ``Telemetry.home_ned`` holds home in this frame for callers who want home-relative positions.
+    "Home" is the one :meth:`Autopilot.use_home_frame` was given (until then: the estimator's origin).
     """
 
     t_host_ns: int
@@ -219,9 +221,8 @@ class Telemetry:
         # The synchronous plugin under the async wrapper: its callbacks run on MAVSDK's thread,
         # where we stamp arrival time before handing samples to the event loop.
         self._plugin = self._async._plugin
-        self.home_ned = np.zeros(
-            3
-        )  # home in the vehicle's local frame (from HOME_POSITION); poses are not shifted by it
+        # The estimator origin's position in the home frame: added to every ODOMETRY position.
+        self.origin_in_home = np.zeros(3)
 
     def _stream(self, name: str, convert: Callable) -> AsyncIterator:
         return _subscribe(self._plugin, name, convert)
@@ -239,7 +240,7 @@ class Telemetry:
             # MAVLink ODOMETRY velocity is in child_frame_id: body axes unless it names a local NED frame.
             if int(o.child_frame_id) not in (1, 16, 18):
                 vel = quat_rotate(q, vel)
-            pos = (p.x_m, p.y_m, p.z_m)
+            pos = np.array([p.x_m, p.y_m, p.z_m]) + self.origin_in_home
             t_vehicle = int(o.time_usec) * 1000 if o.time_usec else None
             return PoseSample(t, t_vehicle, tuple(map(float, pos)), tuple(map(float, q)), tuple(map(float, vel)))
 
@@ -361,11 +362,11 @@ def raw_mission_items(route: Route):
 
 
 def _from_raw(raw) -> list[MavItem]:
-    from mission.mavlink import GLOBAL_FRAMES
+    from mission.mavlink import LATLON_FRAMES
 
     out = []
     for r in raw:
-        scale = 1e-7 if r.frame in GLOBAL_FRAMES else 1.0
+        scale = 1e-7 if r.frame in LATLON_FRAMES else 1.0
         out.append(
             MavItem(
                 r.command,
@@ -401,6 +402,7 @@ class Autopilot:
         self._index: list[tuple[int, MavItem]] = []
         self._home_task: asyncio.Task | None = None
         self._home: GeoPoint | None = None
+        self._origin_from_home: tuple[GeoPoint, np.ndarray] | None = None  # HOME_POSITION: (geodetic, local)
         self._text_task: asyncio.Task | None = None
         # the autopilot's recent STATUSTEXTs: a refused command is explained by the last warning among them
         self.status_texts: collections.deque[StatusTextSample] = collections.deque(maxlen=50)
@@ -464,10 +466,48 @@ class Autopilot:
 
     async def _follow_home(self) -> None:
         async for h in self.telemetry.home():
-            if _finite(h.latitude_deg, h.longitude_deg):
+            if _finite(h.latitude_deg, h.longitude_deg, h.absolute_altitude_m):
                 self._home = GeoPoint(h.latitude_deg, h.longitude_deg, h.absolute_altitude_m)
-            if _finite(h.local_north_m, h.local_east_m, h.local_down_m):
-                self.telemetry.home_ned = np.array([h.local_north_m, h.local_east_m, h.local_down_m])
+                if _finite(h.local_north_m, h.local_east_m, h.local_down_m):
+                    # one point in both frames: where the estimator's origin is, whatever the estimate's error
+                    local = np.array([h.local_north_m, h.local_east_m, h.local_down_m])
+                    self._origin_from_home = (self._home, local)
+
+    async def estimator_origin(self, timeout_s: float = 5.0) -> GeoPoint | None:
+        """Where the autopilot's local frame has its (0, 0, 0): GPS_GLOBAL_ORIGIN, else derived from HOME_POSITION.
+
+        None when the autopilot says neither within ``timeout_s`` (no GPS fix yet).
+        """
+        from mavsdk.asyncio import MavsdkError
+
+        try:
+            o = await asyncio.wait_for(self.telemetry._async.get_gps_global_origin(), timeout_s)
+            if _finite(o.latitude_deg, o.longitude_deg, o.altitude_m) and (o.latitude_deg or o.longitude_deg):
+                return GeoPoint(o.latitude_deg, o.longitude_deg, o.altitude_m)
+        except (MavsdkError, asyncio.TimeoutError):
+            pass  # not every autopilot answers the request: HOME_POSITION says it too
+        deadline = time.monotonic() + timeout_s
+        while self._origin_from_home is None and time.monotonic() < deadline:
+            await asyncio.sleep(0.05)
+        if self._origin_from_home is None:
+            return None
+        home, local = self._origin_from_home
+        lat, lon, alt = ned_to_geodetic(*(-local), home)
+        return GeoPoint(float(lat), float(lon), float(alt))
+
+    async def use_home_frame(self, home: GeoPoint, timeout_s: float = 5.0) -> np.ndarray | None:
+        """From now on, odometry positions are local NED at ``home``; returns the estimator origin there.
+
+        The shift is one constant (the origin's position in the home frame), so poses keep the
+        estimator's own smoothness; None (poses left in the estimator's frame) when the autopilot
+        does not say where its origin is.
+        """
+        origin = await self.estimator_origin(timeout_s)
+        if origin is None:
+            return None
+        offset = geodetic_to_ned(origin.lat, origin.lon, origin.alt, home)
+        self.telemetry.origin_in_home = offset
+        return offset
 
     async def close(self) -> None:
         """Stop every subscription and release MAVSDK (the vehicle keeps flying whatever it was doing)."""

@@ -219,6 +219,31 @@ def choose_scale(
     return float("nan"), "none"
 
 
+MIN_GROUND_SCALE_HEIGHT_M = 2.0  # below this the camera sees its own landing spot, not a ground plane to scale by
+
+
+def flight_scale(
+    depth: np.ndarray,
+    relative: bool,
+    K: np.ndarray | None,
+    R_level_from_cam: np.ndarray | None,
+    height_m: float | None,
+    cap: float = 80.0,
+) -> float | None:
+    """The metric scale of one in-flight depth map (no truth): 1 if metric, the ground-plane scale if relative.
+
+    None where it cannot be told: no pose, on or near the ground (under
+    :data:`MIN_GROUND_SCALE_HEIGHT_M`), or no pixel sees the ground.  What ``fly``
+    and ``replay`` both record in ``/depth/<model>/stats``.
+    """
+    if not relative:
+        return 1.0
+    if K is None or R_level_from_cam is None or height_m is None or not height_m >= MIN_GROUND_SCALE_HEIGHT_M:
+        return None
+    s, _ = choose_scale(depth, True, K=K, R_level_from_cam=R_level_from_cam, height_m=height_m, cap=cap)
+    return float(s) if np.isfinite(s) else None
+
+
 def apply_scale(depth: np.ndarray, scale: float) -> np.ndarray:
     """``depth * scale`` as float32 (nan stays nan); a non-finite scale gives an all-nan map."""
     if not np.isfinite(scale):
@@ -233,6 +258,7 @@ __all__ = [
     "choose_scale",
     "constant_baseline",
     "eigen_metrics",
+    "flight_scale",
     "garg_crop_mask",
     "ground_plane_scale",
     "kitti_mask",
