@@ -25,7 +25,7 @@ from __future__ import annotations
 import json
 import math
 import sys
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +33,8 @@ import numpy as np
 from flights.common import frames as fr
 from flights.common.errors import UserError
 from flights.common.paths import writable_dir
+from flights.depth_stats import DepthStats
+from flights.progress import ProgressBar
 from flights.record import RecordReader
 from flights.repair import cut_note
 
@@ -46,8 +48,64 @@ class ModelResult:
     per_frame: list[dict] = field(default_factory=list)  # t_s, index, metrics, pose
     tc: list[float] = field(default_factory=list)
     latency_total_ms: list[float] = field(default_factory=list)
-    last_stats: dict = field(default_factory=dict)
+    last_stats: DepthStats = field(default_factory=DepthStats)
     frames_with_depth: int = 0
+
+
+@dataclass
+class ModelComparison:
+    """One model's scores in a :class:`Comparison` (metrics.json's ``models.<name>``)."""
+
+    name: str
+    overall: dict  # Eigen metrics over the frames every model has depth for
+    overall_all_frames: dict  # ... and over all of this model's frames
+    frames_scored: int
+    measured_in: str  # "flight" or "replay": how its latency was measured
+    frames_with_depth: int
+    temporal_consistency: dict  # {"tc_abs_rel": ..., "pairs": ...}
+    latency_ms: dict  # {"mean", "p50", "p95"}
+    fps_model: float | None
+    fps_achieved: float
+    drops: dict  # the worker's counters: frames_in, frames_inferred, frames_dropped
+    card: dict
+    untrained: bool
+    per_frame: list[dict]  # index, t_s, metrics, scale, n_valid, north, east
+
+
+@dataclass
+class SheetRow:
+    """One contact-sheet row, kept by compare so the report needs not read the record again."""
+
+    index: int
+    image: np.ndarray  # RGB at the reference's size
+    depths: dict[str, np.ndarray]  # each model's depth, resized to the reference and median-scaled to it
+    reference: np.ndarray
+
+
+@dataclass
+class Comparison:
+    """What ``compare`` found; :meth:`to_dict` is metrics.json, the report reads the attributes."""
+
+    record: str
+    record_complete: bool
+    record_cut: str | None
+    reference: str
+    every: int
+    cap_m: float
+    median_scaling: bool
+    frames: int
+    frames_scored: int
+    frames_common: int
+    duration_s: float
+    reference_temporal_consistency: float
+    models: dict[str, ModelComparison]
+    sheet_every: int = 1
+    sheet: list[SheetRow] = field(default_factory=list)  # not in metrics.json
+
+    def to_dict(self) -> dict:
+        d = {k: getattr(self, k) for k in self.__dataclass_fields__ if k not in ("models", "sheet", "sheet_every")}
+        d["models"] = {m: {k: v for k, v in asdict(r).items() if k != "name"} for m, r in self.models.items()}
+        return d
 
 
 def _resize_to(depth: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
@@ -102,8 +160,14 @@ def compare(
     every: int = 1,
     cap: float = 80.0,
     progress: bool = True,
-) -> dict:
-    """Score every model of ``record`` against ``reference``; returns the metrics.json content."""
+    sheet_every: int | None = None,
+    sheet_rows: int = 8,
+) -> Comparison:
+    """Score every model of ``record`` against ``reference``.
+
+    ``sheet_every``: frames between contact-sheet rows (default: about 7 rows over the record); at most
+    ``sheet_rows`` rows are kept.
+    """
     from perception.metrics import METRIC_NAMES, eigen_metrics, mean_metrics
 
     reader = RecordReader(record)
@@ -140,20 +204,22 @@ def compare(
     prev_scaled: dict[str, tuple] = {}  # model -> (t_ns, scaled depth, pose) of its last depth frame
     n_scored_frames = 0
     t0 = reader.start_ns or 0
+    if sheet_every is None:
+        sheet_every = max(1, reader.frame_count // 7)
+    sheet: list[SheetRow] = []
+    next_sheet_index = 0
 
-    bar = _progress(progress, reader.frame_count // max(1, every), f"compare {reader.path.name}")
+    bar = ProgressBar(progress, reader.frame_count // max(1, every), f"compare {reader.path.name}")
     for frame in reader.frames(models, every=every, truth=reference == "truth"):
         bar.advance()
         ref = frame.truth_depth if reference == "truth" else frame.depths.get(reference)
         scaled_now: dict[str, np.ndarray] = {}
         for m in scored:
             res = results[m]
-            st = frame.stats.get(m)
-            if st:
-                res.last_stats = st
-                total = (st.get("latency_ms") or {}).get("total")
-                if total is not None:
-                    res.latency_total_ms.append(float(total))
+            if m in frame.stats:
+                st = res.last_stats = DepthStats.from_dict(frame.stats[m])
+                if st.total_latency_ms is not None:
+                    res.latency_total_ms.append(st.total_latency_ms)
             pred = frame.depths.get(m)
             if pred is None:
                 continue
@@ -173,6 +239,11 @@ def compare(
             scaled_now[m] = pred * scale
         if ref is not None:
             n_scored_frames += 1
+            if len(sheet) < sheet_rows and frame.index >= next_sheet_index:
+                row = _sheet_row(frame, ref, scaled_now, scored, cap, has_poses=bool(reader.topics.get("/pose")))
+                if row is not None:
+                    sheet.append(row)
+                    next_sheet_index = frame.index + sheet_every
             scaled_now["__ref__"] = ref
         if intr is not None and mount is not None and frame.pose is not None:
             for m, d_now in scaled_now.items():
@@ -193,90 +264,90 @@ def compare(
     common = set.intersection(*({p["index"] for p in r.per_frame} for r in results.values()))
     out_models = {}
     for m, res in results.items():
-        overall = mean_metrics([p for p in res.per_frame if p["index"] in common] if common else res.per_frame)
         lat = np.asarray(res.latency_total_ms, dtype=float)
-        card = reader.meta_json(f"model/{m}", "card") or {k: reader.meta_json(f"model/{m}", k) for k in reader.metadata.get(f"model/{m}", {})}  # fmt: skip
-        out_models[m] = {
-            "overall": overall,  # over the common frames
-            "overall_all_frames": mean_metrics(res.per_frame),
-            "frames_scored": len(res.per_frame),
-            "measured_in": "replay" if res.last_stats.get("replay") else "flight",
-            "frames_with_depth": res.frames_with_depth,
-            "temporal_consistency": {"tc_abs_rel": _finite_mean(res.tc), "pairs": int(np.isfinite(res.tc).sum())},
-            "latency_ms": {
+        card = reader.meta_json(f"model/{m}", "card") or {}
+        st = res.last_stats
+        out_models[m] = ModelComparison(
+            name=m,
+            overall=mean_metrics([p for p in res.per_frame if p["index"] in common] if common else res.per_frame),
+            overall_all_frames=mean_metrics(res.per_frame),
+            frames_scored=len(res.per_frame),
+            measured_in="replay" if st.replay else "flight",
+            frames_with_depth=res.frames_with_depth,
+            temporal_consistency={"tc_abs_rel": _finite_mean(res.tc), "pairs": int(np.isfinite(res.tc).sum())},
+            latency_ms={
                 "mean": float(lat.mean()) if lat.size else None,
                 "p50": float(np.percentile(lat, 50)) if lat.size else None,
                 "p95": float(np.percentile(lat, 95)) if lat.size else None,
             },
-            "fps_model": (1000.0 / float(lat.mean())) if lat.size and lat.mean() > 0 else None,
-            "fps_achieved": res.frames_with_depth * max(1, every) / duration_s,
-            "drops": {k: res.last_stats.get(k) for k in ("frames_in", "frames_inferred", "frames_dropped")},
-            "card": card or {},
-            "untrained": _is_untrained(card),
-            "per_frame": res.per_frame,
-        }
-    return {
-        "record": str(reader.path),
-        "record_complete": reader.complete,
-        "record_cut": cut,
-        "reference": reference,
-        "every": every,
-        "cap_m": cap,
-        "median_scaling": True,
-        "frames": reader.frame_count,
-        "frames_scored": n_scored_frames,
-        "frames_common": len(common),
-        "duration_s": duration_s,
-        "reference_temporal_consistency": _finite_mean(ref_tc),
-        "models": out_models,
-    }
+            fps_model=(1000.0 / float(lat.mean())) if lat.size and lat.mean() > 0 else None,
+            fps_achieved=res.frames_with_depth * max(1, every) / duration_s,
+            drops={
+                "frames_in": st.frames_in,
+                "frames_inferred": st.frames_inferred,
+                "frames_dropped": st.frames_dropped,
+            },  # fmt: skip
+            card=card,
+            untrained=_is_untrained(card),
+            per_frame=res.per_frame,
+        )
+    return Comparison(
+        record=str(reader.path),
+        record_complete=reader.complete,
+        record_cut=cut,
+        reference=reference,
+        every=every,
+        cap_m=cap,
+        median_scaling=True,
+        frames=reader.frame_count,
+        frames_scored=n_scored_frames,
+        frames_common=len(common),
+        duration_s=duration_s,
+        reference_temporal_consistency=_finite_mean(ref_tc),
+        models=out_models,
+        sheet_every=sheet_every,
+        sheet=sheet,
+    )
 
 
-def _is_untrained(card) -> bool:
-    """Whether a recorded card says its weights are untrained (a card's weights.status is the last word)."""
-    if not isinstance(card, dict):
+def _sheet_row(frame, ref, scaled: dict, models: list[str], cap: float, has_poses: bool) -> SheetRow | None:
+    """A contact-sheet row of this frame, if it is one worth showing (else None).
+
+    Worth showing: every model has depth, the reference covers the view, and the vehicle is flying
+    (the ground before take-off says little); a torn JPEG has no picture to show.
+    """
+    if not all(m in scaled for m in models):
+        return None
+    if np.mean(np.isfinite(ref) & (ref > 0) & (ref <= cap)) < 0.3:
+        return None
+    if (frame.pose is None and has_poses) or (frame.pose is not None and -frame.pose[0][2] < 2.0):
+        return None
+    try:
+        image = frame.image  # decodes the JPEG
+    except ValueError:
+        return None
+    h, w = ref.shape
+    if image.shape[:2] != (h, w):
+        import cv2
+
+        image = cv2.resize(image, (w, h))
+    return SheetRow(frame.index, image, {m: scaled[m] for m in models}, ref)
+
+
+def _is_untrained(card: dict) -> bool:
+    """Whether a recorded card says its weights are untrained (read by perception.card; a card it cannot read does not)."""
+    from perception.card import card_from_dict
+
+    try:
+        return card_from_dict(card, "the record's model card").weights.status == "untrained"
+    except (UserError, ValueError, TypeError, KeyError):
         return False
-    weights = card.get("weights")
-    if isinstance(weights, dict) and weights.get("status"):
-        return weights["status"] == "untrained"
-    for key in ("weights", "weights_status", "status", "trained"):
-        v = card.get(key)
-        if key == "trained" and v is False:
-            return True
-        if isinstance(v, str) and "untrained" in v.lower():
-            return True
-    return False
 
 
-class _NoBar:
-    def advance(self) -> None: ...
-
-    def close(self) -> None: ...
-
-
-class _RichBar:
-    def __init__(self, total: int, label: str):
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-        self._p = Progress(TextColumn(label), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(), transient=False)
-        self._task = self._p.add_task(label, total=total or None)
-        self._p.start()
-
-    def advance(self) -> None:
-        self._p.advance(self._task)
-
-    def close(self) -> None:
-        self._p.stop()
-
-
-def _progress(enabled: bool, total: int, label: str):
-    return _RichBar(total, label) if enabled else _NoBar()
-
-
-def write_metrics(result: dict, out_dir: Path) -> Path:
+def write_metrics(result: Comparison, out_dir: Path) -> Path:
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / "metrics.json"
-    path.write_text(json.dumps(_nan_to_none(result), indent=2))
+    path.write_text(json.dumps(_nan_to_none(result.to_dict()), indent=2))
     return path
 
 
@@ -295,7 +366,7 @@ def run_compare(record, reference="auto", every=1, out_dir="report", contact_eve
     from flights.report import write_report
 
     out = writable_dir(out_dir, "--out")
-    result = compare(record, reference=reference, every=every, progress=progress)
+    result = compare(record, reference=reference, every=every, progress=progress, sheet_every=contact_every)
     metrics_path = write_metrics(result, out)
-    html = write_report(result, out, contact_every=contact_every)
+    html = write_report(result, out)
     return metrics_path, html

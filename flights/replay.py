@@ -26,14 +26,18 @@ from pathlib import Path
 
 from flights.common.errors import UserError
 from flights.common.paths import writable_file
+from flights.depth_stats import DepthStats, depth_scale
+from flights.progress import ProgressBar
 from flights.provenance import estimator_metadata, software_versions, utc_now
 from flights.record import (
     TOPIC_IMAGE,
+    TOPIC_POSE,
     RecordReader,
     RecordWriter,
     _Decoder,
     decode_image,
     depth_topic,
+    pose_from_msg,
     stats_topic,
 )
 from flights.repair import cut_note
@@ -116,9 +120,7 @@ def replay(
             resume_t = None  # nothing usable in it: start over
     replaced = {depth_topic(m) for m in models} | {stats_topic(m) for m in models}
 
-    from flights.compare import _progress
-
-    bar = _progress(progress, reader.frame_count, f"replay {', '.join(models)}")
+    bar = ProgressBar(progress, reader.frame_count, f"replay {', '.join(models)}")
     w = RecordWriter(partial, block_when_full=True, queue_size=64)
     decode_pool = ThreadPoolExecutor(1, thread_name_prefix="replay-decode")
     infer_pool = ThreadPoolExecutor(1, thread_name_prefix="replay-infer")
@@ -176,11 +178,12 @@ def replay(
                         unreadable.append(t)
                         bar.advance()
                         continue
+                    pose = poses.pop(t, None)
                     for m, res in results[t].items():
                         w.log_depth(m, t, res.depth_m)
-                        w.log_depth_stats(m, t, {"latency_ms": res.latency_ms, "relative": bool(res.relative),
-                                                 "frames_in": n_done_at[t], "frames_inferred": n_done_at[t],
-                                                 "frames_dropped": 0, "replay": True})  # fmt: skip
+                        DepthStats(latency_ms=res.latency_ms, relative=bool(res.relative), frames_in=n_done_at[t],
+                                   frames_inferred=n_done_at[t], frames_dropped=0, replay=True,
+                                   scale=depth_scale(res.depth_m, res.relative, intr, pose, mount)).write(w, m, t)  # fmt: skip
                     bar.advance()
                     done += 1
                 else:
@@ -199,6 +202,9 @@ def replay(
                 write_out()
 
         n_done_at: dict[int, int] = {}
+        poses: dict[int, tuple] = {}  # capture time -> the frame's /pose, until its depth is written
+        intr, mount = reader.camera()
+        any_relative = any(est.card.output.relative for est in estimators.values())
         decoder = _Decoder()
         for raw in reader.sorted_raw_messages():
             if resume_t is not None and raw.log_time_ns <= resume_t:
@@ -214,6 +220,8 @@ def replay(
                         write_out()
                         break
             pending.append(raw)
+            if raw.topic == TOPIC_POSE and any_relative:  # for the ground-plane scale of relative models
+                poses[raw.log_time_ns] = pose_from_msg(decoder.decode(raw))
             if raw.topic == TOPIC_IMAGE:
                 img = decoder.decode(raw)
                 # JPEG decoding runs on its own thread (OpenCV releases the GIL), overlapping inference.

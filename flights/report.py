@@ -6,7 +6,8 @@ Sections, following the paper's presentation:
 2. speed and consistency table (params, GFLOPs, latency, FPS, drops, temporal consistency);
 3. δ1-vs-FPS and RMSE-vs-FPS scatter plots;
 4. error along the route: a map of the flown path coloured by Abs Rel, and Abs Rel over time;
-5. a contact sheet every N frames: image | each model's depth | reference | each model's error.
+5. a contact sheet every N frames: image | each model's depth | reference | each model's error
+   (the rows :func:`flights.compare.compare` kept; the record is not read again).
 
 Models whose card says their weights are untrained are marked on *every*
 table with a note saying the numbers measure the pipeline, not the method.
@@ -19,8 +20,12 @@ import base64
 import html
 import io
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from flights.compare import Comparison, ModelComparison
 
 ACCURACY = (
     ("abs_rel", "Abs Rel", False),
@@ -63,8 +68,8 @@ def _img_tag(png: bytes, alt: str) -> str:
     return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{base64.b64encode(png).decode()}">'
 
 
-def _untrained_note(result: dict) -> str:
-    names = [m for m, r in result["models"].items() if r.get("untrained")]
+def _untrained_note(result: Comparison) -> str:
+    names = [m for m, r in result.models.items() if r.untrained]
     if not names:
         return ""
     return (
@@ -73,15 +78,15 @@ def _untrained_note(result: dict) -> str:
     )
 
 
-def _label(name: str, r: dict) -> str:
-    return html.escape(name) + (" †" if r.get("untrained") else "")
+def _label(name: str, r: ModelComparison) -> str:
+    return html.escape(name) + (" †" if r.untrained else "")
 
 
-def accuracy_table(result: dict) -> str:
-    models = result["models"]
+def accuracy_table(result: Comparison) -> str:
+    models = result.models
     best = {}
     for key, _, higher in ACCURACY:
-        vals = [r["overall"].get(key) for r in models.values()]
+        vals = [r.overall.get(key) for r in models.values()]
         vals = [v for v in vals if v is not None and np.isfinite(v)]
         if vals:
             best[key] = max(vals) if higher else min(vals)
@@ -90,40 +95,40 @@ def accuracy_table(result: dict) -> str:
     for name, r in models.items():
         cells = []
         for key, _, _ in ACCURACY:
-            v = r["overall"].get(key)
+            v = r.overall.get(key)
             s = _fmt(v)
             if len(models) > 1 and v is not None and best.get(key) == v:
                 s = f"<b>{s}</b>"
             cells.append(f"<td>{s}</td>")
         rows.append(f"<tr><td>{_label(name, r)}</td>{''.join(cells)}</tr>")
-    ref = "ground truth (simulator)" if result["reference"] == "truth" else f"reference model {result['reference']}"
+    ref = "ground truth (simulator)" if result.reference == "truth" else f"reference model {result.reference}"
     caption = (
-        f"Eigen metrics against {html.escape(ref)}; depth capped at {result['cap_m']:g} m, per-frame median scaling; "
-        f"mean over the {result['frames_common']} frames every model has depth for (every {result['every']}; "
+        f"Eigen metrics against {html.escape(ref)}; depth capped at {result.cap_m:g} m, per-frame median scaling; "
+        f"mean over the {result.frames_common} frames every model has depth for (every {result.every}; "
         "metrics.json also has each model over all its frames). "
         f"{_untrained_note(result)}"
     )
     return f"<table><tr><th>Model</th>{head}</tr>{''.join(rows)}<caption>{caption}</caption></table>"
 
 
-def speed_table(result: dict) -> str:
+def speed_table(result: Comparison) -> str:
     rows = []
-    for name, r in result["models"].items():
-        card = r.get("card") or {}
-        lat = r["latency_ms"]
-        d = r["drops"]
+    for name, r in result.models.items():
+        card = r.card
+        lat = r.latency_ms
+        d = r.drops
         rows.append(
             "<tr>"
             f"<td>{_label(name, r)}</td><td>{_fmt(card.get('params_m') or _params_m(card), 2)}</td>"
             f"<td>{_input_size(card)}</td><td>{_fmt(card.get('gflops'), 2)}</td>"
             f"<td>{_fmt(lat['mean'], 1)}</td><td>{_fmt(lat['p95'], 1)}</td>"
-            f"<td>{_fmt(r['fps_model'], 1)}</td><td>{html.escape(r.get('measured_in', ''))}</td>"
-            f"<td>{_fmt(r['fps_achieved'], 1)}</td>"
+            f"<td>{_fmt(r.fps_model, 1)}</td><td>{html.escape(r.measured_in)}</td>"
+            f"<td>{_fmt(r.fps_achieved, 1)}</td>"
             f"<td>{_fmt(d.get('frames_dropped'))}/{_fmt(d.get('frames_in'))}</td>"
-            f"<td>{_fmt(r['temporal_consistency']['tc_abs_rel'])}</td>"
+            f"<td>{_fmt(r.temporal_consistency['tc_abs_rel'])}</td>"
             "</tr>"
         )
-    floor = result.get("reference_temporal_consistency")
+    floor = result.reference_temporal_consistency
     caption = (
         "Latency is the model's total (pre + inference + post) per frame as recorded — during the flight (sharing the "
         "CPU with everything else) or during a replay (batched) — and FPS (model) = 1000 / mean latency, so compare "
@@ -154,7 +159,7 @@ def _params_m(card: dict):
     return p
 
 
-def scatter_plots(result: dict) -> tuple[bytes, bytes]:
+def scatter_plots(result: Comparison) -> tuple[bytes, bytes]:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -163,15 +168,13 @@ def scatter_plots(result: dict) -> tuple[bytes, bytes]:
     out = []
     for key, label in (("a1", "δ<1.25 (higher is better)"), ("rmse", "RMSE m (lower is better)")):
         fig, ax = plt.subplots(figsize=(5, 3.6))
-        for name, r in result["models"].items():
-            fps = r["fps_model"] or r["fps_achieved"]
-            v = r["overall"].get(key)
+        for name, r in result.models.items():
+            fps = r.fps_model or r.fps_achieved
+            v = r.overall.get(key)
             if fps is None or v is None or not np.isfinite(v):
                 continue
-            ax.scatter([fps], [v], s=60, marker="s" if r.get("measured_in") == "replay" else "o")
-            ax.annotate(
-                name + (" †" if r.get("untrained") else ""), (fps, v), textcoords="offset points", xytext=(6, 4)
-            )
+            ax.scatter([fps], [v], s=60, marker="s" if r.measured_in == "replay" else "o")
+            ax.annotate(name + (" †" if r.untrained else ""), (fps, v), textcoords="offset points", xytext=(6, 4))
         ax.margins(0.3)
         ax.set_xlabel("FPS (model, this machine; ● in flight, ■ in replay)")
         ax.set_ylabel(label)
@@ -181,22 +184,22 @@ def scatter_plots(result: dict) -> tuple[bytes, bytes]:
     return out[0], out[1]
 
 
-def route_plots(result: dict, max_maps: int = 3) -> bytes | None:
+def route_plots(result: Comparison, max_maps: int = 3) -> bytes | None:
     """A map of the route per model coloured by Abs Rel (one colour scale), and Abs Rel over time."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    models = result["models"]
-    if not any(r["per_frame"] for r in models.values()):
+    models = result.models
+    if not any(r.per_frame for r in models.values()):
         return None
     names = list(models)[:max_maps]
 
     def scored(p) -> bool:  # frames without depth or without valid truth pixels carry None/nan
         return p.get("abs_rel") is not None and bool(np.isfinite(p["abs_rel"]))
 
-    all_err = [p["abs_rel"] for r in models.values() for p in r["per_frame"] if scored(p)]
+    all_err = [p["abs_rel"] for r in models.values() for p in r.per_frame if scored(p)]
     # One nan would make the colour scale nan (every point one colour), hence scored().  The scale ends at
     # the 90th percentile: frames on the ground (take-off, landing) score far worse than any in flight and
     # would otherwise leave the whole route one dark colour.
@@ -204,19 +207,19 @@ def route_plots(result: dict, max_maps: int = 3) -> bytes | None:
     fig, axes = plt.subplots(1, len(names) + 1, figsize=(4.2 * (len(names) + 1), 4), layout="constrained")
     sc = None
     for ax, name in zip(axes, names):
-        pf = [p for p in models[name]["per_frame"] if p.get("north") is not None and scored(p)]
+        pf = [p for p in models[name].per_frame if p.get("north") is not None and scored(p)]
         if pf:
             sc = ax.scatter([p["east"] for p in pf], [p["north"] for p in pf], c=[p["abs_rel"] for p in pf],
                             cmap="viridis", vmin=0, vmax=vmax, s=12)  # fmt: skip
         ax.set_aspect("equal", adjustable="datalim")
         ax.set_xlabel("east of home (m)")
         ax.set_ylabel("north of home (m)")
-        ax.set_title(f"{name}" + (" †" if models[name].get("untrained") else ""))
+        ax.set_title(f"{name}" + (" †" if models[name].untrained else ""))
     if sc is not None:
         fig.colorbar(sc, ax=list(axes[: len(names)]), label="Abs Rel", shrink=0.8)
     ax_t = axes[-1]
     for name, r in models.items():
-        pts = [(p["t_s"], p["abs_rel"]) for p in r["per_frame"] if scored(p)]
+        pts = [(p["t_s"], p["abs_rel"]) for p in r.per_frame if scored(p)]
         if pts:
             t, v = zip(*pts)
             ax_t.plot(t, v, label=name, lw=1)
@@ -249,61 +252,30 @@ def _colorize_error(err: np.ndarray) -> np.ndarray:
     return (rgb * 255).astype(np.uint8)
 
 
-def contact_sheet(result: dict, every: int, max_rows: int = 8) -> bytes | None:
-    """image | each model's depth | reference | each model's Abs Rel error, every ``every`` frames."""
-    import cv2
+def contact_sheet(result: Comparison) -> bytes | None:
+    """image | each model's depth | reference | each model's Abs Rel error, for the rows compare kept."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from flights.compare import _resize_to
-    from flights.record import RecordReader
-    from perception.metrics import median_scale
-
-    reader = RecordReader(result["record"])
-    ref_name = result["reference"]
-    models = list(result["models"])
+    if not result.sheet:
+        return None
+    models = list(result.models)
+    cap = result.cap_m
     rows = []
-    # Rows are ``every`` frames apart among the frames worth showing: every model has depth, the
-    # reference covers the view, and the vehicle is flying (the ground before take-off says little).
-    next_index = 0
-    for frame in reader.frames(models + ([] if ref_name == "truth" else [ref_name])):
-        if frame.index < next_index:
-            continue
-        ref = frame.truth_depth if ref_name == "truth" else frame.depths.get(ref_name)
-        if ref is None or not all(m in frame.depths for m in models):
-            continue
-        if np.mean(np.isfinite(ref) & (ref > 0) & (ref <= result["cap_m"])) < 0.3:
-            continue
-        if (frame.pose is None and reader.topics.get("/pose")) or (frame.pose is not None and -frame.pose[0][2] < 2.0):
-            continue
-        try:
-            image = frame.image  # decodes the JPEG: once
-        except ValueError:
-            continue  # a torn JPEG: its depth was scored, but it has no picture to show; the next frame does
-        next_index = frame.index + every
-        h, w = ref.shape
-        if image.shape[:2] != (h, w):
-            image = cv2.resize(image, (w, h))
-        preds = []
-        for m in models:
-            p = _resize_to(frame.depths[m], ref.shape)
-            s = median_scale(p, ref, cap=result["cap_m"])
-            preds.append(p * (s if np.isfinite(s) else 1.0))
+    for row in result.sheet:
+        ref = row.reference
+        preds = [row.depths[m] for m in models]
         with np.errstate(divide="ignore", invalid="ignore"):
             errs = [np.abs(p - ref) / ref for p in preds]
         finite = ref[np.isfinite(ref) & (ref > 0)]
-        near, far = np.percentile(finite, [2, 98]) if finite.size else (1.0, result["cap_m"])
-        far = max(min(far, result["cap_m"]), near * 1.01)
-        tiles = [image] + [_colorize_depth(p, near, far) for p in preds] + [_colorize_depth(ref, near, far)]
+        near, far = np.percentile(finite, [2, 98]) if finite.size else (1.0, cap)
+        far = max(min(far, cap), near * 1.01)
+        tiles = [row.image] + [_colorize_depth(p, near, far) for p in preds] + [_colorize_depth(ref, near, far)]
         tiles += [_colorize_error(e) for e in errs]
-        rows.append((frame.index, tiles))
-        if len(rows) >= max_rows:
-            break
-    if not rows:
-        return None
-    titles = ["image"] + [f"{m}" for m in models] + [ref_name] + [f"error {m}" for m in models]
+        rows.append((row.index, tiles))
+    titles = ["image"] + [f"{m}" for m in models] + [result.reference] + [f"error {m}" for m in models]
     ncol = len(titles)
     h, w = rows[0][1][0].shape[:2]
     fig, axes = plt.subplots(len(rows), ncol, figsize=(2.6 * ncol, 2.6 * h / w * len(rows) + 0.4), squeeze=False)
@@ -321,37 +293,35 @@ def contact_sheet(result: dict, every: int, max_rows: int = 8) -> bytes | None:
     return _png(fig)
 
 
-def write_report(result: dict, out_dir: Path, contact_every: int | None = None) -> Path:
+def write_report(result: Comparison, out_dir: Path) -> Path:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    if contact_every is None:  # about 6 rows over the whole record
-        contact_every = max(1, result["frames"] // 7)
     pngs: dict[str, bytes] = {}
     pngs["accuracy_vs_fps.png"], pngs["rmse_vs_fps.png"] = scatter_plots(result)
     route = route_plots(result)
     if route is not None:
         pngs["error_along_route.png"] = route
-    sheet = contact_sheet(result, contact_every)
+    sheet = contact_sheet(result)
     if sheet is not None:
         pngs["contact_sheet.png"] = sheet
     for name, data in pngs.items():
         (out_dir / name).write_bytes(data)
 
     warn = ""
-    if any(r.get("untrained") for r in result["models"].values()):
+    if any(r.untrained for r in result.models.values()):
         warn = '<p class="warn">Some models run with <b>untrained</b> weights (marked †). Their accuracy is meaningless until trained weights are installed; the report shows the pipeline works end to end.</p>'  # fmt: skip
-    if not result.get("record_complete", True):
+    if not result.record_complete:
         warn += '<p class="warn">The record was unfinished (the recorder stopped without closing it); this report covers what could be read.</p>'  # fmt: skip
     meta = (
         '<table class="meta">'
-        f"<tr><td>record</td><td>{html.escape(result['record'])}</td></tr>"
-        f"<tr><td>frames</td><td>{result['frames']} ({result['frames_scored']} scored, every {result['every']})</td></tr>"
-        f"<tr><td>duration</td><td>{result['duration_s']:.1f} s</td></tr>"
-        f"<tr><td>reference</td><td>{html.escape(result['reference'])}</td></tr>"
+        f"<tr><td>record</td><td>{html.escape(result.record)}</td></tr>"
+        f"<tr><td>frames</td><td>{result.frames} ({result.frames_scored} scored, every {result.every})</td></tr>"
+        f"<tr><td>duration</td><td>{result.duration_s:.1f} s</td></tr>"
+        f"<tr><td>reference</td><td>{html.escape(result.reference)}</td></tr>"
         "</table>"
     )
     parts = [
-        f"<!doctype html><html><head><meta charset='utf-8'><title>uavdepth comparison — {html.escape(Path(result['record']).name)}</title>",
+        f"<!doctype html><html><head><meta charset='utf-8'><title>uavdepth comparison — {html.escape(Path(result.record).name)}</title>",
         f"<style>{CSS}</style></head><body>",
         "<h1>Depth model comparison</h1>",
         meta,
@@ -369,7 +339,7 @@ def write_report(result: dict, out_dir: Path, contact_every: int | None = None) 
         parts += ["<h2>Error along the route</h2>", _img_tag(route, "error along the route"), _untrained_note(result)]
     if sheet is not None:
         parts += [
-            f"<h2>Contact sheet (every {contact_every} frames)</h2>",
+            f"<h2>Contact sheet (every {result.sheet_every} frames)</h2>",
             "<p>Depth drawn as inverse depth (near is bright) after median scaling; error is |d − d*| / d* (0 to 0.5).</p>",
             _img_tag(sheet, "contact sheet"),
             _untrained_note(result),

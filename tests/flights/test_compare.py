@@ -33,32 +33,32 @@ def sim_record(tmp_path_factory):
 
 def test_passthrough_of_truth_scores_exactly_zero(sim_record):
     res = compare(sim_record, progress=False)
-    assert res["reference"] == "truth"
-    m = res["models"]["passthrough"]["overall"]
+    assert res.reference == "truth"
+    m = res.models["passthrough"].overall
     assert m["abs_rel"] == 0.0 and m["sq_rel"] == 0.0 and m["rmse"] == 0.0 and m["rmse_log"] == 0.0
     assert m["a1"] == m["a2"] == m["a3"] == 1.0
     assert m["scale"] == 1.0
-    assert res["models"]["passthrough"]["frames_scored"] == 16
+    assert res.models["passthrough"].frames_scored == 16
 
 
 def test_worse_models_score_worse_and_temporal_consistency_sees_it(sim_record):
     res = compare(sim_record, progress=False)
-    noisy = res["models"]["noisy"]
-    assert 0.05 < noisy["overall"]["abs_rel"] < 0.15  # median scaling removed the 0.37 scale
-    assert noisy["overall"]["scale"] == pytest.approx(1 / 0.37, rel=0.05)
-    tc_truth = res["models"]["passthrough"]["temporal_consistency"]["tc_abs_rel"]
-    tc_noisy = noisy["temporal_consistency"]["tc_abs_rel"]
+    noisy = res.models["noisy"]
+    assert 0.05 < noisy.overall["abs_rel"] < 0.15  # median scaling removed the 0.37 scale
+    assert noisy.overall["scale"] == pytest.approx(1 / 0.37, rel=0.05)
+    tc_truth = res.models["passthrough"].temporal_consistency["tc_abs_rel"]
+    tc_noisy = noisy.temporal_consistency["tc_abs_rel"]
     assert tc_truth < 0.01  # exact depth + exact poses: only pixel quantisation
     assert tc_noisy > 5 * tc_truth
-    assert res["reference_temporal_consistency"] == pytest.approx(tc_truth, abs=1e-6)
-    assert res["models"]["halfres"]["overall"]["abs_rel"] < 0.05
-    assert res["models"]["passthrough"]["latency_ms"]["mean"] == pytest.approx(21.0)
-    assert res["models"]["passthrough"]["fps_model"] == pytest.approx(1000 / 21.0)
+    assert res.reference_temporal_consistency == pytest.approx(tc_truth, abs=1e-6)
+    assert res.models["halfres"].overall["abs_rel"] < 0.05
+    assert res.models["passthrough"].latency_ms["mean"] == pytest.approx(21.0)
+    assert res.models["passthrough"].fps_model == pytest.approx(1000 / 21.0)
 
 
 def test_every_n_scores_a_subset(sim_record):
     res = compare(sim_record, every=4, progress=False)
-    assert [p["index"] for p in res["models"]["noisy"]["per_frame"]] == [0, 4, 8, 12]
+    assert [p["index"] for p in res.models["noisy"].per_frame] == [0, 4, 8, 12]
 
 
 def test_report_and_metrics_files(sim_record, tmp_path):
@@ -78,7 +78,7 @@ def test_untrained_models_are_flagged_on_every_table(tmp_path):
     write_synthetic_record(path, n_frames=4, models={"rtsmono-xs": scaled_noisy})
     # the card written by the synthetic record says "synthetic"; mark it untrained as perception's cards do
     res = compare(path, progress=False)
-    res["models"]["rtsmono-xs"]["untrained"] = True
+    res.models["rtsmono-xs"].untrained = True
     from flights.report import write_report
 
     html = write_report(res, tmp_path / "rep").read_text()
@@ -88,8 +88,8 @@ def test_untrained_models_are_flagged_on_every_table(tmp_path):
 def test_record_without_truth_uses_the_reference_model(tmp_path):
     path = write_synthetic_record(tmp_path / "real.mcap", n_frames=6, models={"a": passthrough, "b": scaled_noisy}, truth=False)  # fmt: skip
     res = compare(path, progress=False)
-    assert res["reference"] == "a" and list(res["models"]) == ["b"]
-    assert res["models"]["b"]["overall"]["abs_rel"] > 0.05
+    assert res.reference == "a" and list(res.models) == ["b"]
+    assert res.models["b"].overall["abs_rel"] > 0.05
     with pytest.raises(UserError, match="no /truth/depth.*--reference MODEL.*a, b"):
         compare(path, reference="truth", progress=False)
     with pytest.raises(UserError, match="'zz': not in"):
