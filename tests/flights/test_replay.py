@@ -61,10 +61,10 @@ def test_replay_adds_depth_and_carries_everything_over(source, estimator, tmp_pa
     assert all(MODEL in f.depths and f.depths[MODEL].shape == (64, 96) for f in frames)
     assert all(np.isfinite(f.depths[MODEL]).all() for f in frames)
     res = compare(out, progress=False)  # metrics for each model against truth
-    assert set(res["models"]) == {"old", MODEL}
+    assert set(res.models) == {"old", MODEL}
     # 0.5×truth, median-scaled: exact but for the log16 codec's rounding of both (each within DEPTH_MAX_REL_ERROR)
-    assert res["models"]["old"]["overall"]["abs_rel"] == pytest.approx(0.0, abs=4 * DEPTH_MAX_REL_ERROR)
-    assert res["models"][MODEL]["untrained"] is (get_card(MODEL).weights.status == "untrained")
+    assert res.models["old"].overall["abs_rel"] == pytest.approx(0.0, abs=4 * DEPTH_MAX_REL_ERROR)
+    assert res.models[MODEL].untrained is (get_card(MODEL).weights.status == "untrained")
 
 
 def test_interrupted_replay_resumes_without_redoing_frames(source, estimator, tmp_path):
