@@ -78,10 +78,9 @@ def check_size(w: int, h: int, what: str = "size") -> tuple[int, int]:
 
 def parse_size(text: str, what: str = "size") -> tuple[int, int]:
     """'640x192' -> (640, 192), within :func:`check_size`'s bounds."""
-    m = re.fullmatch(r"\s*(\d{1,6})\s*[xX]\s*(\d{1,6})\s*", str(text))
-    if not m:
-        raise UserError(f"{what} {text!r}: expected WIDTHxHEIGHT, e.g. 640x192")
-    return check_size(int(m.group(1)), int(m.group(2)), what)
+    from flights.common.sizes import parse_wxh
+
+    return check_size(*parse_wxh(text, what, example="640x192"), what)
 
 
 def builtin_cards() -> list[ModelCard]:

@@ -1,4 +1,4 @@
-"""What every uavdepth package shares: frames and geodesy, the flight clock, config loading, errors, JSON values, lazy APIs.
+"""What every uavdepth package shares: frames and geodesy, the flight clock, config loading, errors, JSON values, WxH sizes, lazy APIs.
 
 This sub-package is the one place ``mission``, ``perception`` and ``sim`` may
 import from ``flights``; it imports nothing else of uavdepth.
@@ -10,6 +10,7 @@ from flights.common.config import ConfigError, build, load_yaml, parse_yaml, to_
 from flights.common.errors import UserError
 from flights.common.frames import CameraMount, GeoPoint
 from flights.common.jsonable import jsonable
+from flights.common.sizes import parse_wxh
 from flights.common.types import Frame, Intrinsics
 
 __all__ = [
@@ -25,6 +26,7 @@ __all__ = [
     "load_yaml",
     "monotonic_ns",
     "ns_to_s",
+    "parse_wxh",
     "parse_yaml",
     "s_to_ns",
     "to_plain",
