@@ -57,8 +57,8 @@ def _rendered_frames(n: int) -> tuple[list, str]:
     """(rgb, truth depth, model depth) along a demo-like loop over world 7, and where the model depth came from."""
     from bench.render import flight_poses
     from flights.common.types import Intrinsics
+    from sim.city import build_city
     from sim.render import Renderer
-    from sim.world import build_city
 
     K = Intrinsics.from_hfov(W, H, np.deg2rad(90)).K
     with Renderer(build_city(7), W, H) as r:

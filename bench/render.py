@@ -26,8 +26,8 @@ import numpy as np
 
 from flights.common.frames import CameraMount, camera_pose_ned, quat_from_euler
 from flights.common.types import Intrinsics
+from sim.city import build_city
 from sim.render import Renderer
-from sim.world import build_city
 
 
 def flight_poses(n: int):

@@ -58,8 +58,8 @@ def poses_from_records(records: list[Path], every: int = EVERY, min_height: floa
 def render_record(out: str | Path, doc: dict | None = None) -> Path:
     """Render the pose list (default: the shipped one) into a record with truth; returns its path."""
     from flights.record import TOPIC_TRUTH_POSE, RecordWriter
+    from sim.city import build_city
     from sim.render import Renderer
-    from sim.world import build_city
 
     doc = doc or json.loads(POSES_FILE.read_text())
     c = doc["camera"]

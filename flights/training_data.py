@@ -61,7 +61,7 @@ def _street_loop(world: int, rng, candidates: int = 8) -> list[dict]:
     Of ``candidates`` random blocks, the one with the most room over its streets is
     kept, so the loop flies between the buildings rather than being lifted over them.
     """
-    from sim.world import build_city
+    from sim.city import build_city
 
     city = build_city(world)
     mesh = city.to_trimesh()
@@ -181,7 +181,7 @@ def _lowest_margin(route_items: list[dict], mesh) -> float:
 
 def lift_to_clear(route_items: list[dict], world: int) -> list[dict]:
     """Raise the route's altitude in 5 m steps until it clears the world's buildings by CLEARANCE_M."""
-    from sim.world import build_city
+    from sim.city import build_city
 
     mesh = build_city(world).to_trimesh()
     items = [dict(it) for it in route_items]

@@ -29,8 +29,9 @@ _API = {
     "parse_fault": "sim.simulator",
     # the world and the camera (issue 5)
     "World": "sim.world",
-    "build_city": "sim.world",
+    "build_city": "sim.city",
     "load_mesh_world": "sim.world",
+    "WorldBuilder": "sim.world",
     "Renderer": "sim.render",
     "SimCamera": "sim.camera",
     "CameraStreamServer": "sim.camera_stream",

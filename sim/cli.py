@@ -1,8 +1,9 @@
 """The ``uavdepth`` subcommands of the sim package: ``sim`` (run the simulated vehicle) and ``render``.
 
 ``sim`` runs like PX4 SITL: MAVLink on UDP 14540 (API) and 14550 (GCS).
-With ``--camera`` it also serves the camera stream (see :mod:`sim.camera_stream`,
-whose ``add_camera_arguments`` / ``attach_camera`` this module calls).
+With ``--camera`` it also serves the camera stream (:func:`add_camera_arguments`
+are its options, :func:`camera_from_args` reads them, and
+:func:`sim.camera_stream.attach_camera` serves it).
 ``render`` writes one RGB + depth view of a procedural world.
 """
 
@@ -61,12 +62,7 @@ def _register_sim(subparsers) -> None:
     p.add_argument(
         "--param", action="append", default=[], metavar="NAME=VALUE", help="set a parameter, e.g. NAV_DLL_ACT=0"
     )
-    try:
-        from sim.camera_stream import add_camera_arguments
-
-        add_camera_arguments(p)
-    except ImportError:  # the camera stream is optional
-        pass
+    add_camera_arguments(p)
     p.set_defaults(func=_run_sim)
 
 
@@ -87,7 +83,7 @@ def _parse_home(text: str):
 def _signing_key(args) -> bytes | None:
     import os
 
-    from sim.simulator import signing_key_from_passphrase
+    from sim.mavlink import signing_key_from_passphrase
 
     passphrase = args.signing if args.signing is not None else os.environ.get("UAVDEPTH_MAVLINK_SIGNING")
     return None if passphrase is None else signing_key_from_passphrase(passphrase)
@@ -153,6 +149,103 @@ def _run_sim(args) -> int:
     return 0
 
 
+# --- the camera and world options (uavdepth sim --camera, uavdepth render) -----
+
+
+def add_camera_arguments(parser) -> None:
+    """The camera options of ``uavdepth sim``."""
+    from sim.camera_stream.protocol import DEFAULT_PORT
+
+    g = parser.add_argument_group("camera", "the simulated flight camera and its loopback stream")
+    g.add_argument("--camera", action="store_true", help="render the camera and serve it on tcp://127.0.0.1:PORT")
+    g.add_argument(
+        "--camera-port", type=int, default=DEFAULT_PORT, metavar="PORT", help=f"stream port (default {DEFAULT_PORT})"
+    )
+    g.add_argument(
+        "--camera-rate", type=float, default=10.0, metavar="HZ", help="frames per second of sim time (default 10)"
+    )
+    g.add_argument("--camera-size", default="480x270", metavar="WxH", help="image size (default 480x270)")
+    g.add_argument(
+        "--camera-hfov", type=float, default=90.0, metavar="DEG", help="horizontal field of view (default 90)"
+    )
+    g.add_argument(
+        "--camera-pitch",
+        type=float,
+        default=-15.0,
+        metavar="DEG",
+        help="mount pitch, negative looks down (default -15)",
+    )
+    g.add_argument(
+        "--camera-noise", type=float, default=0.0, metavar="DN", help="sensor read noise, 8-bit levels (default 0)"
+    )
+    g.add_argument(
+        "--camera-depth-codec",
+        choices=("raw", "zlib"),
+        default="raw",
+        help="how truth depth travels: raw float32 (default, best on loopback) or zlib (about half the bytes)",
+    )
+    _add_world_arguments(g, "fly in this mesh (OBJ/GLB, metres, around home) instead")
+
+
+def _add_world_arguments(parser, mesh_help: str) -> None:
+    """``--world SEED`` and ``--world-mesh FILE``, read by :func:`world_from_args`."""
+    from sim.world import DEFAULT_WORLD_SEED
+
+    parser.add_argument(
+        "--world",
+        type=int,
+        default=DEFAULT_WORLD_SEED,
+        metavar="SEED",
+        help=f"which procedural city (default {DEFAULT_WORLD_SEED})",
+    )
+    parser.add_argument("--world-mesh", default=None, metavar="FILE", help=mesh_help)
+
+
+def world_from_args(args, home):
+    """The World the options name: the user's mesh, or the procedural city of ``--world``."""
+    from sim.city import build_city
+    from sim.world import load_mesh_world
+
+    return load_mesh_world(args.world_mesh, home) if args.world_mesh else build_city(args.world, home=home)
+
+
+def _parse_size(text: str, option: str) -> tuple[int, int]:
+    """A WxH image size the sim can render."""
+    from flights.common.errors import UserError
+    from flights.common.sizes import parse_wxh
+
+    w, h = parse_wxh(text, option, example="480x270")
+    if not (16 <= w <= 8192 and 16 <= h <= 8192):
+        raise UserError(f"{option} {text!r}: width and height must be 16..8192 pixels")
+    return w, h
+
+
+def camera_from_args(args, home=None):
+    """(World, SimCamera) from the parsed camera options; bad values raise UserError."""
+    import numpy as np
+
+    from flights.common.errors import UserError
+    from flights.common.frames import CameraMount
+    from flights.common.types import Intrinsics
+    from sim.camera import SimCamera
+    from sim.world import DEFAULT_HOME
+
+    w, h = _parse_size(args.camera_size, "--camera-size")
+    if not 1.0 <= args.camera_hfov <= 170.0:
+        raise UserError(f"--camera-hfov {args.camera_hfov}: must be 1..170 degrees")
+    if not -90.0 <= args.camera_pitch <= 90.0:
+        raise UserError(f"--camera-pitch {args.camera_pitch}: must be -90..90 degrees")
+    if not 0.0 < args.camera_rate <= 120.0:
+        raise UserError(f"--camera-rate {args.camera_rate}: must be in (0, 120] Hz")
+    if args.camera_noise < 0:
+        raise UserError(f"--camera-noise {args.camera_noise}: must be >= 0")
+    world = world_from_args(args, home or DEFAULT_HOME)
+    intr = Intrinsics.from_hfov(w, h, np.deg2rad(args.camera_hfov))
+    mount = CameraMount(pitch=np.deg2rad(args.camera_pitch))
+    cam = SimCamera(world, intr, mount, args.camera_rate, noise=args.camera_noise or None, seed=args.world)
+    return world, cam
+
+
 # --- uavdepth render ---------------------------------------------------------
 
 
@@ -166,10 +259,7 @@ def _register_render(subparsers) -> None:
             "side by side.  Without --pose it looks north from 40 m above the world's centre, pitched down 15 deg."
         ),
     )
-    p.add_argument("--world", type=int, default=0, metavar="SEED", help="which procedural city (default 0)")
-    p.add_argument(
-        "--world-mesh", default=None, metavar="FILE", help="render this mesh (OBJ/GLB, metres around home) instead"
-    )
+    _add_world_arguments(p, "render this mesh (OBJ/GLB, metres around home) instead")
     p.add_argument(
         "--pose",
         default=None,
@@ -214,9 +304,9 @@ def _render(args) -> int:
     from flights.common.errors import UserError
     from flights.common.frames import CameraMount, GeoPoint, camera_pose_ned, geodetic_to_ned, quat_from_euler
     from flights.common.types import Intrinsics
-    from sim.camera_stream import parse_size
-    from sim.render import Renderer, colourize_depth, depth_legend
-    from sim.world import DEFAULT_HOME, build_city, load_mesh_world
+    from sim.depth_colours import colourize_depth, depth_legend
+    from sim.render import Renderer
+    from sim.world import DEFAULT_HOME
 
     home = DEFAULT_HOME
     if args.home:
@@ -235,7 +325,7 @@ def _render(args) -> int:
         position = geodetic_to_ned(lat, lon, alt, home)
     else:
         position, yaw, pitch = np.array([0.0, 0.0, -40.0]), 0.0, -15.0
-    w, h = parse_size(args.size, "--size")
+    w, h = _parse_size(args.size, "--size")
     if not 1.0 <= args.hfov <= 170.0:
         raise UserError(f"--hfov {args.hfov}: must be 1..170 degrees")
     out = Path(args.out)
@@ -245,7 +335,7 @@ def _render(args) -> int:
         raise UserError(f"--out {out}: the folder {out.parent} does not exist")
     if not os.access(out.parent, os.W_OK) or (out.exists() and not os.access(out, os.W_OK)):
         raise UserError(f"--out {out}: cannot write it (is the folder writable?)")
-    world = load_mesh_world(args.world_mesh, home) if args.world_mesh else build_city(args.world, home=home)
+    world = world_from_args(args, home)
     intr = Intrinsics.from_hfov(w, h, math.radians(args.hfov))
     pose = camera_pose_ned(
         position, quat_from_euler(0.0, 0.0, math.radians(yaw)), CameraMount(pitch=math.radians(pitch))

@@ -4,7 +4,7 @@ import numpy as np
 
 from flights.spec import load_demo_spec
 from mission import route_from_spec
-from sim.world import build_city
+from sim.city import build_city
 
 CLEARANCE_M = 10.0  # vertical margin over anything within LATERAL_M of the path
 LATERAL_M = 6.0

@@ -8,7 +8,7 @@ import pytest
 from flights.common.frames import CameraMount, quat_from_euler
 from flights.common.types import Frame, Intrinsics
 from sim.camera import CameraEffects, SimCamera
-from sim.world import build_city
+from sim.city import build_city
 
 SMALL = Intrinsics.from_hfov(96, 54, np.deg2rad(90))
 POSE = (np.array([40.0, 10.0, -35.0]), quat_from_euler(0.0, 0.0, 0.4))
@@ -49,7 +49,7 @@ def test_capture_fills_truth_and_follows_the_sim_clock(city):
 
 def test_same_seed_gives_identical_frames_with_noise(city):
     fx = CameraEffects(noise_std=3.0, shot_noise=0.5)
-    from sim.world import _build_city
+    from sim.city import _build_city
 
     fresh = _build_city(3, 1000.0, city.home)  # built again from the seed, not the cached World
     a, b = SimCamera(city, SMALL, effects=fx, seed=5), SimCamera(fresh, SMALL, effects=fx, seed=5)

@@ -20,11 +20,11 @@ from sim.camera_stream import (
     CameraStreamClosed,
     CameraStreamError,
     CameraStreamServer,
-    add_camera_arguments,
     attach_camera,
     encode_message,
 )
-from sim.world import build_city
+from sim.city import build_city
+from sim.cli import add_camera_arguments
 from tests.helpers import free_tcp_port, wait_for
 
 SMALL = Intrinsics.from_hfov(64, 36, np.deg2rad(90))

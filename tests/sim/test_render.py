@@ -15,7 +15,8 @@ from flights.common.frames import (
 )
 from flights.common.types import Intrinsics
 from sim.render import Lighting, Renderer, pose_to_T_enu_optical
-from sim.world import LAYER, WorldBuilder, texture_layers
+from sim.world import WorldBuilder
+from sim.world_textures import LAYER, texture_layers
 
 W, H = 160, 96
 

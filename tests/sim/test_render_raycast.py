@@ -8,8 +8,8 @@ import trimesh
 
 from flights.common.frames import CameraMount, camera_pose_ned, quat_from_euler
 from flights.common.types import Intrinsics
+from sim.city import build_city
 from sim.render import DETAIL_DISTANCE_M, Renderer, pose_to_T_enu_optical
-from sim.world import build_city
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 
 from flights.common.errors import UserError
-from sim.world import LAYER, build_city, load_mesh_world
+from sim.city import build_city
+from sim.world import load_mesh_world
+from sim.world_textures import LAYER
 
 
 @pytest.fixture(scope="module")
@@ -15,7 +17,7 @@ def city():
 
 
 def test_same_seed_same_world_other_seed_other_world(city):
-    from sim.world import _build_city
+    from sim.city import _build_city
 
     again = _build_city(7, 1000.0, city.home)  # built afresh, not the cached one
     assert again.fingerprint() == city.fingerprint()
