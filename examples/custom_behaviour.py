@@ -269,8 +269,8 @@ async def behaviour(args, url: str, cam, estimators: dict, is_sim: bool) -> Reco
 
 def main(argv=None) -> int:
     from flights.camera import open_camera
-    from flights.sim_process import SimProcess
     from flights.replay import load_estimators
+    from flights.sim_process import SimProcess
     from flights.spec import CameraSpec, FlightSpec, SimOptions, VehicleSpec
     from mission import Home, MissionSpec
 

@@ -27,7 +27,7 @@ import sys
 from pathlib import Path
 
 from flights.common.errors import UserError
-from flights.fly import FlightOptions, fly
+from flights.fly import FlightEnd, FlightOptions, fly
 from flights.record import RecordReader, depth_topic
 from flights.spec import CameraSpec, FlightSpec, PerceptionSpec, RecordSpec, SimOptions, VehicleSpec
 from mission import Home, MissionSpec, route_from_spec, save_route, validate_route
@@ -136,7 +136,7 @@ def main(argv=None) -> int:
           f"{((rec.end_ns or 0) - (rec.start_ns or 0)) / 1e9:.1f} s of sim time")  # fmt: skip
     if summary.pose_error_p95_m is not None:
         print(f"  recorded pose vs sim truth: p95 {summary.pose_error_p95_m:.2f} m")
-    return 0 if summary.end_reason.startswith("mission complete") or "landed" in summary.end_reason else 1
+    return 0 if summary.end is FlightEnd.COMPLETE else 1
 
 
 if __name__ == "__main__":

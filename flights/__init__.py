@@ -27,6 +27,7 @@ _API = {
     "open_camera": "flights.camera",
     "PerceptionWorker": "flights.perception_worker",
     "FlightOptions": "flights.fly",
+    "FlightEnd": "flights.flight",
     "fly": "flights.fly",
     "replay": "flights.replay",
     "compare": "flights.compare",

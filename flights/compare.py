@@ -23,7 +23,6 @@ depth per second of flight, and drops the worker's counters.
 from __future__ import annotations
 
 import json
-import math
 import sys
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -32,6 +31,7 @@ import numpy as np
 
 from flights.common import frames as fr
 from flights.common.errors import UserError
+from flights.common.jsonable import jsonable
 from flights.common.paths import writable_dir
 from flights.depth_stats import DepthStats
 from flights.progress import ProgressBar
@@ -347,18 +347,8 @@ def _is_untrained(card: dict) -> bool:
 def write_metrics(result: Comparison, out_dir: Path) -> Path:
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / "metrics.json"
-    path.write_text(json.dumps(_nan_to_none(result.to_dict()), indent=2))
+    path.write_text(json.dumps(jsonable(result.to_dict()), indent=2))
     return path
-
-
-def _nan_to_none(v):
-    if isinstance(v, dict):
-        return {k: _nan_to_none(x) for k, x in v.items()}
-    if isinstance(v, list):
-        return [_nan_to_none(x) for x in v]
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    return v
 
 
 def run_compare(record, reference="auto", every=1, out_dir="report", contact_every=None, progress=True) -> tuple[Path, Path]:  # fmt: skip

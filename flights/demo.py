@@ -36,6 +36,7 @@ def run_demo(
 ) -> int:
     # The demo flight takes ~110 s of wall time at the spec's 2x; the timeout only catches a stuck flight.
     from flights.compare import run_compare
+    from flights.flight import FlightEnd
     from flights.fly import FlightOptions, fly
     from flights.replay import replay
     from flights.spec import load_demo_spec
@@ -56,10 +57,10 @@ def run_demo(
     print(f"      {summary.end_reason}: {summary.frames} frames, {summary.frames_inferred} with depth, "
           f"{summary.frames_dropped} dropped (inference slower than the camera)", flush=True)  # fmt: skip
     reason = summary.end_reason
-    if reason.startswith(("interrupted", "terminated")):
+    if summary.end in (FlightEnd.INTERRUPTED, FlightEnd.TERMINATED):
         print(f"demo stopped: the flight was {reason}; its record is kept at {record}", flush=True)
-        return 143 if reason.startswith("terminated") else 130
-    if reason.startswith(("failed", "link lost", "--timeout")):
+        return summary.end.exit_code
+    if summary.end is not FlightEnd.COMPLETE:
         raise UserError(f"the demo flight did not finish ({reason}); its record is kept at {record}", exit_code=1)
     print(f"[2/3] replaying with {REPLAY_MODEL} …", flush=True)
     replay(record, [REPLAY_MODEL], replayed)

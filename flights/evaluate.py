@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from flights.common.errors import UserError
+from flights.common.jsonable import jsonable
 from flights.progress import ProgressBar
 
 CAP_M, MIN_DEPTH_M = 80.0, 1e-3
@@ -226,14 +227,6 @@ def print_table(result: dict) -> None:
     console.print("\n".join(lines), highlight=False)
 
 
-def _jsonable(v):
-    if isinstance(v, dict):
-        return {k: _jsonable(x) for k, x in v.items()}
-    if isinstance(v, list):
-        return [_jsonable(x) for x in v]
-    return None if isinstance(v, float) and not math.isfinite(v) else v
-
-
 # ---------------------------------------------------------------------------
 # CLI
 # ---------------------------------------------------------------------------
@@ -272,7 +265,7 @@ def _cmd_eval(args) -> int:
     )  # fmt: skip
     print_table(result)
     if args.json:
-        print(json.dumps(_jsonable(result)))
+        print(json.dumps(jsonable(result)))
     return 0
 
 

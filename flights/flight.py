@@ -24,6 +24,7 @@ from __future__ import annotations
 import asyncio
 import threading
 import time
+from enum import Enum
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -36,6 +37,24 @@ from flights.record import FRAME_BODY, FRAME_CAMERA, FRAME_MAP, FRAME_WORLD, TOP
 
 if TYPE_CHECKING:
     from flights.fly import FlightOptions
+
+
+class FlightEnd(Enum):
+    """How a flight ended: what its exit code and the demo go by (the record keeps the reason's words too)."""
+
+    COMPLETE = "complete"  # the mission is done and the vehicle is down
+    INTERRUPTED = "interrupted"  # Ctrl-C
+    TERMINATED = "terminated"  # SIGTERM
+    TIMEOUT = "timeout"  # --timeout
+    LINK_LOST = "link lost"
+    FAILED = "failed"  # anything else that stopped it: the record, the autopilot, the camera
+
+    @property
+    def exit_code(self) -> int:
+        """``uavdepth fly``'s exit code: a timeout is the user's choice, not a failure."""
+        return {FlightEnd.INTERRUPTED: 130, FlightEnd.TERMINATED: 143, FlightEnd.LINK_LOST: 1,
+                FlightEnd.FAILED: 1}.get(self, 0)  # fmt: skip
+
 
 LINK_LOST_S = 5.0
 ORIGIN_TIMEOUT_S = 30.0  # most the flight waits to learn where the estimator's origin is (a GPS fix)
@@ -55,6 +74,7 @@ class Flight:
         self.poses = PoseBuffer()
         self.stop = threading.Event()
         self.end_reason: str | None = None
+        self.end_kind: FlightEnd | None = None
         self.frames = 0
         self.pose_status: dict[str, int] = {}
         self.pose_errors: list[float] = []
@@ -69,9 +89,10 @@ class Flight:
         self.mount = self.spec.camera.mount.mount()
         self.worker = PerceptionWorker(estimators, self._on_result) if estimators else None
 
-    def end(self, reason: str) -> None:
+    def end(self, kind: FlightEnd, reason: str) -> None:
+        """End the flight (the first call wins): ``kind`` for what follows, ``reason`` in words for the record."""
         if self.end_reason is None:
-            self.end_reason = reason
+            self.end_kind, self.end_reason = kind, reason
             self.event("end", f"flight ended: {reason}")
         self.stop.set()
 
@@ -255,10 +276,10 @@ class Flight:
         while not self.stop.is_set():
             if self.rec.failed:  # a full disk: flying on without a record is flying blind for the user
                 self.record_failed = True
-                self.end(f"failed: the record cannot be written ({self.rec.failure_reason()})")
+                self.end(FlightEnd.FAILED, f"failed: the record cannot be written ({self.rec.failure_reason()})")
                 return
             if time.monotonic() - self.last_odometry_wall > LINK_LOST_S:
-                self.end(f"link lost (no odometry for {LINK_LOST_S:g} s)")
+                self.end(FlightEnd.LINK_LOST, f"link lost (no odometry for {LINK_LOST_S:g} s)")
                 return
             await asyncio.sleep(0.25)
 
@@ -308,7 +329,7 @@ class Flight:
         tasks = [asyncio.create_task(follow_progress()), asyncio.create_task(follow_landing())]
         try:
             done, _ = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
-            self.end(next(iter(done)).result())
+            self.end(FlightEnd.COMPLETE, next(iter(done)).result())
         finally:
             for t in tasks:
                 t.cancel()

@@ -26,7 +26,7 @@ import numpy as np
 
 from flights.common.errors import UserError
 from flights.common.paths import writable_dir
-from flights.flight import Flight
+from flights.flight import Flight, FlightEnd
 from flights.live import LiveOptions
 from flights.provenance import estimator_metadata, software_versions, utc_now
 from flights.record import RecordWriter
@@ -55,7 +55,8 @@ class FlightOptions:
 @dataclass
 class FlightSummary:
     record: Path
-    end_reason: str = "unknown"
+    end_reason: str = "unknown"  # in words, as the record's summary says it
+    end: FlightEnd = FlightEnd.FAILED
     frames: int = 0
     frames_inferred: int = 0
     frames_dropped: int = 0
@@ -71,18 +72,19 @@ async def _fly_async(flight: Flight, url: str, route, cam) -> None:
     loop = asyncio.get_running_loop()
     interrupted = asyncio.Event()
 
-    def on_signal(reason: str):
+    def on_signal(kind: FlightEnd, reason: str):
         if interrupted.is_set():
             raise KeyboardInterrupt
         interrupted.set()
-        flight.end(reason)
+        flight.end(kind, reason)
 
     # SIGTERM (systemd, docker, kill) ends the flight exactly like Ctrl-C: RTL for a real vehicle in the air,
     # the record closed with its index.  asyncio puts SIG_DFL back on removal, so the CLI's handler is kept.
     sigterm_before = signal.getsignal(signal.SIGTERM)
-    for sig, reason in ((signal.SIGINT, "interrupted (Ctrl-C)"), (signal.SIGTERM, "terminated (SIGTERM)")):
+    for sig, kind, reason in ((signal.SIGINT, FlightEnd.INTERRUPTED, "interrupted (Ctrl-C)"),
+                              (signal.SIGTERM, FlightEnd.TERMINATED, "terminated (SIGTERM)")):  # fmt: skip
         try:
-            loop.add_signal_handler(sig, on_signal, reason)
+            loop.add_signal_handler(sig, on_signal, kind, reason)
         except (NotImplementedError, RuntimeError):
             pass
     cam_thread = threading.Thread(target=flight.camera_loop, args=(cam,), name="camera", daemon=True)
@@ -90,7 +92,7 @@ async def _fly_async(flight: Flight, url: str, route, cam) -> None:
     try:
         ap = await Autopilot.connect(url, flight.spec.vehicle.connect_timeout)
     except BaseException as exc:
-        flight.end(f"failed: {exc}")
+        flight.end(FlightEnd.FAILED, f"failed: {exc}")
         cam_thread.join(5)
         raise
     flight.event("link", f"connected to {url}")
@@ -109,10 +111,10 @@ async def _fly_async(flight: Flight, url: str, route, cam) -> None:
     try:
         done, _ = await asyncio.wait({mission, stop_wait}, timeout=deadline, return_when=asyncio.FIRST_COMPLETED)
         if not done:
-            flight.end(f"--timeout {deadline:g} s")
+            flight.end(FlightEnd.TIMEOUT, f"--timeout {deadline:g} s")
         elif mission in done and mission.exception() is not None:
             exc = mission.exception()
-            flight.end(f"failed: {exc}")
+            flight.end(FlightEnd.FAILED, f"failed: {exc}")
             if not isinstance(exc, UserError):
                 raise exc
     finally:
@@ -206,6 +208,7 @@ def fly(opts: FlightOptions) -> FlightSummary:
                 flight._clock_now_known()
             counts = flight.worker.close(drain=True) if flight.worker else None
             summary.end_reason = flight.end_reason or "ended"
+            summary.end = flight.end_kind or FlightEnd.COMPLETE
             summary.frames = flight.frames
             if counts is not None:
                 summary.frames_inferred, summary.frames_dropped = counts.frames_inferred, counts.frames_dropped
@@ -214,7 +217,7 @@ def fly(opts: FlightOptions) -> FlightSummary:
             if flight.pose_errors:
                 summary.pose_error_p95_m = float(np.percentile(flight.pose_errors, 95))
             rec.write_metadata("summary", {
-                "end_reason": summary.end_reason, "frames": summary.frames,
+                "end_reason": summary.end_reason, "end": summary.end.value, "frames": summary.frames,
                 "frames_inferred": summary.frames_inferred, "frames_dropped": summary.frames_dropped,
                 "record_queue_dropped": rec.dropped, "poses": summary.poses,
                 "pose_error_p95_m": summary.pose_error_p95_m, "model_errors": summary.errors,
@@ -300,8 +303,4 @@ def fly_from_args(args) -> int:
     print(f"record: {s.record}  ({s.frames} frames, {s.frames_inferred} with depth, {s.frames_dropped} dropped)")
     if s.pose_error_p95_m is not None:
         print(f"pose vs truth: p95 {s.pose_error_p95_m:.3f} m")
-    if s.end_reason.startswith("interrupted"):
-        return 130
-    if s.end_reason.startswith("terminated"):
-        return 143
-    return 0 if not s.end_reason.startswith(("failed", "link lost")) else 1
+    return s.end.exit_code

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import platform
 import sys
@@ -29,22 +28,12 @@ def utc_now() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="seconds")
 
 
-def card_dict(card) -> dict:
-    """A model card (perception's ModelCard, a dataclass, or a dict) as plain data."""
-    if card is None:
-        return {}
-    if hasattr(card, "to_dict"):
-        return card.to_dict()
-    if dataclasses.is_dataclass(card):
-        return dataclasses.asdict(card)
-    if isinstance(card, dict):
-        return dict(card)
-    return {"name": str(card)}
-
-
 def estimator_metadata(name: str, est) -> dict:
-    """The ``model/<name>`` metadata record of an estimator: its card, the input size it ran at, and its backend."""
-    card = card_dict(getattr(est, "card", None))
+    """The ``model/<name>`` metadata record of an estimator: its card, the input size it ran at, and its backend.
+
+    ``est`` is a :class:`perception.runtime.DepthEstimator`; its card is a :class:`perception.card.ModelCard`.
+    """
+    card = est.card.to_dict()
     size = (card.get("input") or {}).get("size")
     meta = {"card": card, "backend": getattr(est, "backend_label", "")}
     if size:

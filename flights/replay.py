@@ -32,9 +32,9 @@ from flights.provenance import estimator_metadata, software_versions, utc_now
 from flights.record import (
     TOPIC_IMAGE,
     TOPIC_POSE,
+    MessageDecoder,
     RecordReader,
     RecordWriter,
-    _Decoder,
     decode_image,
     depth_topic,
     pose_from_msg,
@@ -205,7 +205,7 @@ def replay(
         poses: dict[int, tuple] = {}  # capture time -> the frame's /pose, until its depth is written
         intr, mount = reader.camera()
         any_relative = any(est.card.output.relative for est in estimators.values())
-        decoder = _Decoder()
+        decoder = MessageDecoder()
         for raw in reader.sorted_raw_messages():
             if resume_t is not None and raw.log_time_ns <= resume_t:
                 continue

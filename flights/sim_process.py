@@ -86,8 +86,8 @@ class SimProcess:
 
         threading.Thread(target=reader, daemon=True).start()
         if not done.wait(timeout_s) or self.proc.poll() is not None or not lines or "ready" not in lines[-1].lower():
+            tail = self.stderr_tail()  # before stop(), which closes and removes the log
             self.stop()
-            tail = self.stderr_tail()
             raise UserError(f"the simulator did not start ({' '.join(self.args[2:6])} …): {tail or 'no output'}")
         # Keep draining stdout so the child never blocks on a full pipe.
         threading.Thread(target=lambda: [None for _ in self.proc.stdout], daemon=True).start()

@@ -84,10 +84,10 @@ Callers import from here (``from flights.record import RecordWriter``); the dept
 from flights.record.codecs import decode_image, encode_image, round_mantissa
 from flights.record.reader import (
     DecodedMessage,
+    MessageDecoder,
     RawMessage,
     RecordedFrame,
     RecordReader,
-    _Decoder,  # noqa: F401  (flights.replay decodes raw messages with it)
     depth_from_msg,
     pose_from_msg,
 )
@@ -127,6 +127,7 @@ __all__ = [
     "TOPIC_TRUTH_DEPTH",
     "TOPIC_TRUTH_POSE",
     "DecodedMessage",
+    "MessageDecoder",
     "RawMessage",
     "RecordReader",
     "RecordWriter",

@@ -219,7 +219,7 @@ class RecordReader:
                 channels[rec.id] = rec
 
     def messages(self, topics: Iterable[str] | None = None) -> Iterator[DecodedMessage]:
-        decoder = _Decoder()
+        decoder = MessageDecoder()
         for raw in self.raw_messages(topics):
             yield DecodedMessage(raw, decoder)
 
@@ -253,7 +253,7 @@ class RecordReader:
             topics.add(TOPIC_TRUTH_DEPTH)
         for m in models:
             topics |= {depth_topic(m), stats_topic(m)}
-        decoder = _Decoder()  # one for the whole pass: building a protobuf decoder is costly
+        decoder = MessageDecoder()  # one for the whole pass: building a protobuf decoder is costly
         index = 0
 
         def build(group: dict[str, RawMessage], index: int) -> RecordedFrame:
@@ -292,7 +292,7 @@ class RecordReader:
 class DecodedMessage:
     """A :class:`RawMessage` with ``decoded`` (a protobuf object or a dict for JSON), decoded on first use."""
 
-    def __init__(self, raw: RawMessage, decoder: _Decoder):
+    def __init__(self, raw: RawMessage, decoder: MessageDecoder):
         self.raw, self._decoder, self._decoded = raw, decoder, None
 
     @property
@@ -310,7 +310,7 @@ class DecodedMessage:
         return self._decoded
 
 
-class _Decoder:
+class MessageDecoder:
     """Protobuf (Foxglove schemas, built from the file's own descriptors) and JSON decoding."""
 
     def __init__(self):
