@@ -10,7 +10,7 @@ last line, one JSON object::
 
     {"models": {NAME: {"params_m", "gflops", "ort_fps", "ort_p95_ms", "torch_fps", "best_fps", "best_backend", ...}}, ...}
 
-Targets (issue 7, 2 cores, 640x192): RTS-Mono-XS best_fps >= 30 and our runtime >= 2x PyTorch eager;
+Targets (2 cores, 640x192): RTS-Mono-XS best_fps >= 30 and our runtime >= 2x PyTorch eager;
 the summary lists both ratios for every model ("speedup_vs_torch" = best_fps / torch_fps).
 Untrained (seeded random) weights: speed is representative, accuracy changes are only indicative.
 """

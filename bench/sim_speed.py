@@ -7,7 +7,7 @@ on loopback, and times every 4 ms tick.
 
 Prints one JSON object on its last line:
 ``{"real_time_factor": sim seconds per wall second, "step_us_p50": ..., "step_us_p99": ..., ...}``.
-The target (issue 3) is real_time_factor >= 50.  ``real_time_factor_cpu`` divides
+The target is real_time_factor >= 50.  ``real_time_factor_cpu`` divides
 by this process's CPU time instead of wall time: on a shared machine it is
 what the code costs, free of the time other processes took the core away;
 ``real_time_factor_median_ticks`` builds the rate from the median cost of an

@@ -37,6 +37,8 @@ from flights.depth_stats import DepthStats
 from flights.progress import ProgressBar
 from flights.record import RecordReader
 from flights.repair import cut_note
+from perception.card import card_from_dict
+from perception.metrics import METRIC_NAMES, eigen_metrics, mean_metrics
 
 TC_STRIDE = 4  # temporal consistency on every 4th pixel: plenty of points, 16x cheaper
 TC_MAX_GAP_NS = 500_000_000  # pair depth frames at most this far apart
@@ -168,8 +170,6 @@ def compare(
     ``sheet_every``: frames between contact-sheet rows (default: about 7 rows over the record); at most
     ``sheet_rows`` rows are kept.
     """
-    from perception.metrics import METRIC_NAMES, eigen_metrics, mean_metrics
-
     reader = RecordReader(record)
     reader.require_frames("compare")
     cut = cut_note(reader)
@@ -336,8 +336,6 @@ def _sheet_row(frame, ref, scaled: dict, models: list[str], cap: float, has_pose
 
 def _is_untrained(card: dict) -> bool:
     """Whether a recorded card says its weights are untrained (read by perception.card; a card it cannot read does not)."""
-    from perception.card import card_from_dict
-
     try:
         return card_from_dict(card, "the record's model card").weights.status == "untrained"
     except (UserError, ValueError, TypeError, KeyError):

@@ -23,6 +23,9 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from flights.common import frames as fr
+from perception.metrics import flight_scale
+
 
 @dataclass(frozen=True)
 class DepthStats:
@@ -59,14 +62,10 @@ def depth_scale(depth: np.ndarray, relative: bool, intrinsics, pose, mount) -> f
     ``pose`` is (position NED at home, q NED<-body) or None; height above ground is height above home
     (a flat world at home's altitude, which is what the ground-plane scale assumes anyway).
     """
-    from perception.metrics import flight_scale
-
     if not relative:
         return 1.0
     if pose is None or intrinsics is None or mount is None:
         return None
-    from flights.common import frames as fr
-
     K = intrinsics.scaled(depth.shape[1], depth.shape[0]).K
     R = fr.quat_to_rotmat(pose[1]) @ mount.rotation_body_optical()
     return flight_scale(depth, True, K, R, float(-pose[0][2]))

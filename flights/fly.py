@@ -16,6 +16,7 @@ before letting go.
 from __future__ import annotations
 
 import asyncio
+import shutil
 import signal
 import sys
 import threading
@@ -254,8 +255,6 @@ def expected_record_bytes(spec, route, n_models: int, timeout_s: float | None) -
 
 def warn_if_disk_short(out_dir: Path, spec, route, n_models: int, timeout_s: float | None) -> None:
     """A warning (not a refusal: the estimate is rough) when the disk may fill before the flight ends."""
-    import shutil
-
     need, duration = expected_record_bytes(spec, route, n_models, timeout_s)
     free = shutil.disk_usage(out_dir).free
     if free < 1.5 * need:

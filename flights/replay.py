@@ -18,6 +18,7 @@ every frame that already has all the new depths, and infers only the rest.
 
 from __future__ import annotations
 
+import hashlib
 import os
 import sys
 from collections.abc import Iterable
@@ -272,8 +273,6 @@ def source_fingerprint(path: Path) -> str:
     Enough to tell two flights apart (their headers carry different metadata and their ends different
     summaries), without reading gigabytes to resume a replay.
     """
-    import hashlib
-
     size = path.stat().st_size
     h = hashlib.sha256(str(size).encode())
     with open(path, "rb") as f:

@@ -27,7 +27,7 @@ _API = {
     "SimConfig": "sim.simulator",
     "TruthState": "sim.simulator",
     "parse_fault": "sim.simulator",
-    # the world and the camera (issue 5)
+    # the world and the camera
     "World": "sim.world",
     "build_city": "sim.city",
     "load_mesh_world": "sim.world",

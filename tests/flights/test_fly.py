@@ -325,8 +325,8 @@ def test_sigkilled_flight_leaves_a_readable_record_and_no_sim(tmp_path):
 def test_failsafe_is_recorded_and_ends_the_flight_cleanly(cli, tmp_path):
     """A battery failsafe mid-route: the autopilot returns home on its own; fly records it and ends landed."""
     spec = tmp_path / "s.yaml"
-    # Below BAT_LOW_THR once the vehicle is on its way.  Speed 2: modes come with the 1 Hz (wall-clock)
-    # heartbeat, as from PX4, so a faster sim would leave too few heartbeats to see each mode in.
+    # Below BAT_LOW_THR once the vehicle is on its way.  (The sim sends a heartbeat at once on every mode
+    # change, so the failsafe's RTL is seen at any speed; speed 2 keeps the flight short and unhurried.)
     sim = '{speed: 2, seed: 2, faults: ["battery-drop@12"]}'
     spec.write_text(SHORT_SPEC.format(connect="udpin://127.0.0.1:14540", timeout=30, sim=sim, camera="sim"))
     out = tmp_path / "o"

@@ -1,7 +1,7 @@
 """Flying against the simulated vehicle: a planned survey and an orbit fly to completion through MAVSDK,
 and the true track stays within 3 m of the planned path in calm air.
 
-The simulator (``sim.Simulator``, issue 3) speaks MAVLink on UDP loopback like
+The simulator (``sim.Simulator``) speaks MAVLink on UDP loopback like
 PX4 SITL; we connect with ``udpin://127.0.0.1:PORT`` exactly as a user would.
 Truth is sampled from a thread, as any observer outside the sim would.
 """
