@@ -16,10 +16,10 @@ import argparse
 import cv2
 import numpy as np
 
+from flights.common.depth_colours import colourize_depth, depth_legend
 from flights.common.frames import quat_from_euler
 from sim.camera import SimCamera
 from sim.city import build_city
-from sim.depth_colours import colourize_depth, depth_legend
 
 NEAR_M, FAR_M = 8.0, 800.0  # one depth colour scale for every tile
 

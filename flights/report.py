@@ -24,6 +24,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from flights.common.depth_colours import colourize_depth
+
 if TYPE_CHECKING:
     from flights.compare import Comparison, ModelComparison
 
@@ -231,19 +233,6 @@ def route_plots(result: Comparison, max_maps: int = 3) -> bytes | None:
     return _png(fig)
 
 
-def _colorize_depth(depth: np.ndarray, near: float, far: float) -> np.ndarray:
-    """Inverse depth in magma between ``near`` (bright) and ``far`` (dark), as the papers draw it; nan/inf black."""
-    import matplotlib
-
-    d = np.asarray(depth, dtype=np.float64)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inv = np.where(np.isfinite(d) & (d > 0), 1.0 / np.clip(d, near, far), np.nan)
-    x = (inv - 1.0 / far) / max(1.0 / near - 1.0 / far, 1e-9)
-    rgb = matplotlib.colormaps["magma"](np.nan_to_num(np.clip(x, 0, 1), nan=0.0))[..., :3]
-    rgb[~np.isfinite(inv)] = 0.0
-    return (rgb * 255).astype(np.uint8)
-
-
 def _colorize_error(err: np.ndarray) -> np.ndarray:
     import matplotlib
 
@@ -272,7 +261,7 @@ def contact_sheet(result: Comparison) -> bytes | None:
         finite = ref[np.isfinite(ref) & (ref > 0)]
         near, far = np.percentile(finite, [2, 98]) if finite.size else (1.0, cap)
         far = max(min(far, cap), near * 1.01)
-        tiles = [row.image] + [_colorize_depth(p, near, far) for p in preds] + [_colorize_depth(ref, near, far)]
+        tiles = [row.image] + [colourize_depth(d, near, far)[0] for d in (*preds, ref)]
         tiles += [_colorize_error(e) for e in errs]
         rows.append((row.index, tiles))
     titles = ["image"] + [f"{m}" for m in models] + [result.reference] + [f"error {m}" for m in models]

@@ -301,10 +301,10 @@ def _render(args) -> int:
     import cv2
     import numpy as np
 
+    from flights.common.depth_colours import colourize_depth, depth_legend
     from flights.common.errors import UserError
     from flights.common.frames import CameraMount, GeoPoint, camera_pose_ned, geodetic_to_ned, quat_from_euler
     from flights.common.types import Intrinsics
-    from sim.depth_colours import colourize_depth, depth_legend
     from sim.render import Renderer
     from sim.world import DEFAULT_HOME
 

@@ -1,4 +1,4 @@
-"""What every uavdepth package shares: frames and geodesy, the flight clock, config loading, errors, JSON values, WxH sizes, lazy APIs.
+"""What every uavdepth package shares: frames and geodesy, the flight clock, config loading, errors, JSON values, WxH sizes, depth colours, lazy APIs.
 
 This sub-package is the one place ``mission``, ``perception`` and ``sim`` may
 import from ``flights``; it imports nothing else of uavdepth.
