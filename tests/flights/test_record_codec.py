@@ -118,7 +118,7 @@ def test_an_old_32fc1_record_still_reads_replays_and_compares(tmp_path, estimato
     r = RecordReader(old)
     assert r.schemas_by_topic["/truth/depth"] == r.schemas_by_topic["/depth/old"] == "foxglove.RawImage"
     res = compare(old, progress=False)
-    assert res["models"]["old"]["overall"]["abs_rel"] == pytest.approx(0.0, abs=1e-6)  # 0.5x is exact in 32FC1
+    assert res.models["old"].overall["abs_rel"] == pytest.approx(0.0, abs=1e-6)  # 0.5x is exact in 32FC1
     out = replay(old, ["rtsmono-xs"], tmp_path / "old.replayed.mcap", progress=False, estimators={"rtsmono-xs": estimator})  # fmt: skip
     new = RecordReader(out)
     # the old channels are carried over as they were; the replayed model's depth is written log16
@@ -130,9 +130,9 @@ def test_an_old_32fc1_record_still_reads_replays_and_compares(tmp_path, estimato
     for f, t in zip(frames, src_truth):
         np.testing.assert_array_equal(f.truth_depth, t)  # carried over bit for bit
     res = compare(out, progress=False)
-    assert set(res["models"]) == {"old", "rtsmono-xs"}
-    assert res["models"]["old"]["overall"]["abs_rel"] == pytest.approx(0.0, abs=1e-6)
-    assert np.isfinite(res["models"]["rtsmono-xs"]["overall"]["abs_rel"])
+    assert set(res.models) == {"old", "rtsmono-xs"}
+    assert res.models["old"].overall["abs_rel"] == pytest.approx(0.0, abs=1e-6)
+    assert np.isfinite(res.models["rtsmono-xs"].overall["abs_rel"])
 
 
 def _corrupt_depth_record(path, payload: bytes, metadata: dict | None) -> None:
