@@ -32,7 +32,7 @@ class SimOptions:
     seed: int = 0
     world_seed: int = 7
     faults: tuple[str, ...] = ()  # "NAME@T" (T s from sim start) or "NAME@arm+T" (from arming): "gps-loss@arm+40"
-    flavour: Literal["px4", "ardupilot"] = "px4"  # how the sim shows on the wire: PX4 or ArduCopter (sim.flavours)
+    flavour: Literal["px4", "ardupilot"] = "px4"  # how the sim shows on the wire (sim.mavlink.flavours)
 
     def __post_init__(self) -> None:
         # Checked here, by the sim's own parsers, so that `uavdepth spec` refuses what the sim child would

@@ -14,7 +14,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from mission.mavlink import GLOBAL_FRAMES
+from mission.mavlink import LATLON_FRAMES
 from mission.spec import MAX_ROUTE_ITEMS, MavlinkItem
 
 # Route-wide numbers that divide something (durations) must be positive as well as finite.
@@ -56,7 +56,7 @@ def check_item(index: int, item) -> None:
                     _number(where, f"params[{k}]", p)
         elif isinstance(v, float) or (isinstance(v, int) and not isinstance(v, bool)):
             _number(where, f.name, v, _bounds(f.name))
-    if isinstance(item, MavlinkItem) and item.frame in GLOBAL_FRAMES:
+    if isinstance(item, MavlinkItem) and item.frame in LATLON_FRAMES:
         _number(where, "x", item.x, _LAT)  # x/y of a global frame are lat/lon
         _number(where, "y", item.y, _LON)
 

@@ -32,7 +32,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-G0 = 9.80665
+G0 = 9.80665  # standard gravity, m/s^2: the one definition for the whole sim
 
 
 @dataclass

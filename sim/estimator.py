@@ -26,7 +26,7 @@ import math
 
 import numpy as np
 
-G0 = 9.80665
+from sim.control import G0
 
 
 class Estimator:

@@ -4,7 +4,7 @@ Names and meanings follow PX4 so that QGC/MAVSDK code written for PX4 works
 unchanged (``MIS_TAKEOFF_ALT`` is what MAVSDK's ``set_takeoff_altitude``
 writes).  Defaults are PX4's, except where noted in the description.
 INT32 parameters travel "bytewise" (their bits in the float field), as PX4
-sends them; :mod:`sim.mavlink_endpoint` does the encoding.
+sends them; :mod:`sim.mavlink.parameters` does the encoding.
 """
 
 from __future__ import annotations

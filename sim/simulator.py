@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 import queue
 import threading
 import time
@@ -36,12 +35,12 @@ from flights.common.errors import UserError
 from flights.common.frames import GeoPoint, geodetic_to_ned, quat_from_euler
 from sim.autopilot import Autopilot, Motors
 from sim.battery import Battery
-from sim.control import FlightController
+from sim.control import G0, FlightController
 from sim.estimator import Estimator
 from sim.faults import FAULTS, Fault, parse_fault  # noqa: F401 (FAULTS, Fault: re-exported)
 from sim.params import Params
 from sim.sensors import SensorNoise, Sensors
-from sim.vehicle import FT, OCTO_X, Vehicle
+from sim.vehicle import FT, OCTO_X, Vehicle, quiet_stdout
 from sim.wind import Wind, parse_wind
 
 TICK_HZ = 250
@@ -49,15 +48,6 @@ DIVIDER = 5  # the 50 Hz loops run every 5th tick
 TICK_NS = 1_000_000_000 // TICK_HZ
 ESC_DETECT_S = 0.1  # how long until a stopped motor is reported by its ESC
 _FLY, _IDLE = Motors.FLY, Motors.IDLE  # module-level: an enum member read through its class costs ~0.1 us a tick
-
-
-def signing_key_from_passphrase(passphrase: str) -> bytes:
-    """The 32-byte MAVLink 2 signing key for a passphrase: its SHA-256, as MAVProxy's `signing setup` makes it."""
-    import hashlib
-
-    if not passphrase:
-        raise UserError("--signing: give a passphrase (or set UAVDEPTH_MAVLINK_SIGNING)")
-    return hashlib.sha256(passphrase.encode()).digest()
 
 
 def _fault_order(f: Fault) -> tuple[bool, float]:
@@ -95,8 +85,10 @@ class SimConfig:
     serial: str | None = None  # a serial MAVLink link: "pty" (a new pseudo-terminal) or a tty device path
     baud: int = 921600  # the serial link's rate
     tcp_port: int | None = None  # a TCP server link on bind:port (0: any free port)
-    flavour: str = "px4"  # how the vehicle shows on the wire: "px4" or "ardupilot" (ArduCopter), see sim.flavours
-    signing_key: bytes | None = None  # MAVLink 2 signing: 32 bytes (signing_key_from_passphrase); None: unsigned
+    flavour: str = (
+        "px4"  # how the vehicle shows on the wire: "px4" or "ardupilot" (ArduCopter), see sim.mavlink.flavours
+    )
+    signing_key: bytes | None = None  # MAVLink 2 signing: 32 bytes (sim.mavlink.signing_key_from_passphrase)
     sensor_noise: float = 1.0  # multiplies every sensor noise (0 = perfect sensors)
     params: dict = field(default_factory=dict)  # initial parameter values, PX4 names
     yaw_deg: float = 0.0  # initial heading
@@ -113,12 +105,12 @@ class SimConfig:
         for p in (self.api_port, self.gcs_port, self.tcp_port):
             if p is not None and not 0 <= p <= 65535:
                 raise UserError(f"port {p}: must be 0..65535")
-        from sim.flavours import FLAVOURS
+        from sim.mavlink import FLAVOURS
 
         if self.flavour not in FLAVOURS:
             raise UserError(f"--flavour {self.flavour!r}: choose {' or '.join(FLAVOURS)}")
         if self.serial is not None:
-            from sim.links import BAUD_RATES
+            from sim.mavlink import BAUD_RATES
 
             if self.baud not in BAUD_RATES:
                 raise UserError(f"--baud {self.baud}: choose one of {', '.join(map(str, BAUD_RATES))}")
@@ -134,7 +126,7 @@ class Simulator:
         except ValueError as e:
             raise UserError(str(e)) from None
         self.params = params
-        with _quiet_stdout():
+        with quiet_stdout():
             self.vehicle = Vehicle(config.home, self.dt, OCTO_X, yaw=math.radians(config.yaw_deg))
         self.sensors = Sensors(SensorNoise(scale=config.sensor_noise), seed=config.seed)
         self.estimator = Estimator()
@@ -160,11 +152,11 @@ class Simulator:
         self.last_gps = None
         self.endpoint = None
         if any(v is not None for v in (config.api_port, config.gcs_port, config.serial, config.tcp_port)):
-            from sim.mavlink_endpoint import MavlinkEndpoint
+            from sim.mavlink import MavlinkEndpoint
 
             try:
                 self.endpoint = MavlinkEndpoint(
-                    self, config.bind, config.api_port, config.gcs_port, config.serial, config.baud, config.tcp_port,
+                    self.autopilot, self, config.bind, config.api_port, config.gcs_port, config.serial, config.baud, config.tcp_port,
                     config.flavour, config.signing_key,
                 )  # fmt: skip
             except OSError as e:  # a serial device that is not there, a TCP port in use
@@ -195,6 +187,18 @@ class Simulator:
     def truth(self) -> TruthState:
         """Truth at the end of the latest 4 ms tick."""
         return _truth_from(self._raw, self.cfg.home)
+
+    def telemetry_snapshot(self):
+        """What the MAVLink endpoint reports besides the autopilot's status, as of now (sim.mavlink.Snapshot)."""
+        from sim.mavlink import BatterySnapshot, EstimateSnapshot, Snapshot, TruthSnapshot
+
+        v, b = self.vehicle, self.battery
+        truth = TruthSnapshot(v.geodetic(), v.velocity_ned(), tuple(float(c) for c in v.quaternion()), v.rates(),
+                              v.specific_force())  # fmt: skip
+        battery = BatterySnapshot(b.voltage, b.current, b.remaining, b.cells, b.capacity_as, b.consumed_mah)
+        gps = self.last_gps if self.sensors.gps_ok else None
+        throttle = self.controller.thrust / (8 * v.af.thrust_max)
+        return Snapshot(self.time_ns, EstimateSnapshot.of(self.estimator), truth, battery, gps, throttle)
 
     def add_step_listener(self, fn, rate_hz: float) -> None:
         """Call ``fn(TruthState)`` on the sim thread every 1/rate_hz of sim time (rounded to whole 4 ms ticks)."""
@@ -369,7 +373,7 @@ class Simulator:
             st.gcs_lost = self.endpoint.gcs_link_lost()
         else:  # nobody drains the outgoing queues: keep only the latest (tests read them in-process)
             del st.statustext[:-200], st.reached[:-200]
-        hover = af.mass * 9.80665
+        hover = af.mass * G0
         ap.thrust_ratio = self.controller.thrust / hover if st.motors is _FLY else 0.0
         was_flying = st.motors is _FLY
         ap.update(t, self.wall_s(), sdt)
@@ -439,31 +443,3 @@ def _truth_from(raw: tuple, home: GeoPoint) -> TruthState:
         mode=mode,
         geodetic=(s[0], s[1], s[2]),
     )
-
-
-class _quiet_stdout:
-    """JSBSim's C++ side prints a banner on stdout; keep our stdout (the CLI's ready line) clean."""
-
-    def __enter__(self):
-        try:
-            import sys
-
-            sys.stdout.flush()
-            self._saved = os.dup(1)
-            devnull = os.open(os.devnull, os.O_WRONLY)
-            os.dup2(devnull, 1)
-            os.close(devnull)
-        except OSError:
-            self._saved = None
-        return self
-
-    def __exit__(self, *exc):
-        try:  # C++ iostreams buffer: flush them into /dev/null before giving fd 1 back
-            import ctypes
-
-            ctypes.CDLL(None).fflush(None)
-        except (OSError, AttributeError):
-            pass
-        if self._saved is not None:
-            os.dup2(self._saved, 1)
-            os.close(self._saved)

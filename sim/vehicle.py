@@ -16,7 +16,10 @@ property lookup costs ~1 us, which matters at 250 Hz x 50 real time.
 
 from __future__ import annotations
 
+import ctypes
 import math
+import os
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -24,11 +27,11 @@ import jsbsim
 import numpy as np
 
 from flights.common.frames import GeoPoint, geodetic_to_ned, quat_from_euler
+from sim.control import G0
 
 AIRCRAFT_ROOT = Path(__file__).resolve().parent / "aircraft"
 FT = 0.3048
 LBF = 4.4482216152605
-G0 = 9.80665
 
 
 @dataclass(frozen=True)
@@ -190,3 +193,27 @@ class Vehicle:
     def height_above_ground(self) -> float:
         """Height of the CG above the settled resting height, m (0 on the ground)."""
         return self.state[2] - self.settled_alt
+
+
+class quiet_stdout:
+    """JSBSim's C++ side prints a banner on stdout; keep our stdout (the CLI's ready line) clean."""
+
+    def __enter__(self):
+        try:
+            sys.stdout.flush()
+            self._saved = os.dup(1)
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, 1)
+            os.close(devnull)
+        except OSError:
+            self._saved = None
+        return self
+
+    def __exit__(self, *exc):
+        try:  # C++ iostreams buffer: flush them into /dev/null before giving fd 1 back
+            ctypes.CDLL(None).fflush(None)
+        except (OSError, AttributeError):
+            pass
+        if self._saved is not None:
+            os.dup2(self._saved, 1)
+            os.close(self._saved)

@@ -20,6 +20,7 @@ from pathlib import Path
 
 from mission.mavlink import (
     FRAME_GLOBAL,
+    FRAME_GLOBAL_RELATIVE_ALT,
     MavItem,
     to_mavlink,
 )
@@ -43,7 +44,7 @@ def _simple_item(m: MavItem, jump_id: int) -> dict:
         "params": [_jnum(float(p)) for p in params],
         "type": "SimpleItem",
     }
-    if m.frame in (0, 3):
+    if m.frame in (FRAME_GLOBAL, FRAME_GLOBAL_RELATIVE_ALT):
         item["AMSLAltAboveTerrain"] = None
         item["Altitude"] = m.z
         item["AltitudeMode"] = ALT_MODE_AMSL if m.frame == FRAME_GLOBAL else ALT_MODE_RELATIVE

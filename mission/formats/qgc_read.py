@@ -36,7 +36,7 @@ from mission.formats import MAX_ROUTE_FILE_BYTES, TOO_MANY_ITEMS
 from mission.formats.ardupilot import as_ardupilot_flies
 from mission.formats.frames import check_terrain, no_terrain, resolve_frames
 from mission.formats.qgc_kinds import ARDUPILOT_FIRMWARE, check_document, check_mission
-from mission.mavlink import GLOBAL_FRAMES, MAX_MAV_ITEMS, MavItem, from_mavlink
+from mission.mavlink import FRAME_GLOBAL_RELATIVE_ALT, LATLON_FRAMES, MAX_MAV_ITEMS, MavItem, from_mavlink
 from mission.route import Route
 from mission.spec import MAX_ROUTE_ITEMS, FenceCircle, FencePolygon, Geofence, RallyPoint
 
@@ -139,13 +139,13 @@ class _Reader:
             raise self.fail(f"{where}.params", f"expected 7 params, got {len(params)}")
         p = [self.number(v, f"{where}.params[{i}]") for i, v in enumerate(params[:4])]
         w = f"{where}.params"
-        if item.get("AltitudeMode") == ALT_MODE_ABOVE_TERRAIN and params[6] is None and frame in GLOBAL_FRAMES:
+        if item.get("AltitudeMode") == ALT_MODE_ABOVE_TERRAIN and params[6] is None and frame in LATLON_FRAMES:
             height = item.get("Altitude")
             if self.terrain is None or isinstance(height, bool) or not isinstance(height, (int, float)):
                 why = "AltitudeMode 3, and QGC had no terrain heights to write its AMSL altitude in params[6]"
                 raise self.fail(where, no_terrain(height if isinstance(height, (int, float)) else math.nan, why))
-            params, frame = [*params[:6], height], 3  # flat: above terrain is above home
-        if frame in GLOBAL_FRAMES:  # x/y are latitude/longitude: a missing one is never (0, 0)
+            params, frame = [*params[:6], height], FRAME_GLOBAL_RELATIVE_ALT  # flat: above terrain is above home
+        if frame in LATLON_FRAMES:  # x/y are latitude/longitude: a missing one is never (0, 0)
             x = self.coordinate(params[4], f"{w}[4]", "latitude", _LAT, _NEEDS_POSITION)
             y = self.coordinate(params[5], f"{w}[5]", "longitude", _LON, _NEEDS_POSITION)
             z = self.coordinate(params[6], f"{w}[6]", "altitude", None, _NEEDS_POSITION)

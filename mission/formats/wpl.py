@@ -36,7 +36,7 @@ from flights.common.frames import GeoPoint
 from mission.formats import MAX_ROUTE_FILE_BYTES, TOO_MANY_ITEMS
 from mission.formats.ardupilot import as_ardupilot_flies, keep_home, keep_zeros, unset
 from mission.formats.frames import resolve_frames
-from mission.mavlink import FRAME_GLOBAL, GLOBAL_FRAMES, MAX_MAV_ITEMS, NAV_WAYPOINT, MavItem, from_mavlink, to_mavlink
+from mission.mavlink import FRAME_GLOBAL, LATLON_FRAMES, MAX_MAV_ITEMS, NAV_WAYPOINT, MavItem, from_mavlink, to_mavlink
 from mission.route import Route
 from mission.spec import MAX_ROUTE_ITEMS
 
@@ -75,7 +75,7 @@ def _fields(source: str, n: int, f: list[str], home: bool = False) -> tuple[int,
     for k in range(4):  # NaN is MAVLink's "unset" (a waypoint's yaw); infinity is nothing a vehicle can fly
         if math.isinf(nums[k]):
             raise UserError(f"{source}:{n}: P{k + 1} {f[4 + k]} is not a number a vehicle can fly")
-    if frame in GLOBAL_FRAMES or home:
+    if frame in LATLON_FRAMES or home:
         where = f"{source}:{n}: home: " if home else f"{source}:{n}: "
         for k, what, lo, hi in ((4, "latitude", -90, 90), (5, "longitude", -180, 180), (6, "altitude", None, None)):
             v = nums[k]

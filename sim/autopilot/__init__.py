@@ -3,7 +3,7 @@
 Laid out as PX4's commander and navigator::
 
     status.py         VehicleStatus (what the rest of the sim reads) and its enums
-    items.py          MissionItem and the MAV_CMD / MAV_FRAME numbers
+    items.py          MissionItem and the MAV_CMD / MAV_FRAME sets (from pymavlink)
     commander.py      arming and its checks, mode requests, failsafe checks
     failsafe.py       the failsafe table: NAV_DLL_ACT / COM_LOW_BAT_ACT / GF_ACTION / COM_ACT_FAIL_ACT -> mode
     geofence.py       GF_MAX_HOR/VER_DIST and the uploaded fence
@@ -19,14 +19,16 @@ HOLD = AUTO.LOITER, MISSION = AUTO.MISSION, RTL = AUTO.RTL, LAND = AUTO.LAND
 
 from sim.autopilot.autopilot import Autopilot
 from sim.autopilot.items import (
+    AMSL_FRAMES,
     CONDITION_DELAY,
     CONDITION_YAW,
     DO_CHANGE_SPEED,
     DO_JUMP,
     FENCE_COMMANDS,
-    GLOBAL_FRAMES,
+    KNOWN_FRAMES,
+    LATLON_FRAMES,
     MISSION_COMMANDS,
-    MISSION_FRAMES,
+    MISSION_FRAME,
     NAV_DELAY,
     NAV_LAND,
     NAV_LOITER_TIME,
@@ -36,7 +38,7 @@ from sim.autopilot.items import (
     NAV_TAKEOFF,
     NAV_WAYPOINT,
     RALLY_COMMANDS,
-    RELATIVE_FRAMES,
+    RELATIVE_ALT_FRAMES,
     SKIPPED_COMMANDS,
     MissionItem,
 )
@@ -58,9 +60,11 @@ __all__ = [
     "DO_CHANGE_SPEED",
     "DO_JUMP",
     "FENCE_COMMANDS",
-    "GLOBAL_FRAMES",
+    "AMSL_FRAMES",
     "MISSION_COMMANDS",
-    "MISSION_FRAMES",
+    "KNOWN_FRAMES",
+    "LATLON_FRAMES",
+    "MISSION_FRAME",
     "MODE_BY_PX4",
     "NAV_DELAY",
     "NAV_LAND",
@@ -72,7 +76,7 @@ __all__ = [
     "NAV_WAYPOINT",
     "PX4_MODES",
     "RALLY_COMMANDS",
-    "RELATIVE_FRAMES",
+    "RELATIVE_ALT_FRAMES",
     "SKIPPED_COMMANDS",
     "Autopilot",
     "BatteryWarning",

@@ -23,7 +23,7 @@ from mission.autopilot import Autopilot  # noqa: E402
 from mission.links import pymavlink_args  # noqa: E402
 from mission.spec import Home, MissionSpec, TakeoffItem, WaypointItem  # noqa: E402
 from sim import SimConfig, Simulator  # noqa: E402
-from sim.links import SerialTransport  # noqa: E402
+from sim.mavlink.transports import SerialTransport  # noqa: E402
 
 M = mavutil.mavlink
 HOME = Home(47.397742, 8.545594, 488.0)

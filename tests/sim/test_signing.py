@@ -14,7 +14,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 from sim import SimConfig, Simulator  # noqa: E402
-from sim.simulator import signing_key_from_passphrase  # noqa: E402
+from sim.mavlink import signing_key_from_passphrase  # noqa: E402
 from tests.helpers import free_udp_port  # noqa: E402
 
 M = mavutil.mavlink
@@ -76,8 +76,9 @@ def test_the_passphrase_makes_mavproxys_key():
 
 def test_the_signing_clock_follows_the_wall_clock_not_the_message_count():
     """A receiver refuses a signed stream over a minute behind its own clock: a link's timestamp must keep up."""
-    from sim.links import UdpTransport
-    from sim.mavlink_endpoint import SIGNING_EPOCH, _Link
+    from sim.mavlink.link import SIGNING_EPOCH
+    from sim.mavlink.link import Link as _Link
+    from sim.mavlink.transports import UdpTransport
 
     link = _Link("api", UdpTransport("127.0.0.1", free_udp_port()), {}, signing_key_from_passphrase("k"))
     try:

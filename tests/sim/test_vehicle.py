@@ -21,7 +21,7 @@ G = 9.80665
 
 
 def _vehicle() -> Vehicle:
-    from sim.simulator import _quiet_stdout
+    from sim.vehicle import quiet_stdout as _quiet_stdout
 
     with _quiet_stdout():
         return Vehicle(HOME)
@@ -194,7 +194,7 @@ def test_the_estimators_scalar_conversions_agree_with_frames():
 
 def test_telemetry_geodetic_inverse_matches_frames():
     from flights.common.frames import ned_to_geodetic
-    from sim.mavlink_endpoint import GeodeticOfNed
+    from sim.mavlink.telemetry import GeodeticOfNed
 
     inv = GeodeticOfNed(HOME)
     rng = np.random.default_rng(1)

@@ -3,7 +3,7 @@ device, as a flight controller's TELEM port), and a TCP server (as ArduPilot SIT
 
 Each transport only moves bytes: ``send(data)``, ``receive() -> list[bytes]``, ``filenos()`` for the sim
 loop's ``select``; the MAVLink state of a link (parser, stream rates, mission transfer) lives in
-:mod:`sim.mavlink_endpoint`.  Nothing here blocks or raises into the sim loop: a full buffer or a peer that
+:mod:`sim.mavlink.link`.  Nothing here blocks or raises into the sim loop: a full buffer or a peer that
 is gone drops the data, as a UART or UDP does.
 
 Serial lines carry what their baud rate allows and nothing arrives intact at another rate.  A
