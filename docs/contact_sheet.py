@@ -2,7 +2,7 @@
 
 Each tile is what the default sim camera (480 x 270, 90 deg hfov, pitched
 down 15 deg) renders: RGB on the left, colourised truth depth on the right
-(turbo on log depth, red near, blue far, black sky).  The flight is the
+(inverse depth in magma, near bright, far dark, black sky: flights.common.depth_colours).  The flight is the
 demo spec's loop over city seed 7 at 30-40 m, with two extra views lower
 down and looking steeply down.
 
@@ -21,7 +21,7 @@ from flights.common.frames import quat_from_euler
 from sim.camera import SimCamera
 from sim.city import build_city
 
-NEAR_M, FAR_M = 8.0, 800.0  # one depth colour scale for every tile
+NEAR_M, FAR_M = 12.0, 300.0  # one depth colour scale for every tile (inverse depth: most colours go to the near range)
 
 # (t s, north m, east m, down m, yaw deg, extra pitch deg) along the demo loop
 VIEWS = [
