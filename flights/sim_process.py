@@ -57,6 +57,8 @@ class SimProcess:
             args += ["--fault", fault]
         if sim and sim.flavour != "px4":
             args += ["--flavour", sim.flavour]
+        if sim and sim.estimator_origin not in ("0,0", "0,0,0"):
+            args += ["--estimator-origin", sim.estimator_origin]
         self.args = args
         self._stderr_path = Path(os.environ.get("TMPDIR", "/tmp")) / f"uavdepth-sim-{os.getpid()}-{self.api_port}.log"
         self._stderr = open(self._stderr_path, "w+")

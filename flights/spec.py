@@ -33,10 +33,13 @@ class SimOptions:
     world_seed: int = 7
     faults: tuple[str, ...] = ()  # "NAME@T" (T s from sim start) or "NAME@arm+T" (from arming): "gps-loss@arm+40"
     flavour: Literal["px4", "ardupilot"] = "px4"  # how the sim shows on the wire (sim.mavlink.flavours)
+    # where the estimator's local frame has its origin, "N,E" metres from home (a real PX4: the first GPS fix)
+    estimator_origin: str = "0,0"
 
     def __post_init__(self) -> None:
         # Checked here, by the sim's own parsers, so that `uavdepth spec` refuses what the sim child would
         # (a bad wind or fault used to surface in `fly` as the child's traceback).
+        from sim.cli import parse_estimator_origin
         from sim.faults import parse_fault
         from sim.wind import parse_wind
 
@@ -45,8 +48,11 @@ class SimOptions:
                 parse_wind(self.wind)
             for f in self.faults:
                 parse_fault(f)
+            parse_estimator_origin(self.estimator_origin)
         except UserError as err:
-            raise ValueError(str(err).replace("--wind ", "wind ", 1).replace("--fault ", "fault ", 1)) from None
+            for option in ("wind", "fault", "estimator-origin"):
+                err = str(err).replace(f"--{option} ", f"{option.replace('-', '_')} ", 1)
+            raise ValueError(err) from None
 
 
 @dataclass(frozen=True)

@@ -55,6 +55,11 @@ def _register_sim(subparsers) -> None:
                    "is signed and unsigned ones are ignored (or set UAVDEPTH_MAVLINK_SIGNING; the command line is "
                    "visible to other users). MAVSDK-Python cannot sign, so `uavdepth mission`/`fly` cannot drive a "
                    "signing sim; pymavlink and MAVProxy can")  # fmt: skip
+    p.add_argument("--estimator-origin", metavar="N,E[,D]", default="0,0",
+                   help="where the estimator's local frame has its origin, metres north,east(,down) of home "
+                   "(default 0,0: at home). A real PX4 sets it at the first GPS fix, wherever the vehicle was "
+                   "powered on; LOCAL_POSITION_NED, ODOMETRY and HOME_POSITION's x/y/z are then relative to it, "
+                   "and GPS_GLOBAL_ORIGIN says where it is")  # fmt: skip
     p.add_argument("--baud", type=int, default=921600, help="the serial line's baud rate (default 921600)")
     p.add_argument("--tcp-port", type=int, default=None, metavar="PORT",
                    help="also serve MAVLink on a TCP port of --bind, one client at a time (ArduPilot SITL uses 5760; "
@@ -108,6 +113,7 @@ def _run_sim(args) -> int:
         gusts=not args.no_gusts, seed=args.seed, faults=tuple(args.fault), bind=args.bind, sensor_noise=args.sensor_noise,
         api_port=args.api_port, gcs_port=args.gcs_port, params=params, serial=args.serial, baud=args.baud,
         tcp_port=args.tcp_port, flavour=args.flavour, signing_key=_signing_key(args),
+        estimator_origin=parse_estimator_origin(args.estimator_origin),
     )  # fmt: skip
     stop = threading.Event()
 
@@ -276,6 +282,13 @@ def _register_render(subparsers) -> None:
     p.add_argument("--hfov", type=float, default=90.0, metavar="DEG", help="horizontal field of view (default 90)")
     p.add_argument("--out", default="view.png", metavar="PNG", help="where to write the picture (default view.png)")
     p.set_defaults(func=_render)
+
+
+def parse_estimator_origin(text: str) -> tuple[float, float, float]:
+    """``--estimator-origin N,E[,D]`` (metres from home) as (north, east, down)."""
+    n = 3 if text.count(",") == 2 else 2
+    values = _floats(text, n, "--estimator-origin", "N,E or N,E,D in metres from home, e.g. 35,-20")
+    return (values[0], values[1], values[2] if n == 3 else 0.0)
 
 
 def _floats(text: str, n: int, option: str, expected: str) -> list[float]:

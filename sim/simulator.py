@@ -89,6 +89,7 @@ class SimConfig:
         "px4"  # how the vehicle shows on the wire: "px4" or "ardupilot" (ArduCopter), see sim.mavlink.flavours
     )
     signing_key: bytes | None = None  # MAVLink 2 signing: 32 bytes (sim.mavlink.signing_key_from_passphrase)
+    estimator_origin: tuple[float, float, float] = (0.0, 0.0, 0.0)  # the local frame's origin, NED m from home
     sensor_noise: float = 1.0  # multiplies every sensor noise (0 = perfect sensors)
     params: dict = field(default_factory=dict)  # initial parameter values, PX4 names
     yaw_deg: float = 0.0  # initial heading
@@ -157,7 +158,7 @@ class Simulator:
             try:
                 self.endpoint = MavlinkEndpoint(
                     self.autopilot, self, config.bind, config.api_port, config.gcs_port, config.serial, config.baud, config.tcp_port,
-                    config.flavour, config.signing_key,
+                    config.flavour, config.signing_key, config.estimator_origin,
                 )  # fmt: skip
             except OSError as e:  # a serial device that is not there, a TCP port in use
                 what = (

@@ -7,6 +7,14 @@ Frames (see DESIGN.md):
   altitude in metres above the ellipsoid/AMSL as given.
 * **Local NED at home** — the vehicle's world frame (PX4's convention);
   x north, y east, z down, metres.  ENU is offered for maps and the renderer.
+  This is the world frame of every record's ``/pose`` and ``/tf`` (``world``),
+  whatever the source: "home" is the mission's home (the spec's
+  ``mission.home``; the sim's truth origin).  An autopilot's own local frame
+  has its origin where its estimator started (PX4: the first GPS fix), not at
+  home, so ``fly`` moves live poses by one constant, the estimator origin's
+  position at home (:meth:`mission.autopilot.Autopilot.use_home_frame`, written
+  in the record's ``world_frame`` metadata); ``import`` shifts logged positions
+  to the log's home; the sim's truth is at home already.
 * **Body FRD** — x forward, y right, z down.
 * **Camera optical** — x right, y down, z forward (OpenCV / ROS optical).
 

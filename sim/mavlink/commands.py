@@ -184,6 +184,9 @@ def position_target(ep, lk, msg) -> None:
     if pos is not None and msg.coordinate_frame == M.MAV_FRAME_LOCAL_OFFSET_NED:
         p = ep.snapshot().estimate.p
         pos = (p[0] + pos[0], p[1] + pos[1], p[2] + pos[2])
+    elif pos is not None:  # the estimator's local frame -> the sim's home frame
+        o = ep.origin_ned
+        pos = (pos[0] + o[0], pos[1] + o[1], pos[2] + o[2])
     yaw = msg.yaw if not tm & 1024 and math.isfinite(msg.yaw) else math.nan
     st, ap = ep.status, ep.ap
     if ep.guided and st.armed and st.in_air and pos is not None and vel is None:

@@ -15,6 +15,7 @@ import time
 
 from pymavlink.dialects.v20 import common as M
 
+from flights.common.frames import ned_to_geodetic
 from sim.autopilot import PX4_MODES, FlightMode
 from sim.mavlink import commands, mission_protocol, parameters
 from sim.mavlink import telemetry as tm
@@ -64,6 +65,7 @@ class MavlinkEndpoint:
         tcp_port: int | None = None,
         flavour: str = "px4",
         signing_key: bytes | None = None,
+        estimator_origin_ned: tuple[float, float, float] = (0.0, 0.0, 0.0),
     ):
         self.ap = autopilot
         self.source = source
@@ -89,6 +91,10 @@ class MavlinkEndpoint:
         self._last_heartbeat_fields = None
         self._last_mission_current = None
         self.geodetic = tm.GeodeticOfNed(autopilot.origin)
+        # The local frame of LOCAL_POSITION_NED / ODOMETRY / HOME_POSITION / position targets has its origin
+        # here, in the sim's home frame: a real PX4 sets it at the first GPS fix, wherever that was.
+        self.origin_ned = tuple(float(c) for c in estimator_origin_ned)
+        self.origin_geodetic = tuple(float(c) for c in ned_to_geodetic(*self.origin_ned, autopilot.origin))
         self._snapshot: tm.Snapshot | None = None
         self.received = 0
         self.errors = 0
@@ -250,14 +256,15 @@ _BUILDERS = {
     M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: lambda ep, s, est: tm.global_position_int(
         s.t_ns, est, ep.ap.height(), ep.geodetic
     ),
-    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: lambda ep, s, est: tm.local_position_ned(s.t_ns, est),
-    M.MAVLINK_MSG_ID_ODOMETRY: lambda ep, s, est: tm.odometry(s.t_ns, est),
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: lambda ep, s, est: tm.local_position_ned(s.t_ns, est, ep.origin_ned),
+    M.MAVLINK_MSG_ID_ODOMETRY: lambda ep, s, est: tm.odometry(s.t_ns, est, ep.origin_ned),
     M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: lambda ep, s, est: tm.hil_state_quaternion(s.t_ns, s.truth),
     M.MAVLINK_MSG_ID_GPS_RAW_INT: lambda ep, s, est: tm.gps_raw_int(s.t_ns, s.gps, ep.geodetic),
     M.MAVLINK_MSG_ID_SYS_STATUS: lambda ep, s, est: tm.sys_status(
         ep.status, est, s.battery, not ep.status.armed and bool(ep.ap.arming_check())
     ),
     M.MAVLINK_MSG_ID_BATTERY_STATUS: lambda ep, s, est: tm.battery_status(s.battery, ep.ap.params),
-    M.MAVLINK_MSG_ID_HOME_POSITION: lambda ep, s, est: tm.home_position(s.t_ns, ep.status),
+    M.MAVLINK_MSG_ID_HOME_POSITION: lambda ep, s, est: tm.home_position(s.t_ns, ep.status, ep.origin_ned),
+    M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: lambda ep, s, est: tm.gps_global_origin(s.t_ns, ep.origin_geodetic),
     M.MAVLINK_MSG_ID_VFR_HUD: lambda ep, s, est: tm.vfr_hud(ep.status, est, ep.ap.height(), s.throttle),
 }

@@ -41,7 +41,11 @@ GCS_RATES = {
     M.MAVLINK_MSG_ID_ODOMETRY: 5.0,
     M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: 2.0,
 }
-ON_REQUEST = {M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, M.MAVLINK_MSG_ID_HEARTBEAT}  # sent only when asked for
+ON_REQUEST = {
+    M.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+    M.MAVLINK_MSG_ID_HEARTBEAT,
+    M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN,
+}  # sent only when asked for
 
 
 def signing_key_from_passphrase(passphrase: str) -> bytes:

@@ -137,11 +137,16 @@ def global_position_int(t_ns: int, est: EstimateSnapshot, height: float, geodeti
     )  # fmt: skip
 
 
-def local_position_ned(t_ns: int, est: EstimateSnapshot):
-    return M.MAVLink_local_position_ned_message(t_ns // 1_000_000, *est.p, *est.v)
+def _local(p, origin_ned) -> tuple[float, float, float]:
+    """A point of the sim's home frame in the estimator's local frame (whose origin is at ``origin_ned``)."""
+    return (p[0] - origin_ned[0], p[1] - origin_ned[1], p[2] - origin_ned[2])
 
 
-def odometry(t_ns: int, est: EstimateSnapshot):
+def local_position_ned(t_ns: int, est: EstimateSnapshot, origin_ned):
+    return M.MAVLink_local_position_ned_message(t_ns // 1_000_000, *_local(est.p, origin_ned), *est.v)
+
+
+def odometry(t_ns: int, est: EstimateSnapshot, origin_ned):
     pose_cov = [math.nan] * 21
     vel_cov = [math.nan] * 21
     for k, i in enumerate((0, 6, 11, 15, 18, 20)):  # the diagonal of the upper triangle, row-major
@@ -149,7 +154,7 @@ def odometry(t_ns: int, est: EstimateSnapshot):
         vel_cov[i] = est.velocity_variance[k] if k < 3 else math.nan
     vb = est.velocity_body
     return M.MAVLink_odometry_message(
-        t_ns // 1000, M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_FRD, *est.p, list(est.q), vb[0], vb[1], vb[2],
+        t_ns // 1000, M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_FRD, *_local(est.p, origin_ned), list(est.q), *vb,
         *est.rates, pose_cov, vel_cov, 0, M.MAV_ESTIMATOR_TYPE_GPS_INS, 100,
     )  # fmt: skip
 
@@ -236,13 +241,20 @@ def extended_sys_state(st):
     return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, landed)
 
 
-def home_position(t_ns: int, st):
+def home_position(t_ns: int, st, origin_ned):
     h = st.home
-    hn, he, hd = st.home_ned
+    hn, he, hd = _local(st.home_ned, origin_ned)
     return M.MAVLink_home_position_message(
         int(round(h.lat * 1e7)), int(round(h.lon * 1e7)), int(round(h.alt * 1000)), hn, he, hd,
         [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, t_ns // 1000,
     )  # fmt: skip
+
+
+def gps_global_origin(t_ns: int, origin):
+    """Where the estimator's local frame has its (0, 0, 0) (PX4: the first GPS fix; ``--estimator-origin``)."""
+    return M.MAVLink_gps_global_origin_message(
+        int(round(origin[0] * 1e7)), int(round(origin[1] * 1e7)), int(round(origin[2] * 1000)), t_ns // 1000
+    )
 
 
 def mission_current(seq: int, total: int, state: int, home_offset: int):

@@ -117,7 +117,10 @@ def test_the_same_spec_flies_an_ardupilot_flavoured_sim(cli, tmp_path):
 @pytest.mark.slow
 def test_end_to_end_simulated_flight(cli, tmp_path):
     spec = tmp_path / "s.yaml"
-    spec.write_text(SHORT_SPEC.format(connect="udpin://127.0.0.1:14540", timeout=30, sim="{speed: 4, seed: 3}", camera="sim"))  # fmt: skip
+    # The estimator's origin 35 m north and 20 m west of home, as on a real PX4 powered on away from where it
+    # arms: the record's poses must still be local NED at home, where the sim's truth is.
+    sim = '{speed: 4, seed: 3, estimator_origin: "35,-20"}'
+    spec.write_text(SHORT_SPEC.format(connect="udpin://127.0.0.1:14540", timeout=30, sim=sim, camera="sim"))
     out = tmp_path / "o"
     r = cli("fly", str(spec), "--sim", "--out", str(out), "--timeout", "55", timeout=100)
     assert r.returncode == 0, r.stdout + r.stderr
@@ -127,6 +130,8 @@ def test_end_to_end_simulated_flight(cli, tmp_path):
                   "/depth/rtsmono-xs", "/depth/rtsmono-xs/stats", "/truth/depth", "/truth/pose", "/mission/events"):  # fmt: skip
         assert rec.topics.get(topic, 0) > 0, topic
     assert {"uavdepth", "spec", "software", "camera", "model/rtsmono-xs", "summary"} <= set(rec.metadata)
+    assert rec.meta_json("world_frame", "frame") == "local NED at home"
+    assert np.allclose(rec.meta_json("world_frame", "estimator_origin_ned_m"), [35.0, -20.0, 0.0], atol=0.05)
     frames = list(rec.frames(truth=False))
     # The camera starts before the autopilot link does (frames are recorded while MAVSDK connects), so the
     # first frames have no pose; how many depends on how fast this machine brings the link up.  From the

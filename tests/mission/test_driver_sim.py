@@ -212,6 +212,48 @@ def test_no_gps_ends_in_clear_messages_not_hangs():
         asyncio.run(asyncio.wait_for(run(), 120))
 
 
+def test_poses_are_at_home_when_the_estimator_origin_is_elsewhere():
+    """As on a real PX4 (EKF origin at the first GPS fix, home at arming): local positions are relative to an
+    origin 35 m north, 20 m west of home, and the driver puts them at home — from GPS_GLOBAL_ORIGIN, or, for
+    an autopilot that does not answer it, from HOME_POSITION's geodetic and local coordinates of one point."""
+    from flights.common.frames import geodetic_to_ned
+    from mission.autopilot import Autopilot
+    from sim import SimConfig, Simulator
+
+    port = free_udp_port()
+    cfg = SimConfig(home=HOME.geo(), speed=SPEED, api_port=port, gcs_port=None, estimator_origin=(35.0, -20.0, 0.0))
+    with Simulator(cfg):
+
+        async def run():
+            ap = await Autopilot.connect(f"udpin://127.0.0.1:{port}", timeout_s=20)
+            try:
+                await ap.wait_healthy(30)
+                raw = await _first(ap.telemetry.odometry())
+                assert np.hypot(raw.position_ned[0] + 35.0, raw.position_ned[1] - 20.0) < 2.0  # origin frame
+                origin = await ap.estimator_origin(10)
+                assert np.allclose(
+                    geodetic_to_ned(origin.lat, origin.lon, origin.alt, HOME.geo()), [35, -20, 0], atol=0.02
+                )
+                offset = await ap.use_home_frame(HOME.geo())
+                assert np.allclose(offset, [35.0, -20.0, 0.0], atol=0.02)
+                at_home = await _first(ap.telemetry.odometry())
+                assert np.hypot(at_home.position_ned[0], at_home.position_ned[1]) < 2.0  # on the ground at home
+
+                # an autopilot without GPS_GLOBAL_ORIGIN: the same origin from HOME_POSITION
+                async def refuse():
+                    raise asyncio.TimeoutError
+
+                ap.telemetry._async.get_gps_global_origin = refuse
+                fallback = await ap.estimator_origin(10)
+                assert np.allclose(
+                    geodetic_to_ned(fallback.lat, fallback.lon, fallback.alt, HOME.geo()), [35, -20, 0], atol=0.05
+                )
+            finally:
+                await ap.close()
+
+        asyncio.run(asyncio.wait_for(run(), 120))
+
+
 def test_fence_and_rally_points_go_up_and_come_back(caplog):
     from mission.autopilot import Autopilot
     from mission.spec import FenceCircle, FencePolygon, Geofence, RallyPoint
