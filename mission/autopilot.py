@@ -214,18 +214,25 @@ async def _subscribe(plugin, name: str, convert: Callable, maxsize: int = 1000) 
 class Telemetry:
     """Async iterators of typed samples, each stamped on arrival with the host monotonic clock."""
 
-    def __init__(self, system):
-        from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+    def __init__(self, raw_system):
+        from mavsdk.plugins.telemetry import Telemetry as TelemetryPlugin
 
-        self._async = TelemetryAsync(system)
-        # The synchronous plugin under the async wrapper: its callbacks run on MAVSDK's thread,
-        # where we stamp arrival time before handing samples to the event loop.
-        self._plugin = self._async._plugin
+        # MAVSDK's synchronous plugin: its callbacks run on MAVSDK's thread, where each sample is stamped
+        # on arrival before it is handed to the event loop (the asyncio wrapper stamps nothing and queues
+        # without bound).
+        self._plugin = TelemetryPlugin(raw_system)
         # The estimator origin's position in the home frame: added to every ODOMETRY position.
         self.origin_in_home = np.zeros(3)
 
     def _stream(self, name: str, convert: Callable) -> AsyncIterator:
         return _subscribe(self._plugin, name, convert)
+
+    async def gps_global_origin(self):
+        """GPS_GLOBAL_ORIGIN (MAVSDK asks the autopilot for it); raises MavsdkError if it does not answer."""
+        return await asyncio.to_thread(self._plugin.get_gps_global_origin)
+
+    def destroy(self) -> None:
+        self._plugin.destroy()
 
     def odometry(self) -> AsyncIterator[PoseSample]:
         """ODOMETRY: pose and velocity, with the vehicle's ``time_usec``."""
@@ -385,19 +392,38 @@ def _from_raw(raw) -> list[MavItem]:
 HOME_MISMATCH_WARN_M = 100.0
 
 
+async def _first_autopilot(mavsdk, timeout_s: float):
+    """MAVSDK's first autopilot within ``timeout_s`` (None if none), waited for without holding a thread."""
+    loop = asyncio.get_running_loop()
+    found = loop.create_future()
+
+    def on_result(raw):  # on MAVSDK's thread
+        loop.call_soon_threadsafe(lambda: found.done() or found.set_result(raw))
+
+    handle = mavsdk.first_autopilot_async(timeout_s, on_result)
+    try:
+        return await found
+    finally:
+        mavsdk.cancel_first_autopilot(handle)
+
+
 class Autopilot:
     """One connected MAVLink autopilot (see the module docstring)."""
 
-    def __init__(self, url: str, mavsdk, system):
+    def __init__(self, url: str, mavsdk, raw_system):
+        from mavsdk.asyncio import System
         from mavsdk.asyncio.plugins.action import ActionAsync
-        from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
+        from mavsdk.plugins.mission_raw import MissionRaw
 
         self.url = url
         self._mavsdk = mavsdk
-        self.system = system
-        self._mission = MissionRawAsync(system)
-        self._action = ActionAsync(system)
-        self.telemetry = Telemetry(system)
+        # The asyncio System over the same vehicle, for MAVSDK's asyncio plugins (ours and a user's: Offboard, ...)
+        self.system = System(raw_system)
+        # MissionRaw synchronous: its progress callbacks are stamped on MAVSDK's thread like telemetry;
+        # its blocking calls run in a worker thread (what the asyncio wrapper does too).
+        self._mission = MissionRaw(raw_system)
+        self._action = ActionAsync(self.system)
+        self.telemetry = Telemetry(raw_system)
         self._route: Route | None = None
         self._index: list[tuple[int, MavItem]] = []
         self._home_task: asyncio.Task | None = None
@@ -419,7 +445,7 @@ class Autopilot:
         A serial port is read first (:func:`mission.links.probe_serial`), so a port that is missing, silent or at
         the wrong baud rate is said as such within ``timeout_s``, not as a bare "no heartbeat".
         """
-        from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, MavsdkConnectionError
+        from mavsdk import ComponentType, Configuration, ForwardingOption, Mavsdk
 
         from mission.links import parse_url, probe_serial
 
@@ -430,23 +456,21 @@ class Autopilot:
         cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         mavsdk = Mavsdk(cfg)
         try:
-            await mavsdk.add_any_connection(url)
-        except MavsdkConnectionError as exc:
+            await asyncio.to_thread(mavsdk.add_any_connection_with_handle_and_forwarding, url, ForwardingOption.OFF)
+        except Exception as exc:  # MAVSDK raises a bare error for a URL it cannot open
             mavsdk.destroy()
             raise UserError(
                 f"cannot open {url} ({exc}) — use udpin://HOST:PORT, udpout://HOST:PORT, tcpout://HOST:PORT "
                 "or serial:///dev/ttyUSB0:57600, and check the port is free"
             ) from None
-        system = await mavsdk.first_autopilot(timeout_s)
-        if system is None:
+        raw = await _first_autopilot(mavsdk, timeout_s)
+        if raw is None:
             mavsdk.destroy()
             raise UserError(f"no heartbeat on {url} after {timeout_s:g} s — is the vehicle or `uavdepth sim` running?")
-        ap = cls(url, mavsdk, system)
+        ap = cls(url, mavsdk, raw)
         from mavsdk.autopilot import Autopilot as AutopilotType
 
-        kind = system.autopilot_type()
-        if asyncio.iscoroutine(kind):
-            kind = await kind
+        kind = raw.autopilot_type()
         ap.flavour = "ardupilot" if kind == AutopilotType.ARDUPILOT else "px4"
         ap._home_task = asyncio.create_task(ap._follow_home())
         ap._text_task = asyncio.create_task(ap._keep_status_texts())
@@ -481,7 +505,7 @@ class Autopilot:
         from mavsdk.asyncio import MavsdkError
 
         try:
-            o = await asyncio.wait_for(self.telemetry._async.get_gps_global_origin(), timeout_s)
+            o = await asyncio.wait_for(self.telemetry.gps_global_origin(), timeout_s)
             if _finite(o.latitude_deg, o.longitude_deg, o.altitude_m) and (o.latitude_deg or o.longitude_deg):
                 return GeoPoint(o.latitude_deg, o.longitude_deg, o.altitude_m)
         except (MavsdkError, asyncio.TimeoutError):
@@ -519,7 +543,7 @@ class Autopilot:
                 except (asyncio.CancelledError, Exception):
                     pass
         self._home_task = self._text_task = None
-        for plugin in (self._mission, self._action, self.telemetry._async, self._direct):
+        for plugin in (self._mission, self._action, self.telemetry, self._direct):
             try:
                 if plugin is not None:
                     plugin.destroy()
@@ -632,20 +656,20 @@ class Autopilot:
         items = _to_raw([m for _, m in self._index], 0)
         await self._call(
             "mission upload",
-            lambda: self._mission.upload_mission(items),
+            lambda: asyncio.to_thread(self._mission.upload_mission, items),
             timeout_s,
             "check the items are supported by the autopilot",
         )
         if fence and (route.geofence.polygons or route.geofence.circles):
             await self._call(
                 "geofence upload",
-                lambda: self._mission.upload_geofence(_to_raw(fence_to_mavlink(route.geofence), 1)),
+                lambda: asyncio.to_thread(self._mission.upload_geofence, _to_raw(fence_to_mavlink(route.geofence), 1)),
                 timeout_s,
             )
         if rally and route.rally:
             await self._call(
                 "rally point upload",
-                lambda: self._mission.upload_rally_points(_to_raw(rally_to_mavlink(route.rally), 2)),
+                lambda: asyncio.to_thread(self._mission.upload_rally_points, _to_raw(rally_to_mavlink(route.rally), 2)),
                 timeout_s,
             )
         self._route = route
@@ -654,21 +678,21 @@ class Autopilot:
         """The mission (and fence and rally points, where the vehicle has them) on the vehicle, as a Route."""
         from mavsdk.asyncio import MavsdkError
 
-        raw = await self._call("mission download", lambda: self._mission.download_mission(), timeout_s)
+        raw = await self._call("mission download", lambda: asyncio.to_thread(self._mission.download_mission), timeout_s)
         home = await self.home()
         mav_items = self._without_home_item(_from_raw(raw))
         polygons, circles, points = (), (), ()
         if fence:
             try:
                 polygons, circles = fence_from_mavlink(
-                    _from_raw(await asyncio.wait_for(self._mission.download_geofence(), timeout_s))
+                    _from_raw(await asyncio.wait_for(asyncio.to_thread(self._mission.download_geofence), timeout_s))
                 )
             except (MavsdkError, asyncio.TimeoutError):
                 pass  # a vehicle without fence support: the route just has none
         if rally:
             try:
                 points = rally_from_mavlink(
-                    _from_raw(await asyncio.wait_for(self._mission.download_rallypoints(), timeout_s))
+                    _from_raw(await asyncio.wait_for(asyncio.to_thread(self._mission.download_rallypoints), timeout_s))
                 )
             except (MavsdkError, asyncio.TimeoutError):
                 pass
@@ -696,7 +720,10 @@ class Autopilot:
         """Start (or continue) the uploaded mission: PX4's AUTO.MISSION; ArduPilot's AUTO, then
         MAV_CMD_MISSION_START, without which ArduCopter armed on the ground in AUTO waits for a throttle raise."""
         await self._call(
-            "mission start", lambda: self._mission.start_mission(), 10.0, "is a mission uploaded and the vehicle armed?"
+            "mission start",
+            lambda: asyncio.to_thread(self._mission.start_mission),
+            10.0,
+            "is a mission uploaded and the vehicle armed?",
         )
         if self.flavour == "ardupilot":
             await self._command_long("mission start", MAV_CMD_MISSION_START, 0.0, 0.0)
@@ -711,9 +738,7 @@ class Autopilot:
         if self._direct is None:
             self._direct = MavlinkDirectAsync(self.system)
         p = list(params) + [0.0] * (7 - len(params))
-        sysid = self.system.get_system_id()
-        if asyncio.iscoroutine(sysid):
-            sysid = await sysid
+        sysid = await self.system.get_system_id()
         fields = {"target_system": sysid, "target_component": 1, "command": command,
                   "confirmation": 0, **{f"param{i + 1}": v for i, v in enumerate(p)}}  # fmt: skip
         msg = MavlinkMessage("COMMAND_LONG", 0, 0, fields["target_system"], 1, json.dumps(fields))
@@ -727,7 +752,7 @@ class Autopilot:
 
     async def pause(self) -> None:
         """Hold position (AUTO.LOITER); :meth:`resume` continues from the current item."""
-        await self._call("mission pause", lambda: self._mission.pause_mission(), 10.0)
+        await self._call("mission pause", lambda: asyncio.to_thread(self._mission.pause_mission), 10.0)
 
     async def resume(self) -> None:
         await self.start()
@@ -742,7 +767,7 @@ class Autopilot:
         """Cancel any transfer and brake to a hover (HOLD). Never cuts the motors."""
         for cancel in (self._mission.cancel_mission_upload, self._mission.cancel_mission_download):
             try:
-                await asyncio.wait_for(cancel(), 2.0)
+                await asyncio.wait_for(asyncio.to_thread(cancel), 2.0)
             except Exception:
                 pass
         await self._call("hold (abort)", lambda: self._action.hold(), 10.0)
@@ -762,7 +787,7 @@ class Autopilot:
             await self._learn_mission()
         task = asyncio.create_task(follow())
         # every progress report is kept (maxsize=0): a skipped one could be the last
-        stream = _subscribe(self._mission._plugin, "mission_progress", lambda t, p: (t, p), maxsize=0)
+        stream = _subscribe(self._mission, "mission_progress", lambda t, p: (t, p), maxsize=0)
         try:
             async for t, p in stream:
                 current, total = int(p.current), max(int(p.total), len(self._index))
@@ -792,7 +817,7 @@ class Autopilot:
         return [m for _, m in self._index]
 
     async def _learn_mission(self) -> None:
-        raw = await self._call("mission download", lambda: self._mission.download_mission(), 60.0)
+        raw = await self._call("mission download", lambda: asyncio.to_thread(self._mission.download_mission), 60.0)
         everything = _from_raw(raw)
         mav = self._without_home_item(everything)
         home_items = everything[: len(everything) - len(mav)]  # ArduPilot's item 0, kept for the wire numbering

@@ -243,7 +243,7 @@ def test_poses_are_at_home_when_the_estimator_origin_is_elsewhere():
                 async def refuse():
                     raise asyncio.TimeoutError
 
-                ap.telemetry._async.get_gps_global_origin = refuse
+                ap.telemetry.gps_global_origin = refuse
                 fallback = await ap.estimator_origin(10)
                 assert np.allclose(
                     geodetic_to_ned(fallback.lat, fallback.lon, fallback.alt, HOME.geo()), [35, -20, 0], atol=0.05

@@ -81,7 +81,7 @@ class Flight:
         try:
             await ap.wait_healthy(60)
             await ap.upload(self.route)
-            self.downloaded = await ap._mission.download_mission()
+            self.downloaded = await asyncio.to_thread(ap._mission.download_mission)  # the raw items, as MAVSDK has them
             poses = asyncio.create_task(self._poses(ap))
             await ap.arm()
             await ap.start()

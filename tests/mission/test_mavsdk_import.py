@@ -117,8 +117,12 @@ def test_mavsdk_importer_reads_our_plan_as_the_items_we_upload(tmp_path):
         with Heartbeat(port):
             ap = await Autopilot.connect(f"udpin://127.0.0.1:{port}", timeout_s=10)
             try:
-                plan = await ap._mission.import_qgroundcontrol_mission(str(path))
-                wpl = await ap._mission.import_mission_planner_mission(str(wpl_path))
+                from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
+
+                importer = MissionRawAsync(ap.system)  # MAVSDK's own plugin on the driver's connection
+                plan = await importer.import_qgroundcontrol_mission(str(path))
+                wpl = await importer.import_mission_planner_mission(str(wpl_path))
+                importer.destroy()
                 return plan, wpl
             finally:
                 await ap.close()
