@@ -12,6 +12,7 @@ from pathlib import Path
 
 from flights.common.errors import UserError
 from flights.common.net import free_port
+from flights.spec import SimOptions
 
 
 def _die_with_parent() -> None:
@@ -34,30 +35,30 @@ class SimProcess:
     def __init__(self, spec, speed=None, seed=None, lockstep=False, ready_timeout_s: float = 120.0):
         self.api_port, self.gcs_port = free_port(), free_port()
         self.camera_port = free_port(socket.SOCK_STREAM)
-        sim = spec.vehicle.sim
+        sim = spec.vehicle.sim or SimOptions()  # --sim with a spec for a real vehicle: the sim's defaults
         cam = spec.camera
         args = [
             sys.executable, "-m", "flights", "sim",
-            "--speed", str(speed if speed is not None else (sim.speed if sim else 1.0)),
-            "--seed", str(seed if seed is not None else (sim.seed if sim else 0)),
+            "--speed", str(speed if speed is not None else sim.speed),
+            "--seed", str(seed if seed is not None else sim.seed),
             "--api-port", str(self.api_port), "--gcs-port", str(self.gcs_port),
             "--home", f"{spec.mission.home.lat},{spec.mission.home.lon},{spec.mission.home.alt}",
             "--camera", "--camera-port", str(self.camera_port),
-            "--world", str(sim.world_seed if sim else 7),
+            "--world", str(sim.world_seed),
             "--camera-size", f"{cam.width}x{cam.height}", "--camera-hfov", str(cam.hfov_deg),
             "--camera-rate", str(cam.rate_hz), "--camera-pitch", str(cam.mount.pitch_deg),
         ]  # fmt: skip
-        if lockstep or (sim and sim.lockstep):
+        if lockstep or sim.lockstep:
             args.append("--lockstep")
-        if sim and sim.wind:
+        if sim.wind:
             args += ["--wind", sim.wind]
-        if sim and not sim.gusts:
+        if not sim.gusts:
             args.append("--no-gusts")
-        for fault in sim.faults if sim else ():
+        for fault in sim.faults:
             args += ["--fault", fault]
-        if sim and sim.flavour != "px4":
+        if sim.flavour != "px4":
             args += ["--flavour", sim.flavour]
-        if sim and sim.estimator_origin not in ("0,0", "0,0,0"):
+        if sim.estimator_origin not in ("0,0", "0,0,0"):
             args += ["--estimator-origin", sim.estimator_origin]
         self.args = args
         self._stderr_path = Path(os.environ.get("TMPDIR", "/tmp")) / f"uavdepth-sim-{os.getpid()}-{self.api_port}.log"

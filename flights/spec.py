@@ -17,8 +17,18 @@ from typing import Literal
 from flights.common.config import Located, build, parse_yaml, read_text_file
 from flights.common.errors import UserError
 from flights.common.frames import CameraMount
-from flights.common.types import Intrinsics
+from flights.common.types import (
+    DEFAULT_CAMERA_HEIGHT,
+    DEFAULT_CAMERA_HFOV_DEG,
+    DEFAULT_CAMERA_PITCH_DEG,
+    DEFAULT_CAMERA_WIDTH,
+    Intrinsics,
+)
 from mission.spec import MissionSpec
+
+# The demo's city: flights/specs/demo.yaml follows its streets, and it is kept out of training
+# (flights.training_data.HELDOUT_WORLD) so the shipped models are scored on a city they never saw.
+DEMO_WORLD_SEED = 7
 
 
 @dataclass(frozen=True)
@@ -30,7 +40,7 @@ class SimOptions:
     wind: str | None = None  # "SPEED@DIR_DEG", e.g. "4@270" (from the west)
     gusts: bool = True
     seed: int = 0
-    world_seed: int = 7
+    world_seed: int = DEMO_WORLD_SEED
     faults: tuple[str, ...] = ()  # "NAME@T" (T s from sim start) or "NAME@arm+T" (from arming): "gps-loss@arm+40"
     flavour: Literal["px4", "ardupilot"] = "px4"  # how the sim shows on the wire (sim.mavlink.flavours)
     # where the estimator's local frame has its origin, "N,E" metres from home (a real PX4: the first GPS fix)
@@ -71,7 +81,7 @@ class MountSpec:
     x: float = 0.15
     y: float = 0.0
     z: float = 0.05
-    pitch_deg: float = field(default=-15.0, metadata={"range": (-90, 90)})
+    pitch_deg: float = field(default=DEFAULT_CAMERA_PITCH_DEG, metadata={"range": (-90, 90)})
     yaw_deg: float = field(default=0.0, metadata={"range": (-180, 180)})
     roll_deg: float = field(default=0.0, metadata={"range": (-180, 180)})
 
@@ -98,9 +108,11 @@ class CameraSpec:
     """``source``: ``sim`` (the simulator's stream), a device index, a video file, or an RTSP/GStreamer URL."""
 
     source: str | int = "sim"
-    width: int = field(default=480, metadata={"range": (16, 8192)})
-    height: int = field(default=270, metadata={"range": (16, 8192)})
-    hfov_deg: float = field(default=90.0, metadata={"range": (10, 170)})  # used when no intrinsics are given
+    width: int = field(default=DEFAULT_CAMERA_WIDTH, metadata={"range": (16, 8192)})
+    height: int = field(default=DEFAULT_CAMERA_HEIGHT, metadata={"range": (16, 8192)})
+    hfov_deg: float = field(
+        default=DEFAULT_CAMERA_HFOV_DEG, metadata={"range": (10, 170)}
+    )  # used when no intrinsics are given
     intrinsics: IntrinsicsSpec | None = None
     # an OpenCV or ROS camera_info YAML (`uavdepth calibrate` writes one), scaled to width x height
     calibration: str | None = None

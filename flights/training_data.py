@@ -37,10 +37,12 @@ import numpy as np
 import yaml
 
 from flights.common.errors import UserError
+from flights.common.frames import DEFAULT_HOME
+from flights.spec import DEMO_WORLD_SEED
 
 TRAIN_WORLDS = (1, 2, 3)
-HELDOUT_WORLD = 7
-HOME = {"lat": 47.397742, "lon": 8.545594, "alt": 488.0}
+HELDOUT_WORLD = DEMO_WORLD_SEED  # the demo's city: never trained on
+HOME = {"lat": DEFAULT_HOME.lat, "lon": DEFAULT_HOME.lon, "alt": DEFAULT_HOME.alt}
 CAMERA = {"source": "sim", "width": 480, "height": 270, "hfov_deg": 90, "rate_hz": 5}
 CLEARANCE_M, LATERAL_M, MAX_ALT_M = 8.0, 4.0, 110.0
 

@@ -30,12 +30,19 @@ from dataclasses import dataclass
 import numpy as np
 
 from flights.common.frames import CameraMount, camera_pose_ned, quat_multiply, quat_normalize
-from flights.common.types import Frame, Intrinsics
+from flights.common.types import (
+    DEFAULT_CAMERA_HEIGHT,
+    DEFAULT_CAMERA_HFOV_DEG,
+    DEFAULT_CAMERA_PITCH_DEG,
+    DEFAULT_CAMERA_WIDTH,
+    Frame,
+    Intrinsics,
+)
 from sim.world import World
 
-DEFAULT_WIDTH, DEFAULT_HEIGHT = 480, 270
-DEFAULT_HFOV_RAD = np.deg2rad(90.0)
-DEFAULT_MOUNT = CameraMount(pitch=np.deg2rad(-15.0))
+DEFAULT_WIDTH, DEFAULT_HEIGHT = DEFAULT_CAMERA_WIDTH, DEFAULT_CAMERA_HEIGHT
+DEFAULT_HFOV_RAD = np.deg2rad(DEFAULT_CAMERA_HFOV_DEG)
+DEFAULT_MOUNT = CameraMount(pitch=np.deg2rad(DEFAULT_CAMERA_PITCH_DEG))
 DEFAULT_RATE_HZ = 10.0
 
 

@@ -9,6 +9,16 @@ are its options, :func:`camera_from_args` reads them, and
 
 from __future__ import annotations
 
+from flights.common.frames import DEFAULT_HOME
+from flights.common.types import (
+    DEFAULT_CAMERA_HEIGHT,
+    DEFAULT_CAMERA_HFOV_DEG,
+    DEFAULT_CAMERA_PITCH_DEG,
+    DEFAULT_CAMERA_WIDTH,
+)
+
+_SIZE = f"{DEFAULT_CAMERA_WIDTH}x{DEFAULT_CAMERA_HEIGHT}"
+
 
 def register(subparsers) -> None:
     _register_sim(subparsers)
@@ -26,7 +36,7 @@ def _register_sim(subparsers) -> None:
         description="Run the simulated octocopter. MAVLink 2 goes out over UDP to BIND:API_PORT (MAVSDK: "
         "udpin://127.0.0.1:14540) and BIND:GCS_PORT (QGroundControl), as PX4 SITL does. Ctrl-C stops it.",
     )
-    p.add_argument("--home", default="47.397742,8.545594,488.0", metavar="LAT,LON,ALT",
+    p.add_argument("--home", default=f"{DEFAULT_HOME.lat},{DEFAULT_HOME.lon},{DEFAULT_HOME.alt}", metavar="LAT,LON,ALT",
                    help="start position: degrees, degrees, metres AMSL (default PX4 SITL's Zurich field)")  # fmt: skip
     p.add_argument("--speed", type=float, default=1.0, metavar="X", help="sim time / wall time (default 1)")
     p.add_argument("--lockstep", action="store_true", help="sim time is the only clock: never catch up with wall time")
@@ -170,16 +180,20 @@ def add_camera_arguments(parser) -> None:
     g.add_argument(
         "--camera-rate", type=float, default=10.0, metavar="HZ", help="frames per second of sim time (default 10)"
     )
-    g.add_argument("--camera-size", default="480x270", metavar="WxH", help="image size (default 480x270)")
+    g.add_argument("--camera-size", default=_SIZE, metavar="WxH", help=f"image size (default {_SIZE})")
     g.add_argument(
-        "--camera-hfov", type=float, default=90.0, metavar="DEG", help="horizontal field of view (default 90)"
+        "--camera-hfov",
+        type=float,
+        default=DEFAULT_CAMERA_HFOV_DEG,
+        metavar="DEG",
+        help=f"horizontal field of view (default {DEFAULT_CAMERA_HFOV_DEG:g})",
     )
     g.add_argument(
         "--camera-pitch",
         type=float,
-        default=-15.0,
+        default=DEFAULT_CAMERA_PITCH_DEG,
         metavar="DEG",
-        help="mount pitch, negative looks down (default -15)",
+        help=f"mount pitch, negative looks down (default {DEFAULT_CAMERA_PITCH_DEG:g})",
     )
     g.add_argument(
         "--camera-noise", type=float, default=0.0, metavar="DN", help="sensor read noise, 8-bit levels (default 0)"
@@ -276,10 +290,11 @@ def _register_render(subparsers) -> None:
         "--home",
         default=None,
         metavar="LAT,LON,ALT",
-        help="the world's centre (default PX4 SITL home 47.397742,8.545594,488)",
+        help=f"the world's centre (default PX4 SITL home {DEFAULT_HOME.lat},{DEFAULT_HOME.lon},{DEFAULT_HOME.alt:g})",
     )
-    p.add_argument("--size", default="480x270", metavar="WxH", help="image size (default 480x270)")
-    p.add_argument("--hfov", type=float, default=90.0, metavar="DEG", help="horizontal field of view (default 90)")
+    p.add_argument("--size", default=_SIZE, metavar="WxH", help=f"image size (default {_SIZE})")
+    p.add_argument("--hfov", type=float, default=DEFAULT_CAMERA_HFOV_DEG, metavar="DEG",
+                   help=f"horizontal field of view (default {DEFAULT_CAMERA_HFOV_DEG:g})")  # fmt: skip
     p.add_argument("--out", default="view.png", metavar="PNG", help="where to write the picture (default view.png)")
     p.set_defaults(func=_render)
 

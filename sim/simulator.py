@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flights.common.errors import UserError
-from flights.common.frames import GeoPoint, geodetic_to_ned, quat_from_euler
+from flights.common.frames import DEFAULT_HOME, GeoPoint, geodetic_to_ned, quat_from_euler
 from sim.autopilot import Autopilot, Motors
 from sim.battery import Battery
 from sim.control import G0, FlightController
@@ -72,7 +72,7 @@ class TruthState:
 
 @dataclass(frozen=True)
 class SimConfig:
-    home: GeoPoint = GeoPoint(47.397742, 8.545594, 488.0)
+    home: GeoPoint = DEFAULT_HOME
     speed: float = 1.0
     lockstep: bool = False
     wind: str | None = None  # "SPEED@DIR", m/s @ degrees the wind comes from

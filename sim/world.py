@@ -25,11 +25,9 @@ from pathlib import Path
 import numpy as np
 
 from flights.common.errors import UserError
-from flights.common.frames import GeoPoint
+from flights.common.frames import DEFAULT_HOME, GeoPoint
 from sim.world_textures import LAYERS, TEXTURE_SIZE
 
-# PX4 SITL's default home, which is also the demo spec's.
-DEFAULT_HOME = GeoPoint(47.397742, 8.545594, 488.0)
 # The procedural city `uavdepth sim --camera` and `uavdepth render` show without --world.  (The demo spec
 # flies city 7: its route follows that city's streets; see flights/specs/demo.yaml.)
 DEFAULT_WORLD_SEED = 0

@@ -55,6 +55,10 @@ class GeoPoint:
             raise ValueError(f"longitude {self.lon} is outside [-180, 180] degrees")
 
 
+# PX4 SITL's default home (Zurich), the home of every uavdepth default: the sim, its worlds, the training flights.
+DEFAULT_HOME = GeoPoint(47.397742, 8.545594, 488.0)
+
+
 def geodetic_to_ned(lat, lon, alt, home: GeoPoint) -> np.ndarray:
     """WGS84 (deg, deg, m) -> local NED metres at ``home``.  Broadcasts; last axis is (n, e, d)."""
     n, e, d = pymap3d.geodetic2ned(lat, lon, alt, home.lat, home.lon, home.alt)

@@ -53,6 +53,13 @@ class Intrinsics:
         return Intrinsics(width, height, self.fx * sx, self.fy * sy, self.cx * sx, self.cy * sy, self.distortion)
 
 
+# The default flight camera, the paper's: 480 x 270, 90 degrees of horizontal field of view, looking
+# forward and pitched down 15 degrees.  The sim camera and a flight spec's camera both start from it.
+DEFAULT_CAMERA_WIDTH, DEFAULT_CAMERA_HEIGHT = 480, 270
+DEFAULT_CAMERA_HFOV_DEG = 90.0
+DEFAULT_CAMERA_PITCH_DEG = -15.0
+
+
 @dataclass
 class Frame:
     """One camera image: ``image`` is H x W x 3 uint8 **RGB**, ``t_capture_ns`` on the flight clock.
