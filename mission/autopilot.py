@@ -49,8 +49,12 @@ from pymavlink.dialects.v20 import common as mavlink_common
 from flights.common.errors import UserError
 from flights.common.frames import GeoPoint, geodetic_to_ned, ned_to_geodetic, quat_rotate
 from mission.mavlink import (
+    FENCE,
     FRAME_GLOBAL,
+    LATLON_FRAMES,
+    MISSION,
     NAV_WAYPOINT,
+    RALLY,
     MavItem,
     fence_from_mavlink,
     fence_to_mavlink,
@@ -365,11 +369,10 @@ def _to_raw(items: list[MavItem], mission_type: int):
 
 def raw_mission_items(route: Route):
     """The MAVSDK MissionRaw items :meth:`Autopilot.upload` sends for a route (mission type 0)."""
-    return _to_raw([m for _, m in to_mavlink_indexed(route.items, route.home)], 0)
+    return _to_raw([m for _, m in to_mavlink_indexed(route.items, route.home)], MISSION)
 
 
 def _from_raw(raw) -> list[MavItem]:
-    from mission.mavlink import LATLON_FRAMES
 
     out = []
     for r in raw:
@@ -653,7 +656,7 @@ class Autopilot:
         if self.flavour == "ardupilot":  # item 0 is home: ArduPilot overwrites it and flies from item 1
             home = MavItem(NAV_WAYPOINT, FRAME_GLOBAL, x=route.home.lat, y=route.home.lon, z=route.home.alt)
             self._index = [(None, home)] + [(i, _jump_shift(m, +1)) for i, m in self._index]
-        items = _to_raw([m for _, m in self._index], 0)
+        items = _to_raw([m for _, m in self._index], MISSION)
         await self._call(
             "mission upload",
             lambda: asyncio.to_thread(self._mission.upload_mission, items),
@@ -663,13 +666,17 @@ class Autopilot:
         if fence and (route.geofence.polygons or route.geofence.circles):
             await self._call(
                 "geofence upload",
-                lambda: asyncio.to_thread(self._mission.upload_geofence, _to_raw(fence_to_mavlink(route.geofence), 1)),
+                lambda: asyncio.to_thread(
+                    self._mission.upload_geofence, _to_raw(fence_to_mavlink(route.geofence), FENCE)
+                ),
                 timeout_s,
             )
         if rally and route.rally:
             await self._call(
                 "rally point upload",
-                lambda: asyncio.to_thread(self._mission.upload_rally_points, _to_raw(rally_to_mavlink(route.rally), 2)),
+                lambda: asyncio.to_thread(
+                    self._mission.upload_rally_points, _to_raw(rally_to_mavlink(route.rally), RALLY)
+                ),
                 timeout_s,
             )
         self._route = route
@@ -794,7 +801,7 @@ class Autopilot:
                 route_index, dist = None, None
                 if 0 <= current < len(self._index):
                     route_index, m = self._index[current]
-                    if position is not None and m.frame in (0, 3) and (m.x or m.y):
+                    if position is not None and m.frame in LATLON_FRAMES and (m.x or m.y):
                         target = geodetic_to_ned(
                             m.x, m.y, position.alt_amsl, GeoPoint(position.lat, position.lon, position.alt_amsl)
                         )

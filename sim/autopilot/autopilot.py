@@ -17,7 +17,7 @@ import math
 from flights.common.frames import GeoPoint
 from sim.autopilot.commander import Commander
 from sim.autopilot.geofence import Geofence
-from sim.autopilot.items import MissionItem
+from sim.autopilot.items import FENCE_ITEMS, MISSION_ITEMS, RALLY_ITEMS, MissionItem
 from sim.autopilot.land_detector import LandDetector, LandEvent
 from sim.autopilot.navigator import MissionProgress, Navigator
 from sim.autopilot.status import PX4_MODES, FlightMode, LandedState, MissionState, Motors, VehicleStatus
@@ -36,7 +36,7 @@ class Autopilot:
         self.est = estimator
         self.battery = battery
         self.status = VehicleStatus(home=origin)
-        self.missions: dict[int, list[MissionItem]] = {0: [], 1: [], 2: []}  # mission, fence, rally points
+        self.missions: dict[int, list[MissionItem]] = {MISSION_ITEMS: [], FENCE_ITEMS: [], RALLY_ITEMS: []}
         self.navigator = Navigator(self.status, params, origin, estimator, self.missions)
         self.geofence = Geofence(params, origin)
         self.land_detector = LandDetector(params)

@@ -18,7 +18,7 @@ import math
 from flights.common.frames import GeoPoint, ned_to_geodetic
 from sim.autopilot.failsafe import Failsafe, action_of, reaction
 from sim.autopilot.geofence import Geofence
-from sim.autopilot.items import MissionItem
+from sim.autopilot.items import FENCE_ITEMS, MISSION_ITEMS, MissionItem
 from sim.autopilot.land_detector import LandDetector
 from sim.autopilot.navigator import Navigator
 from sim.autopilot.status import PX4_MODES, BatteryWarning, FlightMode, LandedState, Motors, Severity, VehicleStatus
@@ -70,7 +70,7 @@ class Commander:
             return f"arming not allowed in {st.mode}"
         if st.mode == OFFBOARD and self.nav.offboard.setpoint is None:
             return "no offboard setpoint"
-        if st.mode == MISSION and not self.missions[0]:
+        if st.mode == MISSION and not self.missions[MISSION_ITEMS]:
             return "no mission"
         return ""
 
@@ -155,7 +155,7 @@ class Commander:
         if mode == OFFBOARD and not self.nav.offboard.streaming():
             return False, "no offboard setpoint stream"
         if mode == MISSION:
-            if not self.missions[0]:
+            if not self.missions[MISSION_ITEMS]:
                 return False, "no mission"
             self.nav.activate(MISSION)
             return True, ""
@@ -178,7 +178,7 @@ class Commander:
         return True, ""
 
     def start_mission(self, first: int = 0) -> tuple[bool, str]:
-        items = self.missions[0]
+        items = self.missions[MISSION_ITEMS]
         if not items or not 0 <= first < len(items):
             return False, "no mission"
         self.nav.mission.reset(first)
@@ -186,20 +186,20 @@ class Commander:
         return True, ""
 
     def set_mission_current(self, seq: int) -> bool:
-        if not 0 <= seq < len(self.missions[0]):
+        if not 0 <= seq < len(self.missions[MISSION_ITEMS]):
             return False
         self.nav.mission.reset(seq)
         return True
 
     def set_mission(self, mission_type: int, items: list[MissionItem]) -> None:
-        """Store an upload (0 mission, 1 fence, 2 rally points); a new mission starts from its first item."""
+        """Store an upload (a MAV_MISSION_TYPE: mission, fence, rally points); a new mission starts from its first item."""
         self.missions[mission_type] = list(items)
-        if mission_type == 0:
+        if mission_type == MISSION_ITEMS:
             self.nav.mission.reset()
             if self.status.mode == MISSION and not items:
                 self.nav.enter(HOLD)
-        if mission_type == 1:
-            self.geofence.set_fence(self.missions[1])
+        if mission_type == FENCE_ITEMS:
+            self.geofence.set_fence(self.missions[FENCE_ITEMS])
 
     def set_home_here(self) -> None:
         """DO_SET_HOME with param1 = 1: the local home moves to the current estimate (the geodetic home stays)."""

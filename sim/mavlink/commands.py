@@ -14,6 +14,7 @@ import math
 from pymavlink.dialects.v20 import common as M
 
 from sim.autopilot import RELATIVE_ALT_FRAMES, FlightMode
+from sim.autopilot.items import MISSION_ITEMS
 from sim.mavlink.dispatch import Command
 from sim.mavlink.link import API_RATES, GCS_RATES, ON_REQUEST
 
@@ -28,7 +29,7 @@ def request_mode(ep, mode: FlightMode, guided: bool) -> tuple[bool, str]:
     """A mode request as the flavour means it (ArduCopter: GUIDED holds; AUTO on the ground waits)."""
     st, ap = ep.status, ep.ap
     if ep.flavour.auto_waits_for_start and mode is FlightMode.MISSION and not st.in_air:
-        if not ap.missions[0]:
+        if not ap.missions[MISSION_ITEMS]:
             return False, "no mission"
         ok, why = ap.set_mode(FlightMode.HOLD)  # on the ground: idle until MISSION_START
         ep.guided, ep.auto_waiting = False, ok

@@ -26,6 +26,7 @@ from sim.autopilot.items import (
     CONDITION_YAW,
     DO_CHANGE_SPEED,
     DO_JUMP,
+    MISSION_ITEMS,
     NAV_DELAY,
     NAV_LAND,
     NAV_LOITER_TIME,
@@ -95,7 +96,7 @@ class MissionMode(NavigatorMode):
     @property
     def current_seq(self) -> int:
         """The current item as MISSION_CURRENT reports it (the last one once done)."""
-        return min(self.progress.seq, max(len(self.nav.missions[0]) - 1, 0))
+        return min(self.progress.seq, max(len(self.nav.missions[MISSION_ITEMS]) - 1, 0))
 
     @property
     def landing(self) -> bool:
@@ -104,7 +105,7 @@ class MissionMode(NavigatorMode):
 
     def state(self) -> MissionState:
         st = self.status
-        if not self.nav.missions[0]:
+        if not self.nav.missions[MISSION_ITEMS]:
             return _NO_MISSION
         if self.done:
             return _COMPLETE
@@ -116,7 +117,7 @@ class MissionMode(NavigatorMode):
 
     def current(self) -> tuple[int, int, MissionState]:
         """(current item, item count, state), as MISSION_CURRENT reports them."""
-        n = len(self.nav.missions[0])
+        n = len(self.nav.missions[MISSION_ITEMS])
         return min(self.progress.seq, max(n - 1, 0)), n, self.state()
 
     def finish(self) -> None:
@@ -132,7 +133,7 @@ class MissionMode(NavigatorMode):
 
     def landed(self) -> None:
         """The land detector says the vehicle is down: the mission is over."""
-        self.progress.seq = len(self.nav.missions[0])
+        self.progress.seq = len(self.nav.missions[MISSION_ITEMS])
         self.finish()
 
     # --- the mode ------------------------------------------------------------------
@@ -153,7 +154,7 @@ class MissionMode(NavigatorMode):
             nav, ex = self.nav, self.progress
             ex.phase = _TAKEOFF
             alt = self.params["MIS_TAKEOFF_ALT"]
-            items = nav.missions[0]
+            items = nav.missions[MISSION_ITEMS]
             if items and ex.seq < len(items) and items[ex.seq].command == NAV_TAKEOFF:
                 alt = max(alt, item_height(items[ex.seq], st.home.alt))
             p = self.est.p
@@ -165,7 +166,7 @@ class MissionMode(NavigatorMode):
 
     def on_active(self, dt: float) -> Setpoint:
         nav = self.nav
-        items = nav.missions[0]
+        items = nav.missions[MISSION_ITEMS]
         ex = self.progress
         if self._resume_rtl:
             self._resume_rtl = False
@@ -212,7 +213,7 @@ class MissionMode(NavigatorMode):
         if cmd == DO_JUMP:
             target, repeat = int(it.param1), int(it.param2)
             done = ex.jumps.get(it.seq, 0)
-            if 0 <= target < len(nav.missions[0]) and (repeat < 0 or done < repeat):
+            if 0 <= target < len(nav.missions[MISSION_ITEMS]) and (repeat < 0 or done < repeat):
                 ex.jumps[it.seq] = done + 1
                 st.reached.append(it.seq)
                 ex.seq, ex.phase, ex.target = target, _GO, None
@@ -224,7 +225,7 @@ class MissionMode(NavigatorMode):
             return self._item_done()
         if cmd == NAV_RTL:
             self._item_done(reached=False)  # PX4 sends no MISSION_ITEM_REACHED for it (MAVSDK counts on that)
-            if ex.seq >= len(nav.missions[0]):
+            if ex.seq >= len(nav.missions[MISSION_ITEMS]):
                 self.done = self.ended_in_rtl = True
             nav.enter(_RTL)
             return False

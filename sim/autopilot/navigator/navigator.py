@@ -41,7 +41,7 @@ class Navigator:
         self.params = params
         self.origin = origin
         self.est = est
-        self.missions = missions  # mission type -> items (0 mission, 1 fence, 2 rally), shared with the commander
+        self.missions = missions  # MAV_MISSION_TYPE -> items (items.MISSION_ITEMS, ...), shared with the commander
         self.t = 0.0  # sim time of the current tick, s
         self.wall = 0.0  # wall time of the current tick, s
         # What the modes hand to one another (PX4's current position setpoint):
