@@ -373,7 +373,6 @@ def raw_mission_items(route: Route):
 
 
 def _from_raw(raw) -> list[MavItem]:
-
     out = []
     for r in raw:
         scale = 1e-7 if r.frame in LATLON_FRAMES else 1.0
