@@ -194,12 +194,12 @@ class Simulator:
         from sim.mavlink import BatterySnapshot, EstimateSnapshot, Snapshot, TruthSnapshot
 
         v, b = self.vehicle, self.battery
-        truth = TruthSnapshot(v.geodetic(), v.velocity_ned(), tuple(float(c) for c in v.quaternion()), v.rates(),
-                              v.specific_force())  # fmt: skip
-        battery = BatterySnapshot(b.voltage, b.current, b.remaining, b.cells, b.capacity_as, b.consumed_mah)
+        truth = lambda: TruthSnapshot(v.geodetic(), v.velocity_ned(), tuple(float(c) for c in v.quaternion()),  # noqa: E731
+                                      v.rates(), v.specific_force())  # fmt: skip
+        battery = lambda: BatterySnapshot(b.voltage, b.current, b.remaining, b.cells, b.capacity_as, b.consumed_mah)  # noqa: E731
         gps = self.last_gps if self.sensors.gps_ok else None
         throttle = self.controller.thrust / (8 * v.af.thrust_max)
-        return Snapshot(self.time_ns, EstimateSnapshot.of(self.estimator), truth, battery, gps, throttle)
+        return Snapshot(self.time_ns, lambda: EstimateSnapshot.of(self.estimator), truth, battery, gps, throttle)
 
     def add_step_listener(self, fn, rate_hz: float) -> None:
         """Call ``fn(TruthState)`` on the sim thread every 1/rate_hz of sim time (rounded to whole 4 ms ticks)."""

@@ -50,6 +50,7 @@ class Autopilot:
     def update(self, t: float, wall: float, dt: float) -> None:
         nav, st = self.navigator, self.status
         nav.t, nav.wall = t, wall
+        st.gps_valid = self.est.gps_valid
         if not st.armed:
             st.motors = _OFF
             st.in_air = False

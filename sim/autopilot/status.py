@@ -115,6 +115,7 @@ class VehicleStatus:
     home_changed: bool = True  # HOME_POSITION is due (see take_home_changed)
     setpoint: Setpoint = field(default_factory=Setpoint)  # what the position controller flies
     gcs_lost: bool = False  # the endpoint's verdict on GCS heartbeats, relayed by the simulator
+    gps_valid: bool = False  # the estimator has a GPS position (HEARTBEAT's system_status is CRITICAL without)
     failed_motors: set[int] = field(default_factory=set)
     battery_level: BatteryWarning = BatteryWarning.NONE
     fence_breached: bool = False

@@ -242,7 +242,7 @@ class MavlinkEndpoint:
             base |= M.MAV_MODE_FLAG_STABILIZE_ENABLED | M.MAV_MODE_FLAG_GUIDED_ENABLED
         if not st.armed:
             status = M.MAV_STATE_STANDBY
-        elif st.gcs_lost or not self.snapshot().estimate.gps_valid or st.failed_motors or st.battery_level:
+        elif st.gcs_lost or not st.gps_valid or st.failed_motors or st.battery_level:
             status = M.MAV_STATE_CRITICAL
         else:
             status = M.MAV_STATE_ACTIVE

@@ -66,16 +66,37 @@ class BatterySnapshot:
     consumed_mah: float
 
 
-@dataclass(frozen=True)
 class Snapshot:
-    """Everything the telemetry reports besides the VehicleStatus, at sim time ``t_ns``."""
+    """Everything the telemetry reports besides the VehicleStatus, at sim time ``t_ns``.
 
-    t_ns: int
-    estimate: EstimateSnapshot
-    truth: TruthSnapshot
-    battery: BatterySnapshot
-    gps: tuple | None  # the receiver's last fix ((n, e, d), (vn, ve, vd)), None without one
-    throttle: float  # collective thrust / the rotors' maximum (VFR_HUD clamps it to 0..1)
+    ``estimate``, ``truth`` and ``battery`` may be given as zero-argument callables, taken on first use:
+    the simulator does so, because most 50 Hz ticks send only pose messages, and reading JSBSim's truth
+    and the battery for every tick would cost the sim a fifth of its speed.
+    """
+
+    def __init__(self, t_ns: int, estimate, truth, battery, gps, throttle: float):
+        self.t_ns = t_ns
+        self.gps: tuple | None = gps  # the receiver's last fix ((n, e, d), (vn, ve, vd)), None without one
+        self.throttle = throttle  # collective thrust / the rotors' maximum (VFR_HUD clamps it to 0..1)
+        self._parts = {"estimate": estimate, "truth": truth, "battery": battery}
+
+    def _part(self, name: str):
+        value = self._parts[name]
+        if callable(value):
+            value = self._parts[name] = value()
+        return value
+
+    @property
+    def estimate(self) -> EstimateSnapshot:
+        return self._part("estimate")
+
+    @property
+    def truth(self) -> TruthSnapshot:
+        return self._part("truth")
+
+    @property
+    def battery(self) -> BatterySnapshot:
+        return self._part("battery")
 
 
 class GeodeticOfNed:
