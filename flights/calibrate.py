@@ -21,6 +21,7 @@ import numpy as np
 import yaml
 
 from flights.common.errors import UserError
+from flights.common.sizes import parse_wxh
 from flights.common.types import Intrinsics
 
 MIN_VIEWS = 5  # fewer views than this do not constrain the distortion terms
@@ -37,10 +38,13 @@ class Calibration:
 
 
 def parse_board(text: str) -> tuple[int, int]:
-    cols, sep, rows = text.lower().partition("x")
-    if not sep or not cols.isdigit() or not rows.isdigit() or int(cols) < 2 or int(rows) < 2:
+    try:
+        cols, rows = parse_wxh(text, "--board")
+    except UserError:
+        cols = rows = 0
+    if cols < 2 or rows < 2:
         raise UserError(f"--board {text!r}: expected inner corners COLSxROWS, e.g. 9x6 for a 10 x 7-square board")
-    return int(cols), int(rows)
+    return cols, rows
 
 
 def _frames(source: Path, every: int):
