@@ -204,10 +204,10 @@ def test_untrained_label_only_on_untrained_models(pkg, capsys):
         assert "untrained" in rows[other]
     trained, untrained = registry.get_card(NAME).to_dict(), registry.get_card("rtsmono-s").to_dict()
     assert not _is_untrained(trained) and _is_untrained(untrained)
-    result = {"models": {NAME: {"untrained": _is_untrained(trained)}, "litemono": {"untrained": True}}}
-    assert _label(NAME, result["models"][NAME]) == NAME and _label("litemono", result["models"]["litemono"]).endswith(
-        "†"
-    )
+    from types import SimpleNamespace as Result  # the report reads a flights.compare.Comparison by attribute
+
+    result = Result(models={NAME: Result(untrained=_is_untrained(trained)), "litemono": Result(untrained=True)})
+    assert _label(NAME, result.models[NAME]) == NAME and _label("litemono", result.models["litemono"]).endswith("†")
     assert NAME not in _untrained_note(result) and "litemono" in _untrained_note(result)
 
 
