@@ -20,11 +20,13 @@ import shutil
 import signal
 import sys
 import threading
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from flights.common.clock import monotonic_ns
 from flights.common.errors import UserError
 from flights.common.paths import writable_dir
 from flights.flight import Flight, FlightEnd
@@ -105,6 +107,7 @@ async def _fly_async(flight: Flight, url: str, route, cam) -> None:
         asyncio.create_task(flight.follow_flags(ap)),
         asyncio.create_task(flight.telemetry_ticker()),
         asyncio.create_task(flight.watchdog()),
+        asyncio.create_task(flight.status_line()),
     ]
     mission = asyncio.create_task(flight.fly_mission(ap, route))
     stop_wait = asyncio.create_task(asyncio.to_thread(flight.stop.wait))
@@ -194,7 +197,11 @@ def fly(opts: FlightOptions) -> FlightSummary:
                            compression=spec.record.compression, depth_codec=spec.record.depth_codec)  # fmt: skip
         if opts.live:
             print(f"live: Foxglove → ws://{opts.live.host}:{rec.live_port}", flush=True)
+        # Log times are wall-clock epoch ns: the flight clock (sim time, or the host's monotonic clock) moved
+        # by one constant, so Foxglove shows the flight's date and the record's times keep the flight's spacing.
+        rec.time_offset_ns = sim.started_epoch_ns if sim else time.time_ns() - monotonic_ns()
         rec.write_metadata("uavdepth", {"kind": "fly", "created": utc_now(), "clock": "sim" if is_sim else "host",
+                                        "log_time_offset_ns": rec.time_offset_ns,
                                         "world_frame": "local NED at home", "connect": url,
                                         "home": [spec.mission.home.lat, spec.mission.home.lon, spec.mission.home.alt]})  # fmt: skip
         rec.write_metadata("spec", {"source": spec.source, "yaml": spec.text})

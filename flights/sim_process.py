@@ -8,6 +8,7 @@ import socket
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 from flights.common.errors import UserError
@@ -66,6 +67,7 @@ class SimProcess:
         self.proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=self._stderr, text=True,
                                      env={**os.environ, "PYTHONUNBUFFERED": "1"}, preexec_fn=_die_with_parent)  # fmt: skip
         self.ready_line = self._wait_ready(ready_timeout_s)
+        self.started_epoch_ns = time.time_ns()  # wall-clock time of sim time ~0: the sim has just started
 
     @property
     def mavlink_url(self) -> str:

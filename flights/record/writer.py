@@ -80,6 +80,10 @@ class RecordWriter:
         if depth_codec not in codecs.DEPTH_CODECS:
             raise UserError(f"record.depth_codec {depth_codec!r}: expected one of {', '.join(codecs.DEPTH_CODECS)}")
         self.path = Path(path)
+        # Added to every time given to a log_* method (not to log_raw's, already a record's): fly sets it so
+        # that log times are wall-clock epoch nanoseconds (Foxglove shows the flight's date and time) while
+        # the flight itself runs on its own clock.  0: log times are the caller's times as they are.
+        self.time_offset_ns = 0
         if self.path.exists() and not overwrite:
             raise UserError(f"{self.path}: already exists; choose another --out or remove it")
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -134,34 +138,34 @@ class RecordWriter:
         self._put(("meta", name, plain))
 
     def log_image(self, t_ns: int, rgb: np.ndarray) -> None:
-        self._put(("image", t_ns, rgb))
+        self._put(("image", t_ns + self.time_offset_ns, rgb))
 
     def log_calibration(self, t_ns: int, intr: Intrinsics) -> None:
-        self._put(("calib", t_ns, intr))
+        self._put(("calib", t_ns + self.time_offset_ns, intr))
 
     def log_depth(self, model: str, t_ns: int, depth_m: np.ndarray) -> None:
-        self._put(("depth", depth_topic(model), t_ns, depth_m))
+        self._put(("depth", depth_topic(model), t_ns + self.time_offset_ns, depth_m))
 
     def log_truth_depth(self, t_ns: int, depth_m: np.ndarray) -> None:
-        self._put(("depth", TOPIC_TRUTH_DEPTH, t_ns, depth_m))
+        self._put(("depth", TOPIC_TRUTH_DEPTH, t_ns + self.time_offset_ns, depth_m))
 
     def log_depth_stats(self, model: str, t_ns: int, stats: dict) -> None:
-        self._put(("json", stats_topic(model), "stats", t_ns, stats))
+        self._put(("json", stats_topic(model), "stats", t_ns + self.time_offset_ns, stats))
 
     def log_pose(self, t_ns: int, position_ned, q_ned_body, topic: str = TOPIC_POSE) -> None:
-        self._put(("pose", topic, t_ns, position_ned, q_ned_body))
+        self._put(("pose", topic, t_ns + self.time_offset_ns, position_ned, q_ned_body))
 
     def log_tf(self, t_ns: int, parent: str, child: str, translation, q_parent_child) -> None:
-        self._put(("tf", t_ns, parent, child, translation, q_parent_child))
+        self._put(("tf", t_ns + self.time_offset_ns, parent, child, translation, q_parent_child))
 
     def log_gps(self, t_ns: int, lat_deg: float, lon_deg: float, alt_m: float, h_acc_m: float | None = None) -> None:
-        self._put(("gps", t_ns, lat_deg, lon_deg, alt_m, h_acc_m))
+        self._put(("gps", t_ns + self.time_offset_ns, lat_deg, lon_deg, alt_m, h_acc_m))
 
     def log_telemetry(self, t_ns: int, values: dict) -> None:
-        self._put(("json", TOPIC_TELEMETRY, "telemetry", t_ns, values))
+        self._put(("json", TOPIC_TELEMETRY, "telemetry", t_ns + self.time_offset_ns, values))
 
     def log_event(self, t_ns: int, kind: str, text: str, **extra) -> None:
-        self._put(("json", TOPIC_EVENTS, "events", t_ns, {"kind": kind, "text": text, **extra}))
+        self._put(("json", TOPIC_EVENTS, "events", t_ns + self.time_offset_ns, {"kind": kind, "text": text, **extra}))
 
     def log_raw(self, raw: RawMessage) -> None:
         """Carry a message over from another record as it is (replay, recovery)."""
