@@ -7,6 +7,9 @@ from __future__ import annotations
 
 
 def register(subparsers) -> None:
+    import mission.cli
+
+    mission.cli.check_flight_spec = _check_spec  # `uavdepth plan SPEC` checks the whole spec, as `spec` does
     p = subparsers.add_parser("spec", help="validate a flight spec and print it with its defaults filled in")
     p.add_argument("spec", nargs="?", help="flight spec YAML (default: the embedded demo spec)")
     p.set_defaults(func=_cmd_spec)
@@ -119,6 +122,12 @@ def register(subparsers) -> None:
     p.set_defaults(func=_cmd_import)
 
 
+def _check_spec(path) -> None:
+    from flights.spec import load_spec
+
+    load_spec(path)
+
+
 def _cmd_spec(args) -> int:
     import yaml
 
@@ -126,6 +135,10 @@ def _cmd_spec(args) -> int:
     from flights.spec import demo_spec_path, load_spec
 
     spec = load_spec(args.spec or demo_spec_path())
+    if not args.spec:  # the embedded demo spec as written, comments and all: a starting point to copy
+        print(f"# {spec.source}: valid — the embedded demo spec as written; copy it to start your own")
+        print(spec.text, end="" if spec.text.endswith("\n") else "\n")
+        return 0
     plain = {k: v for k, v in to_plain(spec).items() if k not in ("source", "text")}
     print(f"# {spec.source}: valid")
     print(yaml.safe_dump(plain, sort_keys=False), end="")
@@ -185,15 +198,17 @@ def _cmd_repair(args) -> int:
 
 
 def _cmd_compare(args) -> int:
+    import json
     from pathlib import Path
 
     from flights.common.errors import UserError
-    from flights.compare import run_compare
+    from flights.compare import print_summary, run_compare
 
     if args.every < 1:
         raise UserError(f"--every {args.every}: must be at least 1")
     out = Path(args.out) if args.out else Path(args.record).parent / "report"
     metrics, html = run_compare(args.record, args.reference, args.every, out, args.contact_every)
+    print_summary(json.loads(metrics.read_text()))
     print(f"metrics: {metrics}")
     print(f"report:  {html}")
     return 0

@@ -349,6 +349,29 @@ def write_metrics(result: Comparison, out_dir: Path) -> Path:
     return path
 
 
+def print_summary(metrics: dict) -> None:
+    """The comparison's table on the terminal: each model's Eigen metrics, speed and temporal consistency."""
+    from rich.console import Console
+    from rich.table import Table
+
+    def f(v, digits=3):
+        return "–" if v is None else f"{v:.{digits}f}"
+
+    ref = "ground truth" if metrics["reference"] == "truth" else f"reference model {metrics['reference']}"
+    table = Table(title=f"{Path(metrics['record']).name}: against {ref}, {metrics['frames_common']} common frames")
+    for col in ("model", "Abs Rel ↓", "RMSE ↓", "δ<1.25 ↑", "FPS (model)", "measured in", "TC Abs Rel ↓", "pairs"):
+        table.add_column(col, justify="left" if col in ("model", "measured in") else "right")
+    for name, m in metrics["models"].items():
+        o, tc = m["overall"], m["temporal_consistency"]
+        label = name + (" †" if m.get("untrained") else "")
+        table.add_row(label, f(o.get("abs_rel")), f(o.get("rmse")), f(o.get("a1")), f(m.get("fps_model"), 1),
+                      m.get("measured_in", ""), f(tc.get("tc_abs_rel")), str(tc.get("pairs", 0)))  # fmt: skip
+    console = Console()
+    console.print(table)
+    if any(m.get("untrained") for m in metrics["models"].values()):
+        console.print("† untrained weights: these numbers measure the pipeline, not the method")
+
+
 def run_compare(record, reference="auto", every=1, out_dir="report", contact_every=None, progress=True) -> tuple[Path, Path]:  # fmt: skip
     """compare + metrics.json + report.html; returns their paths."""
     from flights.report import write_report

@@ -22,6 +22,7 @@ autopilot where its estimator's origin is before any pose is recorded.
 from __future__ import annotations
 
 import asyncio
+import sys
 import threading
 import time
 from enum import Enum
@@ -57,6 +58,7 @@ class FlightEnd(Enum):
 
 
 LINK_LOST_S = 5.0
+STATUS_EVERY_S = 5.0  # the status line's period when stdout is not a terminal
 ORIGIN_TIMEOUT_S = 30.0  # most the flight waits to learn where the estimator's origin is (a GPS fix)
 FAILSAFE_MODES = {"RETURN_TO_LAUNCH", "LAND"}
 # map (ENU) -> world (NED): the rotation taking NED vectors to ENU (its own inverse), as (w, x, y, z)
@@ -271,6 +273,40 @@ class Flight:
             if self.clock_known:
                 self.rec.log_telemetry(self.flight_now(), dict(self.state))
             await asyncio.sleep(0.5)
+
+    async def status_line(self, out=None) -> None:
+        """A live status line: mode, height, frames, depth FPS, drops, elapsed time.
+
+        On a terminal it is rewritten in place each second; otherwise (a log, a service's journal) it is
+        printed as a ``status:`` line every :data:`STATUS_EVERY_S`.
+        """
+        out = out or sys.stdout
+        tty = out.isatty()
+        period = 1.0 if tty else STATUS_EVERY_S
+        t0 = last_t = time.monotonic()
+        last_inferred = 0
+        try:
+            while not self.stop.is_set():
+                await asyncio.sleep(period)
+                now = time.monotonic()
+                c = self.worker.counts if self.worker is not None else None
+                inferred = c.frames_inferred if c else 0
+                fps = (inferred - last_inferred) / max(now - last_t, 1e-9)
+                last_t, last_inferred = now, inferred
+                height = self.state.get("height_m")
+                elapsed = int(now - t0)
+                line = (f"{self.mode or 'no link'} | height {'–' if height is None else f'{height:5.1f} m'} | "
+                        f"frames {self.frames} | depth {fps:4.1f} FPS | dropped {c.frames_dropped if c else 0} | "
+                        f"{elapsed // 60:d}:{elapsed % 60:02d}")  # fmt: skip
+                if tty:
+                    out.write("\r" + line.ljust(90))
+                    out.flush()
+                else:
+                    print(f"status: {line}", file=out, flush=True)
+        finally:
+            if tty:
+                out.write("\n")
+                out.flush()
 
     async def watchdog(self) -> None:
         while not self.stop.is_set():

@@ -119,6 +119,11 @@ def replay(
             resume_t, resumed = _done_until(previous_reader, models)
         except UserError:
             resume_t = None  # nothing usable in it: start over
+        if resume_t is not None:
+            print(f"resuming {partial}: {resumed} of {reader.frame_count} frames already have their depth; "
+                  f"going on from frame {resumed + 1}", file=sys.stderr, flush=True)  # fmt: skip
+        else:
+            print(f"{partial} holds no finished frame; starting over", file=sys.stderr, flush=True)
     replaced = {depth_topic(m) for m in models} | {stats_topic(m) for m in models}
 
     bar = ProgressBar(progress, reader.frame_count, f"replay {', '.join(models)}")

@@ -18,6 +18,12 @@ from flights.common.errors import UserError
 
 DEFAULT_URL = "udpin://0.0.0.0:14540"
 
+# A YAML with a ``mission:`` section is a whole flight spec, whose other sections (vehicle, camera, ...)
+# belong to the flights package: it sets this checker when it registers its commands, so ``uavdepth plan``
+# refuses a spec that ``uavdepth spec``/``fly`` would refuse (a misspelt top-level key among them) while
+# mission itself knows nothing of those sections.
+check_flight_spec = None  # Callable[[Path], object] | None
+
 
 def register(subparsers) -> None:
     """Add this package's subcommands to the ``uavdepth`` parser."""
@@ -105,7 +111,16 @@ def _load(source: str, terrain: str | None = None):
     p = Path(source)
     if not p.exists():
         raise UserError(f"{p}: no such file")
+    if check_flight_spec is not None and p.suffix.lower() in (".yaml", ".yml") and _is_flight_spec(p):
+        check_flight_spec(p)
     return plan_route(p, terrain)
+
+
+def _is_flight_spec(path: Path) -> bool:
+    from flights.common.config import load_yaml
+
+    data = load_yaml(path).data
+    return isinstance(data, dict) and "mission" in data
 
 
 def _summary_table(route, violations):

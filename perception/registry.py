@@ -253,7 +253,8 @@ def resolve_onnx(card: ModelCard) -> Path:
         if ckpt is not None:
             cmd += ["--checkpoint", str(ckpt)]  # absolute: the child's working folder is not the package's
         try:
-            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=EXPORT_TIMEOUT_S)
+            with _first_use_notice(f"exporting {card.name} to ONNX at {w}x{h} (first use; cached in {path.parent})"):
+                proc = subprocess.run(cmd, capture_output=True, text=True, timeout=EXPORT_TIMEOUT_S)
         except subprocess.TimeoutExpired:
             tmp.unlink(missing_ok=True)
             raise UserError(f"exporting {card.name} to ONNX took over {EXPORT_TIMEOUT_S} s; try again") from None
@@ -263,6 +264,19 @@ def resolve_onnx(card: ModelCard) -> Path:
             raise UserError(f"exporting {card.name} to ONNX failed: {tail}")
         os.replace(tmp, path)
     return path
+
+
+@contextlib.contextmanager
+def _first_use_notice(text: str):
+    """A spinner with ``text`` on a terminal's stderr while the block runs; one plain line when stderr is not one."""
+    if sys.stderr.isatty():
+        from rich.console import Console
+
+        with Console(stderr=True).status(text):
+            yield
+    else:
+        print(text + " …", file=sys.stderr, flush=True)
+        yield
 
 
 def _needs_torch(card: ModelCard) -> str:

@@ -44,6 +44,11 @@ def test_demo_spec_validates(cli):
     out = cli("spec")
     assert out.returncode == 0, out.stderr
     assert "valid" in out.stdout and "rtsmono-xs" in out.stdout
+    # without a file it is the commented demo spec, as the README says: the file's text, comments and all
+    from flights.spec import demo_spec_path
+
+    text = demo_spec_path().read_text()
+    assert out.stdout.split("\n", 1)[1] == text and sum(line.lstrip().startswith("#") for line in text.splitlines()) > 5
 
 
 def test_spec_with_nan_is_not_called_valid(cli, tmp_path):

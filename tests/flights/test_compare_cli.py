@@ -21,6 +21,9 @@ def test_compare_writes_report_and_metrics(cli, record, tmp_path):
     data = json.loads((tmp_path / "rep" / "metrics.json").read_text())
     assert data["reference"] == "truth" and data["models"]["a"]["frames_scored"] == 3
     assert (tmp_path / "rep" / "report.html").stat().st_size > 10_000
+    # the summary table on the terminal: the model's row with its Abs Rel as metrics.json has it
+    row = next(line for line in r.stdout.splitlines() if line.strip("│ ").startswith("a "))
+    assert f"{data['models']['a']['overall']['abs_rel']:.3f}" in row and "Abs Rel" in r.stdout
 
 
 def test_replay_then_compare(cli, record, tmp_path):

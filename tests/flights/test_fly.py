@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 
 import cv2
 import numpy as np
@@ -124,6 +125,10 @@ def test_end_to_end_simulated_flight(cli, tmp_path):
     out = tmp_path / "o"
     r = cli("fly", str(spec), "--sim", "--out", str(out), "--timeout", "55", timeout=100)
     assert r.returncode == 0, r.stdout + r.stderr
+    # the live status line (a plain line every few seconds when stdout is not a terminal)
+    status = [line for line in r.stdout.splitlines() if line.startswith("status: ")]
+    assert status and all(k in status[-1] for k in ("height", "frames", "depth", "FPS", "dropped")), r.stdout
+    assert any(line.startswith(("status: MISSION", "status: TAKEOFF", "status: HOLD")) for line in status), status
     rec = RecordReader(out / "record.mcap")
     assert rec.complete
     for topic in ("/camera/image", "/camera/calibration", "/tf", "/pose", "/gps", "/telemetry",
@@ -131,6 +136,8 @@ def test_end_to_end_simulated_flight(cli, tmp_path):
         assert rec.topics.get(topic, 0) > 0, topic
     assert {"uavdepth", "spec", "software", "camera", "model/rtsmono-xs", "summary"} <= set(rec.metadata)
     assert rec.meta_json("world_frame", "frame") == "local NED at home"
+    # log times are wall-clock epoch nanoseconds of the flight (sim time moved to when the sim started)
+    assert abs(rec.start_ns - time.time_ns()) < 86_400 * 10**9 and rec.end_ns - rec.start_ns < 600 * 10**9
     assert np.allclose(rec.meta_json("world_frame", "estimator_origin_ned_m"), [35.0, -20.0, 0.0], atol=0.05)
     frames = list(rec.frames(truth=False))
     # The camera starts before the autopilot link does (frames are recorded while MAVSDK connects), so the

@@ -67,7 +67,7 @@ def test_replay_adds_depth_and_carries_everything_over(source, estimator, tmp_pa
     assert res.models[MODEL].untrained is (get_card(MODEL).weights.status == "untrained")
 
 
-def test_interrupted_replay_resumes_without_redoing_frames(source, estimator, tmp_path):
+def test_interrupted_replay_resumes_without_redoing_frames(source, estimator, tmp_path, capfd):
     out = tmp_path / "new.mcap"
     first = Counting(estimator)
     partial = replay(source, [MODEL], out, batch=2, progress=False, estimators={MODEL: first}, stop_after=4)
@@ -78,6 +78,12 @@ def test_interrupted_replay_resumes_without_redoing_frames(source, estimator, tm
     second = Counting(estimator)
     replay(source, [MODEL], out, batch=2, progress=False, estimators={MODEL: second})
     assert first.frames == 4 and 0 < second.frames < 10  # frames kept from the partial file were not inferred again
+    # and it says so, with the frame it goes on from
+    kept = 10 - second.frames
+    assert (
+        f"resuming {partial}: {kept} of 10 frames already have their depth; going on from frame {kept + 1}"
+        in capfd.readouterr().err
+    )
     new = RecordReader(out)
     assert new.complete and not partial.exists()
     assert new.topics["/camera/image"] == 10 and new.topics[f"/depth/{MODEL}"] == 10

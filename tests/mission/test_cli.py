@@ -114,6 +114,17 @@ def test_bad_yaml_names_line_and_key(cli, tmp_path):
     assert f"{spec}:6: mission.route[0].altt: unknown key (did you mean 'alt'?)" in out.stderr
 
 
+def test_plan_checks_the_whole_flight_spec_as_spec_does(cli, tmp_path):
+    """A misspelt top-level key of a flight spec is refused by `plan` exactly as by `uavdepth spec`."""
+    spec = tmp_path / "typo.yaml"
+    spec.write_text("mision_typo: 1\n" + SPEC)
+    out = cli("plan", str(spec))
+    assert out.returncode == 2
+    _no_traceback(out)
+    assert f"{spec}:1: mision_typo: unknown key (did you mean 'mission'?)" in out.stderr
+    assert out.stderr.split(": ", 1)[1] == cli("spec", str(spec)).stderr.split(": ", 1)[1]
+
+
 def test_unreachable_url_is_one_message_and_exit_2(cli, tmp_path):
     port = free_udp_port()
     url = f"udpin://127.0.0.1:{port}"

@@ -130,7 +130,7 @@ def test_shipped_onnx_is_used_as_it_is_without_torch_or_export(pkg, tmp_path, mo
     assert cache_files(tmp_path) == []
 
 
-def test_other_size_is_exported_from_the_shipped_checkpoint(pkg, tmp_path):
+def test_other_size_is_exported_from_the_shipped_checkpoint(pkg, tmp_path, capfd):
     torch = pytest.importorskip("torch")
     import onnx
     import onnxruntime as ort
@@ -140,7 +140,10 @@ def test_other_size_is_exported_from_the_shipped_checkpoint(pkg, tmp_path):
     card = registry.get_card(NAME).at_size(*OTHER)
     path = registry.resolve_onnx(card)
     assert path.parent == tmp_path / "cache" and "-128x32-ckpt-" in path.name and cache_files(tmp_path) == [path]
+    # the first use says what it is doing (a spinner on a terminal, one line otherwise), with the model's name
+    assert f"exporting {NAME} to ONNX at 128x32 (first use" in capfd.readouterr().err
     assert registry.resolve_onnx(card) == path  # exported once
+    assert "exporting" not in capfd.readouterr().err
     ckpt = pkg / "weights" / f"{NAME}.pt"
     embedded = json.loads({p.key: p.value for p in onnx.load(str(path)).metadata_props}["uavdepth.card"])
     assert embedded["weights"]["status"] == "trained" and embedded["weights"]["checkpoint"] == str(ckpt)
