@@ -72,6 +72,7 @@ class ModelComparison:
     card: dict
     untrained: bool
     per_frame: list[dict]  # index, t_s, metrics, scale, n_valid, north, east
+    backend: str = ""  # what ran it (e.g. "onnxruntime CPU, 2 threads"), from the record's model metadata
 
 
 @dataclass
@@ -101,6 +102,7 @@ class Comparison:
     duration_s: float
     reference_temporal_consistency: float
     models: dict[str, ModelComparison]
+    software: dict = field(default_factory=dict)  # the record's software versions (its "software" metadata)
     sheet_every: int = 1
     sheet: list[SheetRow] = field(default_factory=list)  # not in metrics.json
 
@@ -290,6 +292,7 @@ def compare(
             card=card,
             untrained=_is_untrained(card),
             per_frame=res.per_frame,
+            backend=str(reader.meta_json(f"model/{m}", "backend") or ""),
         )
     return Comparison(
         record=str(reader.path),
@@ -305,6 +308,7 @@ def compare(
         duration_s=duration_s,
         reference_temporal_consistency=_finite_mean(ref_tc),
         models=out_models,
+        software=dict(reader.metadata.get("software", {})),
         sheet_every=sheet_every,
         sheet=sheet,
     )

@@ -86,12 +86,13 @@ def _label(name: str, r: ModelComparison) -> str:
 
 def accuracy_table(result: Comparison) -> str:
     models = result.models
-    best = {}
+    best = {}  # the one best value of each metric; a tie (at the printed precision) has no bold
     for key, _, higher in ACCURACY:
-        vals = [r.overall.get(key) for r in models.values()]
-        vals = [v for v in vals if v is not None and np.isfinite(v)]
+        vals = [round(v, 3) for r in models.values() if (v := r.overall.get(key)) is not None and np.isfinite(v)]
         if vals:
-            best[key] = max(vals) if higher else min(vals)
+            b = max(vals) if higher else min(vals)
+            if vals.count(b) == 1:
+                best[key] = b
     head = "".join(f"<th>{t} {'↑' if hi else '↓'}</th>" for _, t, hi in ACCURACY)
     rows = []
     for name, r in models.items():
@@ -99,7 +100,7 @@ def accuracy_table(result: Comparison) -> str:
         for key, _, _ in ACCURACY:
             v = r.overall.get(key)
             s = _fmt(v)
-            if len(models) > 1 and v is not None and best.get(key) == v:
+            if len(models) > 1 and v is not None and np.isfinite(v) and best.get(key) == round(v, 3):
                 s = f"<b>{s}</b>"
             cells.append(f"<td>{s}</td>")
         rows.append(f"<tr><td>{_label(name, r)}</td>{''.join(cells)}</tr>")
@@ -124,10 +125,10 @@ def speed_table(result: Comparison) -> str:
             f"<td>{_label(name, r)}</td><td>{_fmt(card.get('params_m') or _params_m(card), 2)}</td>"
             f"<td>{_input_size(card)}</td><td>{_fmt(card.get('gflops'), 2)}</td>"
             f"<td>{_fmt(lat['mean'], 1)}</td><td>{_fmt(lat['p95'], 1)}</td>"
-            f"<td>{_fmt(r.fps_model, 1)}</td><td>{html.escape(r.measured_in)}</td>"
+            f"<td>{_fmt(r.fps_model, 1)}</td><td>{html.escape(r.measured_in)}</td><td>{html.escape(r.backend or '–')}</td>"
             f"<td>{_fmt(r.fps_achieved, 1)}</td>"
             f"<td>{_fmt(d.get('frames_dropped'))}/{_fmt(d.get('frames_in'))}</td>"
-            f"<td>{_fmt(r.temporal_consistency['tc_abs_rel'])}</td>"
+            f"<td>{_fmt(r.temporal_consistency['tc_abs_rel'])}</td><td>{r.temporal_consistency['pairs']}</td>"
             "</tr>"
         )
     floor = result.reference_temporal_consistency
@@ -142,9 +143,17 @@ def speed_table(result: Comparison) -> str:
     )
     return (
         "<table><tr><th>Model</th><th>Params (M)</th><th>input</th><th>GFLOPs</th><th>latency ms</th><th>p95 ms</th>"
-        "<th>FPS (model)</th><th>measured in</th><th>depth frames/s</th><th>dropped</th><th>TC Abs Rel ↓</th></tr>"
+        "<th>FPS (model)</th><th>measured in</th><th>backend</th><th>depth frames/s</th><th>dropped</th>"
+        "<th>TC Abs Rel ↓</th><th>TC pairs</th></tr>"
         f"{''.join(rows)}<caption>{caption}</caption></table>"
     )
+
+
+def _software(versions: dict) -> str:
+    """The record's software versions (platform, Python, ONNX Runtime, OpenVINO, ...) in one line."""
+    if not versions:
+        return "not recorded"
+    return html.escape(", ".join(f"{k} {v}" for k, v in versions.items() if v != "not installed"))
 
 
 def _input_size(card: dict) -> str:
@@ -252,6 +261,8 @@ def contact_sheet(result: Comparison) -> bytes | None:
         return None
     models = list(result.models)
     cap = result.cap_m
+    # Each row on its own depth range (the reference's 2nd..98th percentile, written beside the row): one
+    # range for a sheet that holds a view of the ground at 3 m and one of a city at 300 m shows neither.
     rows = []
     for row in result.sheet:
         ref = row.reference
@@ -263,11 +274,14 @@ def contact_sheet(result: Comparison) -> bytes | None:
         far = max(min(far, cap), near * 1.01)
         tiles = [row.image] + [colourize_depth(d, near, far)[0] for d in (*preds, ref)]
         tiles += [_colorize_error(e) for e in errs]
-        rows.append((row.index, tiles))
+        rows.append((f"frame {row.index}\n{near:.0f}–{far:.0f} m", tiles))
     titles = ["image"] + [f"{m}" for m in models] + [result.reference] + [f"error {m}" for m in models]
     ncol = len(titles)
     h, w = rows[0][1][0].shape[:2]
-    fig, axes = plt.subplots(len(rows), ncol, figsize=(2.6 * ncol, 2.6 * h / w * len(rows) + 0.4), squeeze=False)
+    fig, axes = plt.subplots(
+        len(rows) + 1, ncol, figsize=(2.6 * ncol, 2.6 * h / w * (len(rows) + 0.25) + 0.4), squeeze=False,
+        gridspec_kw={"height_ratios": [1.0] * len(rows) + [0.25]},
+    )  # fmt: skip
     for r, (idx, tiles) in enumerate(rows):
         for c, tile in enumerate(tiles):
             ax = axes[r][c]
@@ -277,7 +291,20 @@ def contact_sheet(result: Comparison) -> bytes | None:
             if r == 0:
                 ax.set_title(titles[c], fontsize=9)
             if c == 0:
-                ax.set_ylabel(f"frame {idx}", fontsize=8)
+                ax.set_ylabel(idx, fontsize=8)
+    # the key: the depth colours (under the depth tiles) and the error colours (under the error tiles)
+    for ax in axes[-1]:
+        ax.axis("off")
+    depth_key = fig.add_subplot(axes[-1][1].get_gridspec()[-1, 1 : 2 + len(models)])
+    depth_key.imshow(
+        colourize_depth(np.geomspace(1.0, 100.0, 400)[None, :].repeat(22, 0), 1.0, 100.0)[0], aspect="auto"
+    )
+    depth_key.set_axis_off()
+    depth_key.set_title("depth: inverse, from the row's near (bright) to its far (dark)", fontsize=8)
+    error_key = fig.add_subplot(axes[-1][1].get_gridspec()[-1, 2 + len(models) :])
+    error_key.imshow(_colorize_error(np.linspace(0, 0.5, 400)[None, :].repeat(22, 0)), aspect="auto")
+    error_key.set_axis_off()
+    error_key.set_title("error 0 … 0.5", fontsize=8)
     fig.subplots_adjust(wspace=0.02, hspace=0.05)
     return _png(fig)
 
@@ -307,6 +334,7 @@ def write_report(result: Comparison, out_dir: Path) -> Path:
         f"<tr><td>frames</td><td>{result.frames} ({result.frames_scored} scored, every {result.every})</td></tr>"
         f"<tr><td>duration</td><td>{result.duration_s:.1f} s</td></tr>"
         f"<tr><td>reference</td><td>{html.escape(result.reference)}</td></tr>"
+        f"<tr><td>software</td><td>{_software(result.software)}</td></tr>"
         "</table>"
     )
     parts = [
@@ -329,7 +357,8 @@ def write_report(result: Comparison, out_dir: Path) -> Path:
     if sheet is not None:
         parts += [
             f"<h2>Contact sheet (every {result.sheet_every} frames)</h2>",
-            "<p>Depth drawn as inverse depth (near is bright) after median scaling; error is |d − d*| / d* (0 to 0.5).</p>",
+            "<p>Depth drawn as inverse depth (near is bright) after median scaling, each row from its near to its far "
+            "depth (in metres beside the row; the keys are below); error is |d − d*| / d* (0 to 0.5).</p>",
             _img_tag(sheet, "contact sheet"),
             _untrained_note(result),
         ]

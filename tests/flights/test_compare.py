@@ -71,6 +71,21 @@ def test_report_and_metrics_files(sim_record, tmp_path):
     assert 'src="http' not in html  # self-contained
     for png in ("accuracy_vs_fps.png", "rmse_vs_fps.png", "error_along_route.png", "contact_sheet.png"):
         assert (tmp_path / "rep" / png).stat().st_size > 1000
+    # pair counts beside temporal consistency, what ran each model, and the software versions
+    assert "TC pairs" in html and "<th>backend</th>" in html and "<td>software</td>" in html
+    pairs = data["models"]["noisy"]["temporal_consistency"]["pairs"]
+    assert pairs > 0 and f"<td>{pairs}</td>" in html
+
+
+def test_a_tie_is_not_bold(tmp_path):
+    """Two models with the same scores: neither is "best" (bold would turn a tie into a ranking)."""
+    from flights.report import accuracy_table
+
+    path = write_synthetic_record(tmp_path / "tie.mcap", n_frames=4, models={"a": passthrough, "b": passthrough})
+    assert "<b>" not in accuracy_table(compare(path, progress=False))
+    path = write_synthetic_record(tmp_path / "two.mcap", n_frames=4, models={"a": passthrough, "b": scaled_noisy})
+    # a wins five metrics; at δ<1.25² and δ<1.25³ both score 1.000, a tie, so no bold there
+    assert accuracy_table(compare(path, progress=False)).count("<b>") == 5
 
 
 def test_untrained_models_are_flagged_on_every_table(tmp_path):
