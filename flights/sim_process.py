@@ -48,6 +48,7 @@ class SimProcess:
             "--world", str(sim.world_seed),
             "--camera-size", f"{cam.width}x{cam.height}", "--camera-hfov", str(cam.hfov_deg),
             "--camera-rate", str(cam.rate_hz), "--camera-pitch", str(cam.mount.pitch_deg),
+            "--camera-mount", f"{cam.mount.x},{cam.mount.y},{cam.mount.z},{cam.mount.yaw_deg},{cam.mount.roll_deg}",
         ]  # fmt: skip
         if lockstep or sim.lockstep:
             args.append("--lockstep")

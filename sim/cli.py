@@ -196,6 +196,11 @@ def add_camera_arguments(parser) -> None:
         help=f"mount pitch, negative looks down (default {DEFAULT_CAMERA_PITCH_DEG:g})",
     )
     g.add_argument(
+        "--camera-mount", default="0,0,0", metavar="X,Y,Z[,YAW,ROLL]",
+        help="the camera's optical centre on the vehicle, body FRD metres, and its yaw and roll in degrees (default "
+        "0,0,0: at the centre of mass, looking forward)",
+    )  # fmt: skip
+    g.add_argument(
         "--camera-noise", type=float, default=0.0, metavar="DN", help="sensor read noise, 8-bit levels (default 0)"
     )
     g.add_argument(
@@ -261,7 +266,14 @@ def camera_from_args(args, home=None):
         raise UserError(f"--camera-noise {args.camera_noise}: must be >= 0")
     world = world_from_args(args, home or DEFAULT_HOME)
     intr = Intrinsics.from_hfov(w, h, np.deg2rad(args.camera_hfov))
-    mount = CameraMount(pitch=np.deg2rad(args.camera_pitch))
+    n = args.camera_mount.count(",") + 1
+    m = _floats(
+        args.camera_mount, n if n in (3, 5) else 3, "--camera-mount", "X,Y,Z or X,Y,Z,YAW,ROLL, e.g. 0.15,0,0.05"
+    )
+    yaw, roll = (m[3], m[4]) if len(m) == 5 else (0.0, 0.0)
+    mount = CameraMount(
+        (m[0], m[1], m[2]), pitch=np.deg2rad(args.camera_pitch), yaw=np.deg2rad(yaw), roll=np.deg2rad(roll)
+    )
     cam = SimCamera(world, intr, mount, args.camera_rate, noise=args.camera_noise or None, seed=args.world)
     return world, cam
 

@@ -136,6 +136,10 @@ def test_end_to_end_simulated_flight(cli, tmp_path):
         assert rec.topics.get(topic, 0) > 0, topic
     assert {"uavdepth", "spec", "software", "camera", "model/rtsmono-xs", "summary"} <= set(rec.metadata)
     assert rec.meta_json("world_frame", "frame") == "local NED at home"
+    # base_link -> camera carries the spec's mount (camera.mount defaults: 0.15 m forward, 0.05 m down)
+    cam_tf = next(m.decoded for m in rec.messages(["/tf"]) if m.decoded.child_frame_id == "camera")
+    t = cam_tf.translation
+    assert (t.x, t.y, t.z) == pytest.approx((0.15, 0.0, 0.05)), t
     # log times are wall-clock epoch nanoseconds of the flight (sim time moved to when the sim started)
     assert abs(rec.start_ns - time.time_ns()) < 86_400 * 10**9 and rec.end_ns - rec.start_ns < 600 * 10**9
     assert np.allclose(rec.meta_json("world_frame", "estimator_origin_ned_m"), [35.0, -20.0, 0.0], atol=0.05)
