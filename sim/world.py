@@ -1,10 +1,10 @@
 """The world the sim camera sees: the :class:`World` type, :class:`WorldBuilder` that makes one, and mesh files.
 
 A :class:`World` is what the renderer needs and nothing more: one interleaved
-float32 vertex array of triangles (non-indexed) in **ENU metres around home**
-(x east, y north, z up), a texture array with one layer per material, and the
-triangles grouped into spatial chunks so the renderer can cull whole chunks
-outside the view.  Each vertex carries::
+float32 vertex array in **ENU metres around home** (x east, y north, z up)
+with a uint32 index array of its triangles, a texture array with one layer per
+material, and the triangles grouped into spatial chunks (runs of the index
+array) so the renderer can cull whole chunks outside the view.  Each vertex carries::
 
     position (3) | normal (3) | uv (2, in texture tiles, repeats) | layer (1) | tint (3, RGB multiplier)
 
