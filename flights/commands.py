@@ -40,6 +40,10 @@ def register(subparsers) -> None:
                    help="also admit browsers from this Origin (fnmatch, e.g. 'http://10.0.0.*:8080'); Foxglove's own "
                         "app and localhost are admitted by default, clients that send no Origin always")  # fmt: skip
     p.add_argument("--live-max-clients", type=int, default=8, metavar="N", help="live viewers at once (default 8)")
+    p.add_argument("--live-rate", action="append", metavar="TOPIC=HZ",
+                   help="most messages per second of a topic (fnmatch pattern) on the live view only, 0 for all; "
+                   "repeatable (default: images and depth 5 Hz, calibration 1 Hz, the rest all); the record keeps "
+                   "every message")  # fmt: skip
     p.add_argument("--speed", type=float, help="sim: times real time (overrides the spec)")
     p.add_argument("--seed", type=int, help="sim: random seed (overrides the spec)")
     p.add_argument("--lockstep", action="store_true", help="sim: step only as fast as the flight loop keeps up")

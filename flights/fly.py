@@ -30,7 +30,7 @@ from flights.common.clock import monotonic_ns
 from flights.common.errors import UserError
 from flights.common.paths import writable_dir
 from flights.flight import Flight, FlightEnd
-from flights.live import LiveOptions
+from flights.live import DEFAULT_LIVE_RATES, LiveOptions
 from flights.provenance import estimator_metadata, software_versions, utc_now
 from flights.record import RecordWriter
 from flights.sim_process import SimProcess
@@ -287,7 +287,20 @@ def _live_options(args) -> LiveOptions | None:
         return None
     if not 1 <= args.live_max_clients <= 256:
         raise UserError(f"--live-max-clients {args.live_max_clients}: must be 1..256")
-    return LiveOptions(args.live_host, args.live_port, tuple(args.live_origin or ()), args.live_max_clients)
+    rates = []
+    for item in getattr(args, "live_rate", None) or ():
+        topic, sep, hz = item.partition("=")
+        try:
+            rate = float(hz)
+        except ValueError:
+            rate = -1.0
+        if not sep or not topic or not 0 <= rate <= 1000:
+            raise UserError(
+                f"--live-rate {item!r}: expected TOPIC=HZ with HZ 0..1000 (0: every message), e.g. /camera/image=2"
+            )
+        rates.append((topic, rate))
+    return LiveOptions(args.live_host, args.live_port, tuple(args.live_origin or ()), args.live_max_clients,
+                       tuple(rates) + DEFAULT_LIVE_RATES)  # fmt: skip
 
 
 def fly_from_args(args) -> int:

@@ -44,6 +44,11 @@ DEFAULT_ORIGINS = (
 )
 MAX_CLIENTS = 8  # a ground station, a laptop or two; each costs a relay thread and a backlog
 LIVE_BACKLOG = 32  # messages per client in the SDK's queue; 50 non-reading clients once took 3.7 GB at its 1,024
+# Images and depth maps at 5 Hz on the live view: at 30-40 frames/s of camera, truth and model depth a
+# viewer on a radio link (or a busy ground laptop) falls behind, and the SDK then drops the oldest
+# messages of every channel alike, 2 Hz telemetry and rare mission events first in effect.
+DEFAULT_LIVE_RATES = (("/camera/image", 5.0), ("/camera/calibration", 1.0), ("/depth/*/stats", 0.0),
+                      ("/depth/*", 5.0), ("/truth/depth", 5.0))  # fmt: skip
 MAX_REQUEST_BYTES = 16 * 1024
 REQUEST_TIMEOUT_S = 5.0
 
@@ -58,6 +63,16 @@ class LiveOptions:
     port: int = 8765
     origins: tuple[str, ...] = ()  # added to DEFAULT_ORIGINS (fnmatch patterns)
     max_clients: int = MAX_CLIENTS
+    # (topic pattern, most messages per second) for the live view only; the first match wins, later ones
+    # (--live-rate) go first; 0 = every message.  The record keeps every message whatever these say.
+    rates: tuple[tuple[str, float], ...] = DEFAULT_LIVE_RATES
+
+    def interval_s(self, topic: str) -> float:
+        """Least wall time between two live messages on ``topic`` (0: no limit)."""
+        for pattern, hz in self.rates:
+            if fnmatch.fnmatchcase(topic, pattern):
+                return 1.0 / hz if hz > 0 else 0.0
+        return 0.0
 
 
 def parse_request(head: bytes) -> dict[str, str]:
@@ -234,8 +249,12 @@ class LiveGate:
 class LiveServer:
     """foxglove-sdk's server on a private loopback port behind a :class:`LiveGate` on the public one."""
 
-    def __init__(self, context, options: LiveOptions = LiveOptions()):
+    def __init__(self, options: LiveOptions = LiveOptions()):
         import foxglove
+
+        self.options = options
+        # its own context: the writer logs the live view's (rate-limited) copy of each channel here
+        self.context = context = foxglove.Context()
 
         if options.host not in ("127.0.0.1", "localhost", "::1"):
             log.warning("live view: listening on %s, reachable from the network (the default is 127.0.0.1)",

@@ -122,7 +122,7 @@ class RecordWriter:
         self._closed = False
         self._server = None
         if live:
-            self._server = LiveServer(self._ctx, live if isinstance(live, LiveOptions) else LiveOptions())
+            self._server = LiveServer(live if isinstance(live, LiveOptions) else LiveOptions())
         self._thread = threading.Thread(target=self._run, name="record-writer", daemon=True)
         self._thread.start()
 
@@ -292,9 +292,13 @@ class RecordWriter:
                 last_flush = time.monotonic()
 
     def _channel(self, topic: str, factory):
+        """The topic's channel: ``factory(context)`` makes it in the record's context (and in the live view's)."""
         ch = self._channels.get(topic)
         if ch is None:
-            ch = self._channels[topic] = _Typed(factory())
+            live = None
+            if self._server is not None:
+                live = _LiveRated(factory(self._server.context), self._server.options.interval_s(topic))
+            ch = self._channels[topic] = _Typed(factory(self._ctx), live)
         return ch
 
     def _write(self, item: tuple) -> None:
@@ -303,18 +307,17 @@ class RecordWriter:
         from foxglove import messages as fm
 
         kind = item[0]
-        ctx = self._ctx
         if kind == "image":
             _, t, rgb = item
             data = codecs.encode_image(rgb, self.image_encoding, self.jpeg_quality)
-            ch = self._channel(TOPIC_IMAGE, lambda: fc.CompressedImageChannel(TOPIC_IMAGE, context=ctx))
+            ch = self._channel(TOPIC_IMAGE, lambda c: fc.CompressedImageChannel(TOPIC_IMAGE, context=c))
             msg = fm.CompressedImage(timestamp=stamp(t), frame_id=FRAME_CAMERA, data=data, format=self.image_encoding)
             ch.log(msg, log_time=int(t))
         elif kind == "calib":
             _, t, intr = item
             K = [intr.fx, 0.0, intr.cx, 0.0, intr.fy, intr.cy, 0.0, 0.0, 1.0]
             P = [intr.fx, 0.0, intr.cx, 0.0, 0.0, intr.fy, intr.cy, 0.0, 0.0, 0.0, 1.0, 0.0]
-            ch = self._channel(TOPIC_CALIBRATION, lambda: fc.CameraCalibrationChannel(TOPIC_CALIBRATION, context=ctx))
+            ch = self._channel(TOPIC_CALIBRATION, lambda c: fc.CameraCalibrationChannel(TOPIC_CALIBRATION, context=c))
             msg = fm.CameraCalibration(
                 timestamp=stamp(t),
                 frame_id=FRAME_CAMERA,
@@ -334,12 +337,12 @@ class RecordWriter:
             if codec == "log16":
                 data = codecs.encode_log16(depth)
                 meta = codecs.log16_metadata()
-                ch = self._channel(topic, lambda: fc.CompressedImageChannel(topic, context=ctx, metadata=meta))
+                ch = self._channel(topic, lambda c: fc.CompressedImageChannel(topic, context=c, metadata=meta))
                 msg = fm.CompressedImage(timestamp=stamp(t), frame_id=FRAME_CAMERA, data=data, format="png")
             else:
                 d = codecs.round_mantissa(np.ascontiguousarray(depth, dtype=np.float32), self.depth_mantissa_bits)
                 h, w = d.shape
-                ch = self._channel(topic, lambda: fc.RawImageChannel(topic, context=ctx))
+                ch = self._channel(topic, lambda c: fc.RawImageChannel(topic, context=c))
                 msg = fm.RawImage(
                     timestamp=stamp(t), frame_id=FRAME_CAMERA, width=w, height=h, encoding="32FC1", step=w * 4,
                     data=d.tobytes(),
@@ -347,11 +350,11 @@ class RecordWriter:
             ch.log(msg, log_time=int(t))
         elif kind == "pose":
             _, topic, t, p, q = item
-            ch = self._channel(topic, lambda: fc.PoseInFrameChannel(topic, context=ctx))
+            ch = self._channel(topic, lambda c: fc.PoseInFrameChannel(topic, context=c))
             ch.log(fm.PoseInFrame(timestamp=stamp(t), frame_id=FRAME_WORLD, pose=pose_msg(p, q)), log_time=int(t))
         elif kind == "tf":
             _, t, parent, child, tr, q = item
-            ch = self._channel(TOPIC_TF, lambda: fc.FrameTransformChannel(TOPIC_TF, context=ctx))
+            ch = self._channel(TOPIC_TF, lambda c: fc.FrameTransformChannel(TOPIC_TF, context=c))
             v, r = vec_quat(tr, q)
             msg = fm.FrameTransform(
                 timestamp=stamp(t), parent_frame_id=parent, child_frame_id=child, translation=v, rotation=r,
@@ -359,7 +362,7 @@ class RecordWriter:
             ch.log(msg, log_time=int(t))
         elif kind == "gps":
             _, t, lat, lon, alt, h_acc = item
-            ch = self._channel(TOPIC_GPS, lambda: fc.LocationFixChannel(TOPIC_GPS, context=ctx))
+            ch = self._channel(TOPIC_GPS, lambda c: fc.LocationFixChannel(TOPIC_GPS, context=c))
             kw = {}
             if h_acc is not None:
                 var = float(h_acc) ** 2
@@ -375,15 +378,15 @@ class RecordWriter:
         elif kind == "json":
             _, topic, schema_key, t, values = item
             ch = self._channel(
-                topic, lambda: foxglove.Channel(topic, schema=JSON_SCHEMAS[schema_key], message_encoding="json", context=ctx)
+                topic, lambda c: foxglove.Channel(topic, schema=JSON_SCHEMAS[schema_key], message_encoding="json", context=c)
             )  # fmt: skip
             ch.log(json.dumps(jsonable(values)).encode(), log_time=int(t))
         elif kind == "raw":
             _, topic, sname, senc, sdata, menc, t, data, meta = item
 
-            def make():
+            def make(c):
                 schema = foxglove.Schema(name=sname, encoding=senc, data=sdata) if sname else None
-                return foxglove.Channel(topic, schema=schema, message_encoding=menc, context=ctx, metadata=meta or None)
+                return foxglove.Channel(topic, schema=schema, message_encoding=menc, context=c, metadata=meta or None)
 
             self._channel(topic, make).log(data, log_time=int(t))
             self._raw_schemas.setdefault(topic, sname)
@@ -404,13 +407,39 @@ class _Typed:
     typed messages are encoded for it (same protobuf schema).
     """
 
-    def __init__(self, channel):
+    def __init__(self, channel, live: _LiveRated | None = None):
         import foxglove
 
         self.channel = channel
+        self.live = live
         self._raw = type(channel) is foxglove.Channel
 
     def log(self, msg, log_time: int) -> None:
+        if self.live is not None:
+            self.live.log(msg, log_time)
+        if self._raw and hasattr(msg, "encode"):
+            msg = msg.encode()
+        self.channel.log(msg, log_time=log_time)
+
+
+class _LiveRated:
+    """The live view's copy of a channel, at most one message per ``interval_s`` of wall time (0: every one).
+
+    The record keeps every message; a radio link to the ground station gets the rate the user chose
+    (``--live-rate``), so heavy channels (images, depth) do not crowd out telemetry in the SDK's backlog.
+    """
+
+    def __init__(self, channel, interval_s: float):
+        import foxglove
+
+        self.channel, self.interval_s, self._next = channel, interval_s, 0.0
+        self._raw = type(channel) is foxglove.Channel
+
+    def log(self, msg, log_time: int) -> None:
+        now = time.monotonic()
+        if now < self._next:
+            return
+        self._next = now + self.interval_s
         if self._raw and hasattr(msg, "encode"):
             msg = msg.encode()
         self.channel.log(msg, log_time=log_time)

@@ -86,7 +86,7 @@ def _rss_mb() -> float:
 
 def test_fifty_clients_that_subscribe_and_never_read_keep_memory_bounded(writer):
     """Once 303 MB -> 3.7 GB in 15 s; the SDK's per-client backlog (LIVE_BACKLOG) now drops their oldest."""
-    w = writer(max_clients=50)
+    w = writer(max_clients=50, rates=())  # every image reaches the live view: the SDK backlog is what is under test
     rng = np.random.default_rng(0)
     w.log_image(0, rng.integers(0, 255, (192, 640, 3), np.uint8))  # the channel exists, so it is advertised
     clients = []
