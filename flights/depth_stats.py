@@ -62,10 +62,9 @@ def depth_scale(depth: np.ndarray, relative: bool, intrinsics, pose, mount) -> f
     ``pose`` is (position NED at home, q NED<-body) or None; height above ground is height above home
     (a flat world at home's altitude, which is what the ground-plane scale assumes anyway).
     """
-    if not relative:
-        return 1.0
-    if pose is None or intrinsics is None or mount is None:
-        return None
-    K = intrinsics.scaled(depth.shape[1], depth.shape[0]).K
-    R = fr.quat_to_rotmat(pose[1]) @ mount.rotation_body_optical()
-    return flight_scale(depth, True, K, R, float(-pose[0][2]))
+    K = R = height = None
+    if pose is not None and intrinsics is not None and mount is not None:
+        K = intrinsics.scaled(depth.shape[1], depth.shape[0]).K
+        R = fr.quat_to_rotmat(pose[1]) @ mount.rotation_body_optical()
+        height = float(-pose[0][2])
+    return flight_scale(depth, relative, K, R, height)

@@ -288,7 +288,7 @@ def _live_options(args) -> LiveOptions | None:
     if not 1 <= args.live_max_clients <= 256:
         raise UserError(f"--live-max-clients {args.live_max_clients}: must be 1..256")
     rates = []
-    for item in getattr(args, "live_rate", None) or ():
+    for item in args.live_rate or ():
         topic, sep, hz = item.partition("=")
         try:
             rate = float(hz)

@@ -180,11 +180,11 @@ def replay(
             for item in done_pending:
                 if isinstance(item, tuple):
                     t = item[1]
+                    pose = poses.pop(t, None)  # taken for every frame, so a frame with no depth leaves none behind
                     if t not in results:
                         unreadable.append(t)
                         bar.advance()
                         continue
-                    pose = poses.pop(t, None)
                     for m, res in results[t].items():
                         w.log_depth(m, t, res.depth_m)
                         DepthStats(latency_ms=res.latency_ms, relative=bool(res.relative), frames_in=n_done_at[t],

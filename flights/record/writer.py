@@ -297,7 +297,7 @@ class RecordWriter:
         if ch is None:
             live = None
             if self._server is not None:
-                live = _LiveRated(factory(self._server.context), self._server.options.interval_s(topic))
+                live = _LiveRated(_Typed(factory(self._server.context)), self._server.options.interval_s(topic))
             ch = self._channels[topic] = _Typed(factory(self._ctx), live)
         return ch
 
@@ -429,20 +429,15 @@ class _LiveRated:
     (``--live-rate``), so heavy channels (images, depth) do not crowd out telemetry in the SDK's backlog.
     """
 
-    def __init__(self, channel, interval_s: float):
-        import foxglove
-
+    def __init__(self, channel: _Typed, interval_s: float):
         self.channel, self.interval_s, self._next = channel, interval_s, 0.0
-        self._raw = type(channel) is foxglove.Channel
 
     def log(self, msg, log_time: int) -> None:
         now = time.monotonic()
         if now < self._next:
             return
         self._next = now + self.interval_s
-        if self._raw and hasattr(msg, "encode"):
-            msg = msg.encode()
-        self.channel.log(msg, log_time=log_time)
+        self.channel.log(msg, log_time)
 
 
 def _io_reason(exc: BaseException | None) -> str:
