@@ -98,7 +98,8 @@ class SerialTransport:
         self._budget_t = time.monotonic()
         self._checked_t = 0.0
         self._rate_ok = True
-        self.dropped_bytes = 0
+        self.dropped_bytes = 0  # lost: over the line's rate, a full buffer, or received at another rate
+        self.garbled_bytes = 0  # sent while the far end reads at another rate (arrive, but never parse)
 
     def _set_speed(self, fd: int) -> None:
         attrs = termios.tcgetattr(fd)
@@ -133,10 +134,12 @@ class SerialTransport:
             self.dropped_bytes += len(data)
             return False
         self._budget -= len(data)
-        if not self.rate_matches():
+        garbled = not self.rate_matches()
+        if garbled:
             data = bytes(b ^ 0xA5 for b in data)  # what a receiver at the wrong rate makes of our bytes
         try:
             os.write(self.fd, data)
+            self.garbled_bytes += len(data) if garbled else 0
             return True
         except OSError:  # EAGAIN (nobody reading, buffer full) or EIO (no one on the far end): dropped
             self.dropped_bytes += len(data)

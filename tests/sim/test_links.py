@@ -86,7 +86,10 @@ def test_a_client_at_the_wrong_baud_rate_gets_one_message_naming_it():
             assert m.recv_match(type="HEARTBEAT", blocking=True, timeout=2.5) is None  # pymavlink hears nothing either
         finally:
             m.close()
-        assert sim.endpoint.link("serial").dropped_bytes > 0
+        # the sim kept sending while both clients listened at 57600: every byte of it went out garbled.  (Not
+        # dropped_bytes: neither client sends before it hears a heartbeat, so nothing arrives to drop, and a full
+        # pty buffer after they close is a race with the end of the test — CI lost it once.)
+        assert sim.endpoint.link("serial").garbled_bytes > 0
 
 
 def test_mavsdk_over_the_sims_tcp_server_and_a_second_client_is_turned_away():
