@@ -1,13 +1,14 @@
 """Benchmark of the flight record: depth codecs, sustained write rate, flight-loop blocking, and replay vs bare inference.
 
 * ``kb_per_frame`` / ``write_fps_by_codec`` / ``log16_vs_32fc1_size_ratio`` /
-  ``depth_max_rel_err`` — the record's depth codecs (:mod:`flights.record.codecs`)
-  on frames the sim renders along a demo-like loop over world 7 at 640×192: each
-  frame is a JPEG image, the truth depth and RTS-Mono-XS's depth (or, without
-  the perception package, a smoothed, scaled truth), written once with
-  ``log16`` (the default) and once with ``32FC1`` (12 mantissa bits) in the same
-  run.  ``depth_max_rel_err`` is the largest relative error of any finite depth
-  read back from the log16 record (the bound is ``DEPTH_MAX_REL_ERROR``).
+  ``log16z_vs_log16_size_ratio`` / ``depth_max_rel_err`` — the record's depth codecs
+  (:mod:`flights.record.codecs`) on frames the sim renders along a demo-like loop
+  over world 7 at 640×192: each frame is a JPEG image, the truth depth and
+  RTS-Mono-XS's depth (or, without the perception package, a smoothed, scaled
+  truth), written with ``log16z`` (the default), ``log16`` and ``32FC1`` (12
+  mantissa bits) in the same run.  ``depth_max_rel_err`` is the largest relative
+  error of any finite depth read back from the log16z and log16 records (the
+  bound is ``DEPTH_MAX_REL_ERROR``); ``depth_encode_ms_per_map`` the encoder's time.
 * ``write_fps`` — 640×192 frames (JPEG image + log16 depth) per second the
   background writer sustains, from the first ``log_*`` to the closed file,
   and ``write_kb_per_frame`` the file size per frame; ``write_zstd_*`` the same
@@ -78,12 +79,12 @@ def _rendered_frames(n: int) -> tuple[list, str]:
 
 
 def bench_codecs(tmp: Path, n: int = 120, repeat: int = 3) -> dict:
-    """log16 against 32FC1 (12 mantissa bits) on the same rendered frames, in one run."""
+    """log16z (the default) against log16 and 32FC1 (12 mantissa bits) on the same rendered frames, in one run."""
     from flights.record.codecs import DEPTH_MAX_REL_ERROR
 
     frames, source = _rendered_frames(n)
     kb, fps, err = {}, {}, 0.0
-    for codec in ("log16", "32FC1"):
+    for codec in ("log16z", "log16", "32FC1"):
         path = tmp / f"codec-{codec}.mcap"
         w = RecordWriter(path, queue_size=64, block_when_full=True, depth_codec=codec)
         t0 = time.perf_counter()
@@ -96,7 +97,7 @@ def bench_codecs(tmp: Path, n: int = 120, repeat: int = 3) -> dict:
         w.close()
         fps[codec] = round(n * repeat / (time.perf_counter() - t0), 1)
         kb[codec] = round(path.stat().st_size / (n * repeat) / 1e3, 1)
-        if codec == "log16":
+        if codec in ("log16z", "log16"):
             for k, f in enumerate(RecordReader(path).frames()):
                 _, truth, model = frames[k % n]
                 for got, want in ((f.truth_depth, truth), (f.depths["rtsmono-xs"], model)):
@@ -108,12 +109,18 @@ def bench_codecs(tmp: Path, n: int = 120, repeat: int = 3) -> dict:
     import lz4.frame
 
     from flights.record import round_mantissa
-    from flights.record.codecs import encode_log16
+    from flights.record.codecs import encode_log16, encode_log16z
 
-    per_map = {}
+    per_map, encode_ms = {}, {}
     for name, k in (("truth", 1), ("model", 2)):
         maps = [f[k] for f in frames]
+        for codec, fn in (("log16z", encode_log16z), ("log16", encode_log16)):
+            t0 = time.perf_counter()
+            for d in maps:
+                fn(d)
+            encode_ms[f"{name}_{codec}"] = round((time.perf_counter() - t0) / len(maps) * 1e3, 2)
         per_map[name] = {
+            "log16z": round(float(np.mean([len(encode_log16z(d)) for d in maps])) / 1e3, 1),
             "log16": round(float(np.mean([len(encode_log16(d)) for d in maps])) / 1e3, 1),
             "32FC1": round(
                 float(np.mean([len(lz4.frame.compress(round_mantissa(d, 12).tobytes())) for d in maps])) / 1e3, 1
@@ -122,7 +129,9 @@ def bench_codecs(tmp: Path, n: int = 120, repeat: int = 3) -> dict:
     return {
         "kb_per_frame": kb,
         "depth_kb_per_map": per_map,
+        "depth_encode_ms_per_map": encode_ms,
         "log16_vs_32fc1_size_ratio": round(kb["32FC1"] / kb["log16"], 2),
+        "log16z_vs_log16_size_ratio": round(kb["log16"] / kb["log16z"], 2),
         "write_fps_by_codec": fps,
         "depth_max_rel_err": err,
         "depth_max_rel_err_bound": DEPTH_MAX_REL_ERROR,
@@ -241,7 +250,7 @@ def main() -> None:
         out = {**bench_codecs(tmp), **bench_write(tmp), **bench_loop(tmp), **bench_replay(tmp)}
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    out["frame"] = f"{W}x{H} jpeg + log16 depth"
+    out["frame"] = f"{W}x{H} jpeg + log16z depth"
     print(json.dumps(out))
 
 

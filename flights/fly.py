@@ -194,7 +194,8 @@ def fly(opts: FlightOptions) -> FlightSummary:
             path.unlink(missing_ok=True)  # --force: the old record goes only once a new one is about to be written
         rec = RecordWriter(path, live=opts.live, image_encoding=spec.record.image_encoding,
                            jpeg_quality=spec.record.jpeg_quality, channels=spec.record.channels,
-                           compression=spec.record.compression, depth_codec=spec.record.depth_codec)  # fmt: skip
+                           compression=spec.record.compression, depth_codec=spec.record.depth_codec,
+                           depth_preview_hz=spec.record.depth_preview_hz)  # fmt: skip
         if opts.live:
             print(f"live: Foxglove → ws://{opts.live.host}:{rec.live_port}", flush=True)
         # Log times are wall-clock epoch ns: the flight clock (sim time, or the host's monotonic clock) moved

@@ -47,8 +47,11 @@ LIVE_BACKLOG = 32  # messages per client in the SDK's queue; 50 non-reading clie
 # Images and depth maps at 5 Hz on the live view: at 30-40 frames/s of camera, truth and model depth a
 # viewer on a radio link (or a busy ground laptop) falls behind, and the SDK then drops the oldest
 # messages of every channel alike, 2 Hz telemetry and rare mission events first in effect.
+# Depth is watched through its colourised previews (a few per second already, each sent); the depth maps
+# themselves (log16z, which Foxglove cannot show) go once a second, for scripts that want metres.
 DEFAULT_LIVE_RATES = (("/camera/image", 5.0), ("/camera/calibration", 1.0), ("/depth/*/stats", 0.0),
-                      ("/depth/*", 5.0), ("/truth/depth", 5.0))  # fmt: skip
+                      ("/depth/*/preview", 0.0), ("/truth/depth/preview", 0.0),
+                      ("/depth/*", 1.0), ("/truth/depth", 1.0))  # fmt: skip
 MAX_REQUEST_BYTES = 16 * 1024
 REQUEST_TIMEOUT_S = 5.0
 

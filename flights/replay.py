@@ -31,6 +31,7 @@ from flights.depth_stats import DepthStats, depth_scale
 from flights.progress import ProgressBar
 from flights.provenance import estimator_metadata, software_versions, utc_now
 from flights.record import (
+    DEPTH_PREVIEW_HZ,
     TOPIC_IMAGE,
     TOPIC_POSE,
     MessageDecoder,
@@ -39,6 +40,7 @@ from flights.record import (
     decode_image,
     depth_topic,
     pose_from_msg,
+    preview_topic,
     stats_topic,
 )
 from flights.repair import cut_note
@@ -124,10 +126,10 @@ def replay(
                   f"going on from frame {resumed + 1}", file=sys.stderr, flush=True)  # fmt: skip
         else:
             print(f"{partial} holds no finished frame; starting over", file=sys.stderr, flush=True)
-    replaced = {depth_topic(m) for m in models} | {stats_topic(m) for m in models}
+    replaced = {t for m in models for t in (depth_topic(m), stats_topic(m), preview_topic(depth_topic(m)))}
 
     bar = ProgressBar(progress, reader.frame_count, f"replay {', '.join(models)}")
-    w = RecordWriter(partial, block_when_full=True, queue_size=64)
+    w = RecordWriter(partial, block_when_full=True, queue_size=64, depth_preview_hz=DEPTH_PREVIEW_HZ)
     decode_pool = ThreadPoolExecutor(1, thread_name_prefix="replay-decode")
     infer_pool = ThreadPoolExecutor(1, thread_name_prefix="replay-infer")
     done = 0

@@ -24,6 +24,7 @@ from flights.common.types import (
     DEFAULT_CAMERA_WIDTH,
     Intrinsics,
 )
+from flights.record.schema import DEPTH_PREVIEW_HZ
 from mission.spec import MissionSpec
 
 # The demo's city: flights/specs/demo.yaml follows its streets, and it is kept out of training
@@ -174,8 +175,11 @@ class RecordSpec:
     jpeg_quality: int = field(default=90, metadata={"range": (1, 100)})
     every_n: int = field(default=1, metadata={"range": (1, 100000)})  # record every Nth frame
     compression: Literal["lz4", "zstd", "none"] = "lz4"  # MCAP chunks: zstd ~1.6x smaller, ~1.7x the writer CPU
-    # depth channels: log16 = 16-bit PNG of a log code (<= 0.095 % error, ~5x smaller); 32FC1 = float RawImage
-    depth_codec: Literal["log16", "32FC1"] = "log16"
+    # depth channels, all but 32FC1 a log code with <= 0.095 % error: log16z = zstd of its planar residuals (the
+    # smallest); log16 = 16-bit PNG (1.8x log16z's bytes; Foxglove shows it, grey); 32FC1 = float RawImage (~4x)
+    depth_codec: Literal["log16z", "log16", "32FC1"] = "log16z"
+    # a colourised JPEG of each depth channel this often (Hz of flight time; 0: none), for Foxglove's image panel
+    depth_preview_hz: float = field(default=DEPTH_PREVIEW_HZ, metadata={"range": (0.0, 100.0)})
     # what the vehicle is told when the record cannot be written (a full disk): the flight ends either way
     on_failure: Literal["rtl", "hold"] = "rtl"
 

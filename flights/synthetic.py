@@ -48,17 +48,19 @@ def write_synthetic_record(
     truth: bool = True,
     rate_hz: float = 10.0,
     pose_noise_m: float = 0.0,
-    depth_codec: str = "log16",
+    depth_codec: str = "log16z",
+    depth_preview_hz: float = 0.0,
 ) -> Path:
     """Fly north at 8 m/s, 30 m up, camera pitched 30° down; ``models[name](truth, rng)`` gives each depth.
 
-    ``depth_codec`` as the record's (``32FC1`` writes a record as older versions did).
+    ``depth_codec`` as the record's (``32FC1`` writes a record as older versions did); ``depth_preview_hz`` its
+    colourised depth previews (none by default).
     """
     w, h = size
     intr = Intrinsics.from_hfov(w, h, np.radians(90))
     mount = frames.CameraMount((0.15, 0.0, 0.05), np.radians(-30), 0.0, 0.0)
     rng = np.random.default_rng(0)
-    with RecordWriter(path, block_when_full=True, depth_codec=depth_codec) as rec:
+    with RecordWriter(path, block_when_full=True, depth_codec=depth_codec, depth_preview_hz=depth_preview_hz) as rec:
         rec.write_metadata("uavdepth", {"kind": "synthetic", "clock": "sim"})
         rec.write_metadata("camera", {"intrinsics": intr.to_dict(), "mount": mount.to_dict()})
         for name in models or {}:

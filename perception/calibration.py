@@ -56,11 +56,17 @@ def _from_mcap(p: Path, limit: int) -> list[np.ndarray]:
     from mcap_protobuf.decoder import DecoderFactory
 
     images = []
+    factory, decoders = DecoderFactory(), {}
     with open(p, "rb") as fh:
-        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
-        for schema, channel, _message, msg in reader.iter_decoded_messages():
-            if schema is None or "depth_codec" in channel.metadata:  # a depth map stored as a (16-bit) PNG
-                continue
+        reader = make_reader(fh)
+        for schema, channel, message in reader.iter_messages():
+            if schema is None or schema.name not in ("foxglove.RawImage", "foxglove.CompressedImage"):
+                continue  # telemetry, poses, events (JSON and others): only images are decoded
+            if "depth_codec" in channel.metadata or "preview_of" in channel.metadata:
+                continue  # a depth map (a 16-bit PNG, log16z), or a depth map's colourised preview: not camera frames
+            if schema.id not in decoders:
+                decoders[schema.id] = factory.decoder_for(channel.message_encoding, schema)
+            msg = decoders[schema.id](message.data)
             if schema.name == "foxglove.RawImage" and msg.encoding in ("rgb8", "bgr8"):
                 arr = np.frombuffer(msg.data, np.uint8).reshape(msg.height, msg.width, 3)
                 images.append(arr if msg.encoding == "rgb8" else arr[:, :, ::-1])

@@ -35,8 +35,13 @@ block.  The writer thread closes the current chunk every ``flush_interval_s``
 and patches it on close, so an unclosed chunk is unreadable, and periodic
 flushes bound what a SIGKILL can lose to that interval plus the queue.
 
-Depth channels (``record.depth_codec``, :mod:`flights.record.codecs`): ``log16``
-(the default) is a ``foxglove.CompressedImage`` with ``format`` ``png`` holding
+Depth channels (``record.depth_codec``, :mod:`flights.record.codecs`): ``log16z``
+(the default) holds the log code described next, zstd-compressed after a planar
+prediction, in a ``foxglove.CompressedImage`` of ``format`` ``x-log16z`` — 1.8x
+smaller than ``log16`` on a network's depth, and not shown by Foxglove, so each
+depth channel also gets a colourised JPEG preview ``<channel>/preview`` at
+``depth_preview_hz`` (2 Hz of flight time in ``fly`` and ``replay``).  ``log16``
+is a ``foxglove.CompressedImage`` with ``format`` ``png`` holding
 a 16-bit single-channel PNG of a log code (0 = +inf, 1 = nan, k >= 2 =
 0.01 m·exp(0.0019·(k-2))), relative error ≤ 0.095 %
 (:data:`~flights.record.codecs.DEPTH_MAX_REL_ERROR`, 7.6 cm at 80 m) for every
@@ -93,6 +98,7 @@ from flights.record.reader import (
 )
 from flights.record.recovery import recover
 from flights.record.schema import (
+    DEPTH_PREVIEW_HZ,
     FRAME_BODY,
     FRAME_CAMERA,
     FRAME_MAP,
@@ -108,11 +114,13 @@ from flights.record.schema import (
     TOPIC_TRUTH_POSE,
     depth_topic,
     model_of_topic,
+    preview_topic,
     stats_topic,
 )
 from flights.record.writer import RecordWriter
 
 __all__ = [
+    "DEPTH_PREVIEW_HZ",
     "FRAME_BODY",
     "FRAME_CAMERA",
     "FRAME_MAP",
@@ -138,6 +146,7 @@ __all__ = [
     "encode_image",
     "model_of_topic",
     "pose_from_msg",
+    "preview_topic",
     "recover",
     "round_mantissa",
     "stats_topic",

@@ -1,4 +1,4 @@
-"""The record's codecs: camera images to JPEG/PNG and back, depth maps to ``log16`` (the default) or ``32FC1``.
+"""The record's codecs: camera images to JPEG/PNG and back, depth maps to ``log16z`` (the default), ``log16`` or ``32FC1``.
 
 Images are RGB uint8 in code and JPEG or PNG bytes in the record (OpenCV,
 which wants BGR, converts at this edge).
@@ -18,6 +18,20 @@ error of at most ``expm1(step / 2)`` (0.095 %, 7.6 cm at 80 m) plus float32's
 rounding (:data:`DEPTH_MAX_REL_ERROR`).  Depths in (0, 0.01) m read back as
 0.01 m; codes beyond float32's range (never written) read back as float32's
 largest value.
+
+``log16z`` (the default) stores the same codes, so the same error bound, 1.8x
+smaller and 3x faster to encode than the PNG (a network's depth map at 640x192:
+34 against 60 KB, 6 against 19 ms; the sim's truth 24 against 28 KB): each code
+minus its planar prediction ``left + up - up_left`` (a plane, which most of a
+depth map's log code locally is, predicts exactly), the residual as int16
+zig-zagged to unsigned, its high bytes then its low bytes, compressed with
+zstd.  Decoding is two cumulative sums.  The payload is ``b"L16Z"``, width and
+height (uint16, little-endian) and the zstd frame, in a
+``foxglove.CompressedImage`` of ``format`` ``x-log16z``, which Foxglove's image
+panel cannot show: records therefore also carry a colourised picture of each
+depth channel a few times a second (``/depth/<model>/preview``,
+``/truth/depth/preview``: JPEG, magma inverse depth as in the report), and
+``record.depth_codec: log16`` keeps the viewable PNG of the code.
 
 The codec is named in the depth channel's metadata, so a reader never guesses:
 ``depth_codec`` = ``{"name": "log16", "min_m": 0.01, "step": 0.0019}`` (JSON),
@@ -46,19 +60,22 @@ from flights.common.errors import UserError
 
 # -- depth: log16 -----------------------------------------------------------
 
-DEPTH_CODECS = ("log16", "32FC1")
+DEPTH_CODECS = ("log16z", "log16", "32FC1")
 LOG16_MIN_M = 0.01
 LOG16_STEP = 0.0019
 LOG16_PNG_COMPRESSION = 3
+LOG16Z_MAGIC = b"L16Z"
+LOG16Z_FORMAT = "x-log16z"  # the CompressedImage format of a log16z depth map
+LOG16Z_ZSTD_LEVEL = 3  # level 1: 1.5 % larger, 40 % faster; 6: 6 % smaller, 2x slower (a model's 640x192 map)
 # half a code step in log space, plus float32 rounding of the decoded value
 DEPTH_MAX_REL_ERROR = float(np.expm1(LOG16_STEP / 2) + 2.0**-23)
 
 CODEC_METADATA_KEY = "depth_codec"
 
 
-def log16_metadata(min_m: float = LOG16_MIN_M, step: float = LOG16_STEP) -> dict[str, str]:
-    """The channel metadata that names the codec and its parameters."""
-    return {CODEC_METADATA_KEY: json.dumps({"name": "log16", "min_m": min_m, "step": step})}
+def log16_metadata(min_m: float = LOG16_MIN_M, step: float = LOG16_STEP, name: str = "log16") -> dict[str, str]:
+    """The channel metadata that names the codec (``log16`` or ``log16z``) and its parameters."""
+    return {CODEC_METADATA_KEY: json.dumps({"name": name, "min_m": min_m, "step": step})}
 
 
 def codec_of(channel_metadata: dict | None) -> dict | None:
@@ -113,20 +130,68 @@ def encode_log16(depth: np.ndarray) -> bytes:
     return buf.tobytes()
 
 
-def decode_log16(data: bytes, codec: dict | None = None) -> np.ndarray:
-    """16-bit PNG bytes of log codes -> float32 metres; ``codec`` is the channel's ``depth_codec`` (defaults if None).
+def encode_log16z(depth: np.ndarray) -> bytes:
+    """H x W depth (m) -> log16z bytes: the log codes' planar-prediction residuals, byte planes, zstd."""
+    codes = log16_codes(depth)
+    h, w = codes.shape
+    if h > 65535 or w > 65535:
+        raise ValueError(f"depth map {w}x{h}: log16z holds at most 65535 x 65535")
+    # residual = code - (left + up - up_left), mod 2**16: the 2-D second difference of the codes
+    r = np.diff(np.diff(codes, axis=0, prepend=np.uint16(0)), axis=1, prepend=np.uint16(0)).view(np.int16)
+    r32 = r.astype(np.int32)
+    zz = ((r32 << 1) ^ (r32 >> 31)).astype(np.uint16)  # zig-zag: small magnitudes -> small numbers
+    planes = np.concatenate([(zz >> 8).astype(np.uint8).ravel(), (zz & 0xFF).astype(np.uint8).ravel()])
+    head = LOG16Z_MAGIC + np.array([w, h], "<u2").tobytes()
+    return head + _zstd_compressor().compress(planes.tobytes())
 
-    A payload that is not a 16-bit single-channel PNG is a :class:`UserError`.
+
+def log16z_codes(data: bytes) -> np.ndarray:
+    """log16z bytes -> H x W uint16 log codes; anything else is a :class:`UserError`."""
+    import zstandard
+
+    if len(data) < 8 or data[:4] != LOG16Z_MAGIC:
+        raise UserError(f"log16z depth map: the payload ({len(data)} bytes) does not start with {LOG16Z_MAGIC!r}")
+    w, h = (int(v) for v in np.frombuffer(data[4:8], "<u2"))
+    try:
+        # the frame states its size (we write it so): check it before zstd allocates what a torn header says
+        size = zstandard.frame_content_size(data[8:])
+        if size != 2 * w * h:
+            raise zstandard.ZstdError(f"frame of {size} bytes, expected {2 * w * h}")
+        planes = zstandard.ZstdDecompressor().decompress(data[8:])
+    except zstandard.ZstdError as exc:
+        raise UserError(f"log16z depth map {w}x{h}: undecodable zstd data ({exc})") from None
+    if len(planes) != 2 * w * h:
+        raise UserError(f"log16z depth map {w}x{h}: {len(planes)} bytes of residuals, expected {2 * w * h}")
+    p = np.frombuffer(planes, np.uint8)
+    zz = (p[: w * h].astype(np.uint16) << 8) | p[w * h :]
+    r = ((zz >> 1) ^ (0 - (zz & 1))).astype(np.uint16).reshape(h, w)  # un-zig-zag, still mod 2**16
+    return np.cumsum(np.cumsum(r, axis=0, dtype=np.uint16), axis=1, dtype=np.uint16)
+
+
+@lru_cache(maxsize=1)
+def _zstd_compressor():
+    import zstandard
+
+    return zstandard.ZstdCompressor(level=LOG16Z_ZSTD_LEVEL)
+
+
+def decode_log16(data: bytes, codec: dict | None = None) -> np.ndarray:
+    """log16 (16-bit PNG) or log16z bytes of log codes -> float32 metres; ``codec`` is the channel's ``depth_codec``
+    (log16's defaults if None).
+
+    A payload that is not what the codec says (a 16-bit single-channel PNG, a log16z frame) is a :class:`UserError`.
     """
     import cv2
 
     codec = codec or {"name": "log16", "min_m": LOG16_MIN_M, "step": LOG16_STEP}
-    if codec.get("name") != "log16":
-        raise UserError(f"depth codec {codec.get('name')!r} is not known here (this version reads log16 and 32FC1)")
+    if codec.get("name") not in ("log16", "log16z"):
+        raise UserError(f"depth codec {codec.get('name')!r} is not known here (this version reads {', '.join(DEPTH_CODECS)})")  # fmt: skip
     try:
         min_m, step = float(codec["min_m"]), float(codec["step"])
     except (KeyError, TypeError, ValueError):
         raise UserError(f"depth codec {codec!r}: needs numeric min_m and step") from None
+    if codec["name"] == "log16z":
+        return log16_depth(log16z_codes(bytes(data)), min_m, step)
     buf = np.frombuffer(data, np.uint8)
     codes = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED) if buf.size else None
     if codes is None or codes.dtype != np.uint16 or codes.ndim != 2:
@@ -193,11 +258,14 @@ __all__ = [
     "DEPTH_MAX_REL_ERROR",
     "LOG16_MIN_M",
     "LOG16_STEP",
+    "LOG16Z_FORMAT",
     "codec_of",
     "decode_image",
     "decode_log16",
     "encode_image",
     "encode_log16",
+    "encode_log16z",
+    "log16z_codes",
     "log16_codes",
     "log16_depth",
     "log16_metadata",

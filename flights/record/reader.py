@@ -334,15 +334,17 @@ class MessageDecoder:
 
 
 def depth_from_msg(msg, channel_metadata: dict | None = None) -> np.ndarray:
-    """A depth message -> H x W float32 metres: a log16 CompressedImage (codec named in ``channel_metadata``) or a RawImage 32FC1."""
+    """A depth message -> H x W float32 metres: a log16z or log16 CompressedImage (codec named in ``channel_metadata``)
+    or a RawImage 32FC1."""
     if msg.DESCRIPTOR.full_name == "foxglove.CompressedImage":
         codec = codecs.codec_of(channel_metadata)
         if codec is None:
             raise UserError(
                 "depth CompressedImage without a depth_codec in its channel metadata; cannot tell its units"
             )
-        if msg.format.lower() != "png":
-            raise UserError(f"depth CompressedImage has format {msg.format!r}; expected png")
+        expected = codecs.LOG16Z_FORMAT if codec.get("name") == "log16z" else "png"
+        if msg.format.lower() != expected:
+            raise UserError(f"depth CompressedImage has format {msg.format!r}; its codec {codec.get('name')!r} writes {expected}")  # fmt: skip
         return codecs.decode_log16(msg.data, codec)
     if getattr(msg, "encoding", None) != "32FC1":
         raise UserError(f"depth image has encoding {getattr(msg, 'encoding', None)!r}; expected 32FC1 or a log16 PNG")

@@ -19,6 +19,8 @@ TOPIC_TRUTH_DEPTH = "/truth/depth"
 TOPIC_TRUTH_POSE = "/truth/pose"
 TOPIC_EVENTS = "/mission/events"
 DEPTH_PREFIX = "/depth/"
+PREVIEW_SUFFIX = "/preview"  # a depth channel's colourised JPEG, a few per second, for eyes (Foxglove)
+DEPTH_PREVIEW_HZ = 2.0  # how often by default (flight time): ~1 % of a record's bytes
 
 FRAME_MAP = "map"  # local ENU at home, z up: the frame Foxglove's 3D panel should display (map -> world is static)
 FRAME_WORLD = "world"  # local NED at home
@@ -34,9 +36,14 @@ def stats_topic(model: str) -> str:
     return f"{DEPTH_PREFIX}{model}/stats"
 
 
+def preview_topic(depth_channel: str) -> str:
+    """``/depth/rtsmono-xs`` -> ``/depth/rtsmono-xs/preview`` (also ``/truth/depth`` -> ``/truth/depth/preview``)."""
+    return f"{depth_channel}{PREVIEW_SUFFIX}"
+
+
 def model_of_topic(topic: str) -> str | None:
-    """``/depth/rtsmono-xs`` -> ``rtsmono-xs``; None for stats or other topics."""
-    if topic.startswith(DEPTH_PREFIX) and not topic.endswith("/stats"):
+    """``/depth/rtsmono-xs`` -> ``rtsmono-xs``; None for stats, previews or other topics."""
+    if topic.startswith(DEPTH_PREFIX) and not topic.endswith(("/stats", PREVIEW_SUFFIX)):
         return topic[len(DEPTH_PREFIX) :]
     return None
 
@@ -105,6 +112,7 @@ def pose_msg(position, q_wxyz):
 
 __all__ = [
     "DEPTH_PREFIX",
+    "DEPTH_PREVIEW_HZ",
     "FRAME_BODY",
     "FRAME_CAMERA",
     "FRAME_MAP",
@@ -121,6 +129,8 @@ __all__ = [
     "TOPIC_TRUTH_POSE",
     "depth_topic",
     "model_of_topic",
+    "preview_topic",
+    "PREVIEW_SUFFIX",
     "pose_msg",
     "stamp",
     "stats_topic",

@@ -28,6 +28,7 @@ from flights.record.schema import (
     FRAME_CAMERA,
     FRAME_WORLD,
     JSON_SCHEMAS,
+    PREVIEW_SUFFIX,
     TOPIC_CALIBRATION,
     TOPIC_EVENTS,
     TOPIC_GPS,
@@ -38,6 +39,7 @@ from flights.record.schema import (
     TOPIC_TRUTH_DEPTH,
     depth_topic,
     pose_msg,
+    preview_topic,
     stamp,
     stats_topic,
     vec_quat,
@@ -66,7 +68,8 @@ class RecordWriter:
         queue_size: int = 512,
         flush_interval_s: float = 0.5,
         compression: str = "lz4",
-        depth_codec: str = "log16",
+        depth_codec: str = "log16z",
+        depth_preview_hz: float = 0.0,
         depth_mantissa_bits: int | None = codecs.DEPTH_MANTISSA_BITS,
         image_encoding: str = "jpeg",
         jpeg_quality: int = 90,
@@ -109,10 +112,15 @@ class RecordWriter:
             raise UserError(f"{self.path}: cannot create the record ({exc})") from None
         self.image_encoding, self.jpeg_quality = image_encoding, jpeg_quality
         self.depth_codec = depth_codec
+        # A colourised JPEG of each depth channel at most this often in log time (0: none), for eyes:
+        # Foxglove's image panel cannot show log16z, and a grey PNG of a log code is no picture either.
+        self.depth_preview_hz = float(depth_preview_hz)
+        self._last_preview: dict[str, int] = {}
         self.depth_mantissa_bits = depth_mantissa_bits  # 32FC1 only
         self.flush_interval_s = flush_interval_s
         self._channels: dict[str, Any] = {}
         self._raw_schemas: dict[str, str] = {}  # topic -> schema name, for topics opened by log_raw
+        self._raw_codecs: dict[str, str] = {}  # topic -> depth codec name, for depth topics opened by log_raw
         self._queue: queue.Queue = queue.Queue(maxsize=queue_size)
         self._block = block_when_full  # offline work (replay, import) waits instead of dropping
         self.dropped = 0  # messages refused because the queue was full (or, once failed, never written)
@@ -333,12 +341,13 @@ class RecordWriter:
         elif kind == "depth":
             _, topic, t, depth = item
             # a topic carried over raw (a resumed replay) keeps the codec its messages already have
-            codec = "32FC1" if self._raw_schemas.get(topic) == "foxglove.RawImage" else self.depth_codec
-            if codec == "log16":
-                data = codecs.encode_log16(depth)
-                meta = codecs.log16_metadata()
+            codec = self._raw_codecs.get(topic, self.depth_codec)
+            if codec in ("log16", "log16z"):
+                data = codecs.encode_log16z(depth) if codec == "log16z" else codecs.encode_log16(depth)
+                meta = codecs.log16_metadata(name=codec)
+                fmt = codecs.LOG16Z_FORMAT if codec == "log16z" else "png"
                 ch = self._channel(topic, lambda c: fc.CompressedImageChannel(topic, context=c, metadata=meta))
-                msg = fm.CompressedImage(timestamp=stamp(t), frame_id=FRAME_CAMERA, data=data, format="png")
+                msg = fm.CompressedImage(timestamp=stamp(t), frame_id=FRAME_CAMERA, data=data, format=fmt)
             else:
                 d = codecs.round_mantissa(np.ascontiguousarray(depth, dtype=np.float32), self.depth_mantissa_bits)
                 h, w = d.shape
@@ -348,6 +357,12 @@ class RecordWriter:
                     data=d.tobytes(),
                 )  # fmt: skip
             ch.log(msg, log_time=int(t))
+            if (
+                self.depth_preview_hz > 0
+                and t - self._last_preview.get(topic, -(1 << 62)) >= 1e9 / self.depth_preview_hz
+            ):
+                self._last_preview[topic] = int(t)
+                self._write_preview(topic, int(t), depth)
         elif kind == "pose":
             _, topic, t, p, q = item
             ch = self._channel(topic, lambda c: fc.PoseInFrameChannel(topic, context=c))
@@ -390,6 +405,12 @@ class RecordWriter:
 
             self._channel(topic, make).log(data, log_time=int(t))
             self._raw_schemas.setdefault(topic, sname)
+            if topic not in self._raw_codecs:
+                named = codecs.codec_of(meta) if meta else None
+                if named is not None or sname == "foxglove.RawImage":
+                    self._raw_codecs[topic] = named["name"] if named else "32FC1"
+            if topic.endswith(PREVIEW_SUFFIX):
+                self._last_preview[topic[: -len(PREVIEW_SUFFIX)]] = int(t)
         elif kind == "flush":
             self._mcap.flush()
         elif kind == "meta":
@@ -397,6 +418,28 @@ class RecordWriter:
             self._mcap.write_metadata(name, values)
         else:  # pragma: no cover - programming error
             raise ValueError(f"unknown record item {kind!r}")
+
+    def _write_preview(self, topic: str, t: int, depth: np.ndarray) -> None:
+        from foxglove import channels as fc
+        from foxglove import messages as fm
+
+        from flights.common.depth_colours import colourize_depth
+
+        rgb, _, _ = colourize_depth(depth)
+        if rgb.shape[1] > PREVIEW_MAX_WIDTH:  # a picture for eyes: half of 640x192 is plenty, and 2.4x fewer bytes
+            import cv2
+
+            h = max(1, round(rgb.shape[0] * PREVIEW_MAX_WIDTH / rgb.shape[1]))
+            rgb = cv2.resize(rgb, (PREVIEW_MAX_WIDTH, h), interpolation=cv2.INTER_AREA)
+        data = codecs.encode_image(rgb, "jpeg", PREVIEW_JPEG_QUALITY)
+        name = preview_topic(topic)
+        meta = {"preview_of": topic}  # says what it shows (and that it is no camera frame)
+        ch = self._channel(name, lambda c: fc.CompressedImageChannel(name, context=c, metadata=meta))
+        ch.log(fm.CompressedImage(timestamp=stamp(t), frame_id=FRAME_CAMERA, data=data, format="jpeg"), log_time=t)
+
+
+PREVIEW_MAX_WIDTH = 320  # a depth preview's largest width (px); 640x192 maps preview at 320x96
+PREVIEW_JPEG_QUALITY = 80  # ~4-5 KB a preview at 320x96 (the demo's truth and RTS-Mono-XS depth)
 
 
 class _Typed:

@@ -57,4 +57,5 @@ record:
   image_encoding: jpeg
   every_n: 1
   compression: lz4          # MCAP chunks; zstd: ~1.6x smaller records for ~1.7x the writer's CPU
-  depth_codec: log16        # depth as a 16-bit PNG of a log code (<= 0.095 % error); 32FC1: float RawImage, ~2.7x the bytes
+  depth_codec: log16z       # depth as a log code (<= 0.095 % error), zstd; log16: a 16-bit PNG of it (1.8x); 32FC1: float
+  depth_preview_hz: 2       # a colourised JPEG of each depth channel twice a second (Foxglove's image panel shows it)
