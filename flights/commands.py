@@ -42,8 +42,13 @@ def register(subparsers) -> None:
     p.add_argument("--live-max-clients", type=int, default=8, metavar="N", help="live viewers at once (default 8)")
     p.add_argument("--live-rate", action="append", metavar="TOPIC=HZ",
                    help="most messages per second of a topic (fnmatch pattern) on the live view only, 0 for all; "
-                   "repeatable (default: images and depth 5 Hz, calibration 1 Hz, the rest all); the record keeps "
-                   "every message")  # fmt: skip
+                   "repeatable (default: camera images 5 Hz, depth maps and calibration 1 Hz, depth previews and "
+                   "the rest all); the record keeps every message")  # fmt: skip
+    p.add_argument("--live-scale", type=float, default=1.0, metavar="S",
+                   help="camera images on the live view resized by S (0.1..1, e.g. 0.5 for a radio link; their "
+                        "calibration with them); the record keeps them whole")  # fmt: skip
+    p.add_argument("--live-jpeg-quality", type=int, default=None, metavar="Q",
+                   help="camera images on the live view as JPEG of quality Q (1..100; default: the record's)")
     p.add_argument("--speed", type=float, help="sim: times real time (overrides the spec)")
     p.add_argument("--seed", type=int, help="sim: random seed (overrides the spec)")
     p.add_argument("--lockstep", action="store_true", help="sim: step only as fast as the flight loop keeps up")

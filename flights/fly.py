@@ -300,8 +300,13 @@ def _live_options(args) -> LiveOptions | None:
                 f"--live-rate {item!r}: expected TOPIC=HZ with HZ 0..1000 (0: every message), e.g. /camera/image=2"
             )
         rates.append((topic, rate))
+    scale, quality = args.live_scale, args.live_jpeg_quality
+    if not 0.1 <= scale <= 1.0:
+        raise UserError(f"--live-scale {scale}: must be 0.1..1 (a fraction of the camera's width and height)")
+    if quality is not None and not 1 <= quality <= 100:
+        raise UserError(f"--live-jpeg-quality {quality}: must be 1..100")
     return LiveOptions(args.live_host, args.live_port, tuple(args.live_origin or ()), args.live_max_clients,
-                       tuple(rates) + DEFAULT_LIVE_RATES)  # fmt: skip
+                       tuple(rates) + DEFAULT_LIVE_RATES, image_scale=scale, jpeg_quality=quality)  # fmt: skip
 
 
 def fly_from_args(args) -> int:

@@ -69,6 +69,19 @@ class LiveOptions:
     # (topic pattern, most messages per second) for the live view only; the first match wins, later ones
     # (--live-rate) go first; 0 = every message.  The record keeps every message whatever these say.
     rates: tuple[tuple[str, float], ...] = DEFAULT_LIVE_RATES
+    # camera images for a radio link: resized by image_scale (their calibration with them) and JPEG-encoded at
+    # jpeg_quality (None: the record's quality) for the live view only (--live-scale, --live-jpeg-quality)
+    image_scale: float = 1.0
+    jpeg_quality: int | None = None
+
+    def live_image_size(self, width: int, height: int) -> tuple[int, int]:
+        """The live view's size of a ``width`` x ``height`` camera image."""
+        s = min(1.0, self.image_scale)
+        return max(1, round(width * s)), max(1, round(height * s))
+
+    @property
+    def reencodes_images(self) -> bool:
+        return self.image_scale < 1.0 or self.jpeg_quality is not None
 
     def interval_s(self, topic: str) -> float:
         """Least wall time between two live messages on ``topic`` (0: no limit)."""

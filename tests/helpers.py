@@ -1,9 +1,11 @@
-"""Small helpers the test modules share: free loopback ports, bounded waits, a record with a torn image."""
+"""Small helpers the test modules share: free loopback ports, bounded waits, a record with a torn image, a bare
+WebSocket client and a Foxglove live-view client built on it."""
 
 from __future__ import annotations
 
 import os
 import socket
+import threading
 import time
 from collections.abc import Callable
 
@@ -122,3 +124,72 @@ def ws_read_frame(s: socket.socket, buf: bytes = b"") -> tuple[int, bytes, bytes
         n, off = struct.unpack(">Q", buf[2:10])[0], 10
     need(off + n)
     return op, buf[off : off + n], buf[off + n :]
+
+
+class LiveViewer(threading.Thread):
+    """A Foxglove live-view client: connects once the live view listens on 127.0.0.1:``port``, subscribes to
+    every channel it is told of, and counts the messages that arrive on each topic (and keeps each topic's
+    last message, :meth:`last`), until the server closes."""
+
+    def __init__(self, port: int):
+        super().__init__(daemon=True)
+        self.port, self.advertised, self.received, self.error = port, {}, {}, None
+        self.channels: dict[str, dict] = {}  # topic -> its advertisement (schema name, encoding, schema)
+        self.payloads: dict[str, bytes] = {}  # topic -> the last message's bytes
+
+    def run(self) -> None:
+        import json
+
+        try:
+            s = None
+            deadline = time.monotonic() + 120
+            while s is None and time.monotonic() < deadline:
+                try:
+                    s, head, buf = ws_handshake(self.port)
+                except OSError:
+                    time.sleep(0.2)
+            assert s is not None and head.startswith("HTTP/1.1 101"), "the live view never came up"
+            s.settimeout(30)
+            subs = {}  # subscription id -> topic
+            while True:
+                try:
+                    op, payload, buf = ws_read_frame(s, buf)
+                except (EOFError, OSError):
+                    return  # the server closed
+                if op == 1:
+                    msg = json.loads(payload)
+                    unknown = msg.get("op") == "status" and msg.get("message", "").startswith("Unknown channel ID: ")
+                    if unknown:  # foxglove-sdk can advertise a new channel an instant before it takes subscriptions
+                        cid = int(msg["message"].rsplit(" ", 1)[1])
+                        time.sleep(0.1)
+                        ws_send_json(s, {"op": "subscribe", "subscriptions": [
+                            {"id": sid, "channelId": cid} for sid, t in subs.items() if self.advertised[t] == cid]})  # fmt: skip
+                    if msg.get("op") == "advertise":
+                        new = [c for c in msg["channels"] if c["topic"] not in self.advertised]
+                        for c in new:
+                            self.advertised[c["topic"]] = c["id"]
+                            self.channels[c["topic"]] = c
+                            subs[len(subs) + 1] = c["topic"]
+                        wanted = {c["topic"] for c in new}
+                        ws_send_json(s, {"op": "subscribe", "subscriptions": [
+                            {"id": sid, "channelId": self.advertised[t]} for sid, t in subs.items() if t in wanted]})  # fmt: skip
+                elif op == 2 and payload[:1] == b"\x01":  # message data: opcode 1, u32 subscription id, u64 time
+                    topic = subs.get(int.from_bytes(payload[1:5], "little"))
+                    self.received[topic] = self.received.get(topic, 0) + 1
+                    self.payloads[topic] = bytes(payload[13:])
+                elif op == 8:
+                    return
+        except Exception as exc:  # reported by the test, not lost in the thread
+            self.error = exc
+
+    def last(self, topic: str):
+        """The last message received on ``topic``, decoded by the protobuf schema its advertisement carried."""
+        import base64
+
+        from mcap.records import Schema
+        from mcap_protobuf.decoder import DecoderFactory
+
+        c = self.channels[topic]
+        schema = Schema(id=1, name=c["schemaName"], encoding=c.get("schemaEncoding", "protobuf"),
+                        data=base64.b64decode(c["schema"]))  # fmt: skip
+        return DecoderFactory().decoder_for(c["encoding"], schema)(self.payloads[topic])

@@ -315,29 +315,20 @@ class RecordWriter:
         from foxglove import messages as fm
 
         kind = item[0]
+        live = self._server.options if self._server is not None and self._server.options.reencodes_images else None
         if kind == "image":
             _, t, rgb = item
             data = codecs.encode_image(rgb, self.image_encoding, self.jpeg_quality)
             ch = self._channel(TOPIC_IMAGE, lambda c: fc.CompressedImageChannel(TOPIC_IMAGE, context=c))
             msg = fm.CompressedImage(timestamp=stamp(t), frame_id=FRAME_CAMERA, data=data, format=self.image_encoding)
-            ch.log(msg, log_time=int(t))
+            ch.log(msg, log_time=int(t), live_msg=(lambda: self._live_image(t, rgb, live)) if live else None)
         elif kind == "calib":
             _, t, intr = item
-            K = [intr.fx, 0.0, intr.cx, 0.0, intr.fy, intr.cy, 0.0, 0.0, 1.0]
-            P = [intr.fx, 0.0, intr.cx, 0.0, 0.0, intr.fy, intr.cy, 0.0, 0.0, 0.0, 1.0, 0.0]
             ch = self._channel(TOPIC_CALIBRATION, lambda c: fc.CameraCalibrationChannel(TOPIC_CALIBRATION, context=c))
-            msg = fm.CameraCalibration(
-                timestamp=stamp(t),
-                frame_id=FRAME_CAMERA,
-                width=int(intr.width),
-                height=int(intr.height),
-                distortion_model="plumb_bob",
-                D=[float(d) for d in intr.distortion],
-                K=K,
-                R=[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-                P=P,
-            )
-            ch.log(msg, log_time=int(t))
+            live_msg = None
+            if live:  # the live view's images are resized: so is the calibration Foxglove projects them with
+                live_msg = lambda: _calibration_msg(t, intr.scaled(*live.live_image_size(intr.width, intr.height)))  # noqa: E731
+            ch.log(_calibration_msg(t, intr), log_time=int(t), live_msg=live_msg)
         elif kind == "depth":
             _, topic, t, depth = item
             # a topic carried over raw (a resumed replay) keeps the codec its messages already have
@@ -419,6 +410,19 @@ class RecordWriter:
         else:  # pragma: no cover - programming error
             raise ValueError(f"unknown record item {kind!r}")
 
+    def _live_image(self, t: int, rgb: np.ndarray, live: LiveOptions):
+        """The live view's copy of a camera image: resized and JPEG-encoded as ``live`` says."""
+        from foxglove import messages as fm
+
+        size = live.live_image_size(rgb.shape[1], rgb.shape[0])
+        if size != (rgb.shape[1], rgb.shape[0]):
+            import cv2
+
+            rgb = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)
+        quality = live.jpeg_quality if live.jpeg_quality is not None else self.jpeg_quality
+        data = codecs.encode_image(rgb, "jpeg", quality)
+        return fm.CompressedImage(timestamp=stamp(t), frame_id=FRAME_CAMERA, data=data, format="jpeg")
+
     def _write_preview(self, topic: str, t: int, depth: np.ndarray) -> None:
         from foxglove import channels as fc
         from foxglove import messages as fm
@@ -436,6 +440,22 @@ class RecordWriter:
         meta = {"preview_of": topic}  # says what it shows (and that it is no camera frame)
         ch = self._channel(name, lambda c: fc.CompressedImageChannel(name, context=c, metadata=meta))
         ch.log(fm.CompressedImage(timestamp=stamp(t), frame_id=FRAME_CAMERA, data=data, format="jpeg"), log_time=t)
+
+
+def _calibration_msg(t: int, intr: Intrinsics):
+    from foxglove import messages as fm
+
+    return fm.CameraCalibration(
+        timestamp=stamp(t),
+        frame_id=FRAME_CAMERA,
+        width=int(intr.width),
+        height=int(intr.height),
+        distortion_model="plumb_bob",
+        D=[float(d) for d in intr.distortion],
+        K=[intr.fx, 0.0, intr.cx, 0.0, intr.fy, intr.cy, 0.0, 0.0, 1.0],
+        R=[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        P=[intr.fx, 0.0, intr.cx, 0.0, 0.0, intr.fy, intr.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+    )
 
 
 PREVIEW_MAX_WIDTH = 320  # a depth preview's largest width (px); 640x192 maps preview at 320x96
@@ -457,9 +477,10 @@ class _Typed:
         self.live = live
         self._raw = type(channel) is foxglove.Channel
 
-    def log(self, msg, log_time: int) -> None:
+    def log(self, msg, log_time: int, live_msg=None) -> None:
+        """``live_msg``: a callable making the live view's own version of ``msg`` (made only when one is sent)."""
         if self.live is not None:
-            self.live.log(msg, log_time)
+            self.live.log(live_msg or msg, log_time)
         if self._raw and hasattr(msg, "encode"):
             msg = msg.encode()
         self.channel.log(msg, log_time=log_time)
@@ -476,11 +497,12 @@ class _LiveRated:
         self.channel, self.interval_s, self._next = channel, interval_s, 0.0
 
     def log(self, msg, log_time: int) -> None:
+        """``msg`` a message, or a callable that makes it (called only when it is sent)."""
         now = time.monotonic()
         if now < self._next:
             return
         self._next = now + self.interval_s
-        self.channel.log(msg, log_time)
+        self.channel.log(msg() if callable(msg) else msg, log_time)
 
 
 def _io_reason(exc: BaseException | None) -> str:

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-import threading
 import time
 
 import cv2
@@ -15,7 +14,7 @@ import pytest
 from flights.common.net import free_port
 from flights.poses import PoseBuffer
 from flights.record import RecordReader
-from tests.helpers import free_tcp_port, wait_for, ws_handshake, ws_read_frame, ws_send_json
+from tests.helpers import LiveViewer, free_tcp_port, wait_for
 
 SHORT_SPEC = """
 name: e2e-short
@@ -106,7 +105,7 @@ def test_the_same_spec_flies_an_ardupilot_flavoured_sim(cli, tmp_path):
     out = tmp_path / "o"
     # This flight also streams live: a WebSocket client speaking the Foxglove SDK protocol watches it.
     port = free_tcp_port()
-    viewer = _LiveViewer(port)
+    viewer = LiveViewer(port)
     viewer.start()
     r = cli("fly", str(spec), "--sim", "--models", "none", "--out", str(out), "--timeout", "80",
             "--live", "--live-port", str(port), timeout=150)  # fmt: skip
@@ -128,56 +127,6 @@ def test_the_same_spec_flies_an_ardupilot_flavoured_sim(cli, tmp_path):
     # not counted: it is no route item)
     assert reached == [0, 1, 2, 3, 4], events
     assert any(e["text"] == "mode MISSION" for e in events)
-
-
-class _LiveViewer(threading.Thread):
-    """A Foxglove live-view client: connects once ``fly --live`` listens, subscribes to every channel it is
-    told of, and counts the messages that arrive on each topic, until the flight closes the server."""
-
-    def __init__(self, port: int):
-        super().__init__(daemon=True)
-        self.port, self.advertised, self.received, self.error = port, {}, {}, None
-
-    def run(self) -> None:
-        try:
-            s = None
-            deadline = time.monotonic() + 120
-            while s is None and time.monotonic() < deadline:
-                try:
-                    s, head, buf = ws_handshake(self.port)
-                except OSError:
-                    time.sleep(0.2)
-            assert s is not None and head.startswith("HTTP/1.1 101"), "the live view never came up"
-            s.settimeout(30)
-            subs = {}  # subscription id -> topic
-            while True:
-                try:
-                    op, payload, buf = ws_read_frame(s, buf)
-                except (EOFError, OSError):
-                    return  # the flight ended and closed the server
-                if op == 1:
-                    msg = json.loads(payload)
-                    unknown = msg.get("op") == "status" and msg.get("message", "").startswith("Unknown channel ID: ")
-                    if unknown:  # foxglove-sdk can advertise a new channel an instant before it takes subscriptions
-                        cid = int(msg["message"].rsplit(" ", 1)[1])
-                        time.sleep(0.1)
-                        ws_send_json(s, {"op": "subscribe", "subscriptions": [
-                            {"id": sid, "channelId": cid} for sid, t in subs.items() if self.advertised[t] == cid]})  # fmt: skip
-                    if msg.get("op") == "advertise":
-                        new = [c for c in msg["channels"] if c["topic"] not in self.advertised]
-                        for c in new:
-                            self.advertised[c["topic"]] = c["id"]
-                            subs[len(subs) + 1] = c["topic"]
-                        wanted = {c["topic"] for c in new}
-                        ws_send_json(s, {"op": "subscribe", "subscriptions": [
-                            {"id": sid, "channelId": self.advertised[t]} for sid, t in subs.items() if t in wanted]})  # fmt: skip
-                elif op == 2 and payload[:1] == b"\x01":  # message data: opcode 1, then the u32 subscription id
-                    topic = subs.get(int.from_bytes(payload[1:5], "little"))
-                    self.received[topic] = self.received.get(topic, 0) + 1
-                elif op == 8:
-                    return
-        except Exception as exc:  # reported by the test, not lost in the thread
-            self.error = exc
 
 
 @pytest.mark.slow

@@ -115,3 +115,58 @@ def test_fifty_clients_that_subscribe_and_never_read_keep_memory_bounded(writer)
     # all 400 images kept for 50 clients would be ~4 GB (1,024 kept each, the SDK default: 1.2 GB and growing);
     # the bound is 50 x LIVE_BACKLOG images and what the kernel buffers
     assert grown < 500, f"grew {grown:.0f} MB in {time.monotonic() - t0:.1f} s"
+
+
+def test_the_live_view_resizes_and_requantises_camera_images_for_a_radio_link_and_the_record_keeps_them(writer):
+    import cv2
+
+    from flights.common.types import Intrinsics
+    from flights.record import RecordReader, decode_image
+    from tests.helpers import LiveViewer
+
+    w = writer(rates=(), image_scale=0.5, jpeg_quality=40)
+    viewer = LiveViewer(w.live_port)
+    viewer.start()
+    rng = np.random.default_rng(1)
+    yy, xx = np.mgrid[0:192, 0:640]
+    img = np.clip(np.sin(xx / 9.0)[..., None] * 80 + yy[..., None] / 2 + rng.normal(100, 20, (192, 640, 3)), 0, 255)
+    img = img.astype(np.uint8)
+    intr = Intrinsics.from_hfov(640, 192, np.radians(90))
+    t = 0
+    deadline = time.monotonic() + 60
+    while not {"/camera/image", "/camera/calibration"} <= set(viewer.received) and time.monotonic() < deadline:
+        w.log_image(t, img)
+        w.log_calibration(t, intr)
+        t += 100_000_000
+        time.sleep(0.1)
+    path = w.path
+    w.close()
+    viewer.join(10)
+    assert viewer.error is None
+    live_img, live_cal = viewer.last("/camera/image"), viewer.last("/camera/calibration")
+    assert decode_image(live_img.data).shape == (96, 320, 3)
+    assert (live_cal.width, live_cal.height) == (320, 96) and live_cal.K[0] == pytest.approx(intr.fx / 2)
+    rec = RecordReader(path)
+    rec_img = next(rec.messages(["/camera/image"])).decoded
+    rec_cal = next(rec.messages(["/camera/calibration"])).decoded
+    assert decode_image(rec_img.data).shape == (192, 640, 3) and (rec_cal.width, rec_cal.height) == (640, 192)
+    # quality 40 at a quarter of the pixels: far fewer bytes than the record's quality-90 image
+    assert len(live_img.data) < len(rec_img.data) / 4
+    small = cv2.resize(img, (320, 96), interpolation=cv2.INTER_AREA)
+    assert np.abs(decode_image(live_img.data).astype(float) - small).mean() < 12  # the same picture, coarser
+
+
+def test_live_scale_and_quality_out_of_range_are_one_clear_error():
+    import argparse
+
+    from flights.common.errors import UserError
+    from flights.fly import _live_options
+
+    base = {"live": True, "live_max_clients": 8, "live_rate": None, "live_host": "127.0.0.1", "live_port": 0,
+            "live_origin": None, "live_scale": 1.0, "live_jpeg_quality": None}  # fmt: skip
+    for bad, words in (({"live_scale": 0.0}, "--live-scale 0.0"), ({"live_scale": 2.0}, "--live-scale 2.0"),
+                       ({"live_jpeg_quality": 0}, "--live-jpeg-quality 0")):  # fmt: skip
+        with pytest.raises(UserError, match=words):
+            _live_options(argparse.Namespace(**{**base, **bad}))
+    opts = _live_options(argparse.Namespace(**{**base, "live_scale": 0.5, "live_jpeg_quality": 60}))
+    assert opts.image_scale == 0.5 and opts.jpeg_quality == 60 and opts.live_image_size(640, 192) == (320, 96)
