@@ -19,8 +19,13 @@
 * ``replay_vs_infer`` — ``uavdepth replay``'s frames/s divided by the bare
   ``infer_batch`` frames/s of the same model on the same frames (target ≥ 0.9),
   when the perception package is importable.
+* ``flight_model_fps_vs_bench`` — the depth worker's model FPS in a one-minute
+  ``fly --sim`` flight (640x192 camera at 10 Hz, RTS-Mono-XS) divided by the same
+  model's bench FPS measured right after it (target ≥ 0.8), with the flight's
+  drop fraction (:func:`bench_flight`).
 
-Run: ``.venv/bin/python bench/record.py``; the last stdout line is one JSON object.
+Run: ``.venv/bin/python bench/record.py [--only NAME,...]`` (codecs, write, loop, replay, flight); the last stdout
+line is one JSON object.
 """
 
 from __future__ import annotations
@@ -244,10 +249,76 @@ def bench_replay(tmp: Path, n: int = 96, model: str = "rtsmono-xs") -> dict:
     }
 
 
+FLIGHT_SPEC = """
+name: bench-flight
+mission:
+  home: {lat: 47.397742, lon: 8.545594, alt: 488.0}
+  cruise_speed: 6.0
+  route:
+    - {type: takeoff, alt: 20}
+    - {type: waypoint, north: 60, east: 0, alt: 20}
+    - {type: waypoint, north: 60, east: 40, alt: 20}
+    - {type: land}
+vehicle:
+  connect: udpin://127.0.0.1:14540
+  sim: {speed: 1, seed: 3}
+camera: {source: sim, width: 640, height: 192, rate_hz: 10}
+perception: {models: [rtsmono-xs], threads: 2}
+record: {out: OUT}
+"""
+
+
+def bench_flight(tmp: Path, seconds: float = 60.0, model: str = "rtsmono-xs") -> dict:
+    """A `fly --sim` flight with the model on every frame it can take, then the bare backend's FPS in the same run.
+
+    The depth worker takes the newest frame whenever it is free, so with frames dropped it is busy all the
+    time and its FPS is 1000 / its mean inference latency (the ``infer`` part of each frame's stats; ``total``
+    adds pre- and post-processing).  The bench FPS is :func:`perception.runtime_backends.time_backend` on the
+    same file, backend and threads, as ``uavdepth models bench`` times it, right after the flight.
+    """
+    import subprocess
+
+    try:
+        from perception import load_estimator
+        from perception.runtime_backends import time_backend
+    except ImportError as exc:
+        return {"flight_model_fps_vs_bench": None, "flight_note": f"perception not available: {exc}"}
+    out = tmp / "flight"
+    spec = tmp / "flight.yaml"
+    spec.write_text(FLIGHT_SPEC.replace("OUT", str(out)))
+    cmd = [sys.executable, "-m", "flights", "fly", str(spec), "--sim", "--timeout", str(seconds)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=seconds + 120)
+    if proc.returncode != 0:
+        return {"flight_model_fps_vs_bench": None, "flight_note": proc.stderr.strip().splitlines()[-1:]}
+    rec = RecordReader(out / "record.mcap")
+    stats = [m.decoded for m in rec.messages([f"/depth/{model}/stats"])][3:]  # past the first, warming frames
+    infer_ms = float(np.mean([s["latency_ms"]["infer"] for s in stats]))
+    total_ms = float(np.mean([s["latency_ms"]["total"] for s in stats]))
+    summary = rec.metadata["summary"]
+    est = load_estimator(model, backend="auto", threads=2)
+    w, h = est.card.input.size
+    x = np.random.default_rng(0).random((1, 3, h, w), dtype=np.float32)
+    bench_ms = float(np.median(time_backend(est.backend, x, seconds=5.0)))
+    return {
+        "flight_model_fps_vs_bench": round(bench_ms / infer_ms, 3),
+        "flight_model_fps": round(1000 / infer_ms, 2),
+        "flight_model_fps_with_pre_post": round(1000 / total_ms, 2),
+        "bench_model_fps": round(1000 / bench_ms, 2),
+        "flight_frames": int(summary["frames"]),
+        "flight_frames_dropped_fraction": round(int(summary["frames_dropped"]) / max(1, int(summary["frames"])), 3),
+        "flight_backend": est.backend_label,
+    }
+
+
 def main() -> None:
     tmp = Path(tempfile.mkdtemp(prefix="bench-record-"))
+    parts = {"codecs": bench_codecs, "write": bench_write, "loop": bench_loop, "replay": bench_replay,
+             "flight": bench_flight}  # fmt: skip
+    only = sys.argv[sys.argv.index("--only") + 1].split(",") if "--only" in sys.argv else list(parts)
     try:
-        out = {**bench_codecs(tmp), **bench_write(tmp), **bench_loop(tmp), **bench_replay(tmp)}
+        out = {}
+        for name in only:
+            out.update(parts[name](tmp))
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     out["frame"] = f"{W}x{H} jpeg + log16z depth"

@@ -59,10 +59,18 @@ class FlightEnd(Enum):
 
 LINK_LOST_S = 5.0
 STATUS_EVERY_S = 5.0  # the status line's period when stdout is not a terminal
+ROUTE_EVERY_S = 5.0  # the planned route is logged again this often: a live viewer who joins late still sees it
 ORIGIN_TIMEOUT_S = 30.0  # most the flight waits to learn where the estimator's origin is (a GPS fix)
 FAILSAFE_MODES = {"RETURN_TO_LAUNCH", "LAND"}
 # map (ENU) -> world (NED): the rotation taking NED vectors to ENU (its own inverse), as (w, x, y, z)
 Q_ENU_NED = tuple(float(v) for v in rotmat_to_quat(R_NED_ENU))
+
+
+def route_drawing(route) -> tuple[np.ndarray, list[str]]:
+    """The route's path corners (NED at home) and a label for each: "home", or the item's index and kind."""
+    path = route.path()
+    labels = ["home" if v.index < 0 else f"{v.index} {route.items[v.index].TYPE}" for v in path]
+    return np.array([v.ned for v in path], dtype=float).reshape(-1, 3), labels
 
 
 class Flight:
@@ -88,6 +96,7 @@ class Flight:
         self.mode: str | None = None
         self.commanded_mode = True
         self.state: dict = {}
+        self.route_drawing: tuple[np.ndarray, list[str]] | None = None  # (path corners NED, labels) once uploaded
         self.mount = self.spec.camera.mount.mount()
         self.worker = PerceptionWorker(estimators, self._on_result) if estimators else None
 
@@ -269,9 +278,14 @@ class Flight:
         await asyncio.gather(armed(), in_air(), mode())
 
     async def telemetry_ticker(self) -> None:
+        """/telemetry twice a second; the planned route (/mission/route) once uploaded, then every ROUTE_EVERY_S."""
+        route_due = 0.0
         while not self.stop.is_set():
             if self.clock_known:
                 self.rec.log_telemetry(self.flight_now(), dict(self.state))
+                if self.route_drawing is not None and time.monotonic() >= route_due:
+                    self.rec.log_route(self.flight_now(), *self.route_drawing)
+                    route_due = time.monotonic() + ROUTE_EVERY_S
             await asyncio.sleep(0.5)
 
     async def status_line(self, out=None) -> None:
@@ -331,6 +345,7 @@ class Flight:
         await ap.wait_healthy(60)
         await ap.upload(route)
         self.event("mission", f"uploaded {len(route.items)} route items")
+        self.route_drawing = route_drawing(route)
         await ap.arm()
         await ap.start()
         self.event("mission", "mission started")

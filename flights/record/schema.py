@@ -18,6 +18,7 @@ TOPIC_TELEMETRY = "/telemetry"
 TOPIC_TRUTH_DEPTH = "/truth/depth"
 TOPIC_TRUTH_POSE = "/truth/pose"
 TOPIC_EVENTS = "/mission/events"
+TOPIC_ROUTE = "/mission/route"  # the planned path as a foxglove.SceneUpdate in the world frame (the 3D panel)
 DEPTH_PREFIX = "/depth/"
 PREVIEW_SUFFIX = "/preview"  # a depth channel's colourised JPEG, a few per second, for eyes (Foxglove)
 DEPTH_PREVIEW_HZ = 2.0  # how often by default (flight time): ~1 % of a record's bytes
@@ -120,6 +121,7 @@ __all__ = [
     "JSON_SCHEMAS",
     "TOPIC_CALIBRATION",
     "TOPIC_EVENTS",
+    "TOPIC_ROUTE",
     "TOPIC_GPS",
     "TOPIC_IMAGE",
     "TOPIC_POSE",

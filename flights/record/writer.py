@@ -34,6 +34,7 @@ from flights.record.schema import (
     TOPIC_GPS,
     TOPIC_IMAGE,
     TOPIC_POSE,
+    TOPIC_ROUTE,
     TOPIC_TELEMETRY,
     TOPIC_TF,
     TOPIC_TRUTH_DEPTH,
@@ -174,6 +175,11 @@ class RecordWriter:
 
     def log_event(self, t_ns: int, kind: str, text: str, **extra) -> None:
         self._put(("json", TOPIC_EVENTS, "events", t_ns + self.time_offset_ns, {"kind": kind, "text": text, **extra}))
+
+    def log_route(self, t_ns: int, points_ned, labels: list[str] | None = None) -> None:
+        """The planned path (N x 3 NED metres at home) with a label per corner, for Foxglove's 3D panel."""
+        pts = np.asarray(points_ned, dtype=float).reshape(-1, 3)
+        self._put(("route", t_ns + self.time_offset_ns, pts, list(labels or [])))
 
     def log_raw(self, raw: RawMessage) -> None:
         """Carry a message over from another record as it is (replay, recovery)."""
@@ -387,6 +393,10 @@ class RecordWriter:
                 topic, lambda c: foxglove.Channel(topic, schema=JSON_SCHEMAS[schema_key], message_encoding="json", context=c)
             )  # fmt: skip
             ch.log(json.dumps(jsonable(values)).encode(), log_time=int(t))
+        elif kind == "route":
+            _, t, pts, labels = item
+            ch = self._channel(TOPIC_ROUTE, lambda c: fc.SceneUpdateChannel(TOPIC_ROUTE, context=c))
+            ch.log(_route_msg(t, pts, labels), log_time=int(t))
         elif kind == "raw":
             _, topic, sname, senc, sdata, menc, t, data, meta = item
 
@@ -456,6 +466,30 @@ def _calibration_msg(t: int, intr: Intrinsics):
         R=[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
         P=[intr.fx, 0.0, intr.cx, 0.0, 0.0, intr.fy, intr.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
     )
+
+
+ROUTE_RGBA = (0.1, 0.8, 1.0, 0.9)  # the planned path: cyan, as QGroundControl draws a mission
+
+
+def _route_msg(t: int, pts: np.ndarray, labels: list[str]):
+    """The route as one SceneUpdate entity in the world frame: a line through its corners, a ball and a label at each."""
+    from foxglove import messages as fm
+
+    colour = fm.Color(r=ROUTE_RGBA[0], g=ROUTE_RGBA[1], b=ROUTE_RGBA[2], a=ROUTE_RGBA[3])
+    at = [pose_msg(p, (1.0, 0.0, 0.0, 0.0)) for p in pts]
+    entity = fm.SceneEntity(
+        timestamp=stamp(t),
+        frame_id=FRAME_WORLD,
+        id="route",
+        frame_locked=True,
+        lines=[fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineStrip, pose=pose_msg((0, 0, 0), (1, 0, 0, 0)),
+                                thickness=3.0, scale_invariant=True, color=colour,
+                                points=[fm.Point3(x=float(x), y=float(y), z=float(z)) for x, y, z in pts])],
+        spheres=[fm.SpherePrimitive(pose=p, size=fm.Vector3(x=1.5, y=1.5, z=1.5), color=colour) for p in at],
+        texts=[fm.TextPrimitive(pose=p, billboard=True, font_size=14.0, scale_invariant=True, color=colour, text=label)
+               for p, label in zip(at, labels)],
+    )  # fmt: skip
+    return fm.SceneUpdate(entities=[entity])
 
 
 PREVIEW_MAX_WIDTH = 320  # a depth preview's largest width (px); 640x192 maps preview at 320x96

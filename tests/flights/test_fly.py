@@ -146,7 +146,8 @@ def test_end_to_end_simulated_flight(cli, tmp_path):
     rec = RecordReader(out / "record.mcap")
     assert rec.complete
     for topic in ("/camera/image", "/camera/calibration", "/tf", "/pose", "/gps", "/telemetry",
-                  "/depth/rtsmono-xs", "/depth/rtsmono-xs/stats", "/truth/depth", "/truth/pose", "/mission/events"):  # fmt: skip
+                  "/depth/rtsmono-xs", "/depth/rtsmono-xs/stats", "/depth/rtsmono-xs/preview", "/truth/depth",
+                  "/truth/depth/preview", "/truth/pose", "/mission/events", "/mission/route"):  # fmt: skip
         assert rec.topics.get(topic, 0) > 0, topic
     assert {"uavdepth", "spec", "software", "camera", "model/rtsmono-xs", "summary"} <= set(rec.metadata)
     assert rec.meta_json("world_frame", "frame") == "local NED at home"
@@ -197,6 +198,16 @@ def test_end_to_end_simulated_flight(cli, tmp_path):
     last = [f.stats["rtsmono-xs"] for f in frames if "rtsmono-xs" in f.stats][-1]
     assert last["frames_inferred"] == n_inf and last["frames_in"] == n_frames
     _layout_matches_the_record(rec)
+    # the planned route for Foxglove's 3D panel: the path's corners in the world frame, labelled by item
+    from flights.spec import load_spec
+    from mission import route_from_spec
+
+    path = route_from_spec(load_spec(spec).mission).path()
+    drawn = [m.decoded.entities[0] for m in rec.messages(["/mission/route"])]
+    assert drawn and all(e.frame_id == "world" and e.id == "route" for e in drawn)
+    got = np.array([[p.x, p.y, p.z] for p in drawn[-1].lines[0].points])
+    np.testing.assert_allclose(got, [v.ned for v in path], atol=1e-6)
+    assert [t.text for t in drawn[-1].texts][:2] == ["home", "0 takeoff"]
 
 
 def _layout_matches_the_record(rec) -> None:

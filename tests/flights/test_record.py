@@ -57,7 +57,7 @@ def test_every_channel_round_trips(tmp_path):
     for topic in ("/camera/image", "/camera/calibration", "/tf", "/pose", "/gps", "/telemetry",
                   "/depth/m", "/depth/m/stats", "/truth/depth", "/truth/pose", "/mission/events"):  # fmt: skip
         assert r.topics[topic] > 0, topic
-    assert r.schemas_by_topic["/depth/m"] == "foxglove.CompressedImage"  # log16, the default depth codec
+    assert r.schemas_by_topic["/depth/m"] == "foxglove.CompressedImage"  # log16z, the default depth codec
     assert r.schemas_by_topic["/camera/image"] == "foxglove.CompressedImage"
     assert r.meta_json("uavdepth", "n") == 12
     frames = list(r.frames())
@@ -75,6 +75,22 @@ def test_every_channel_round_trips(tmp_path):
     assert [f.index for f in r.frames(every=5)] == [0, 5, 10]
     intr, _ = r.camera()
     assert intr.width == 64 and intr.fx == pytest.approx(INTR.fx)
+
+
+def test_the_planned_route_is_a_scene_update_foxglove_draws_in_the_world_frame(tmp_path):
+    path = tmp_path / "route.mcap"
+    corners = [(0.0, 0.0, 0.0), (0.0, 0.0, -30.0), (56.0, 56.0, -30.0), (0.0, 0.0, 0.0)]
+    with RecordWriter(path) as w:
+        w.log_route(5, corners, ["home", "0 takeoff", "2 waypoint", "3 land"])
+    r = RecordReader(path)
+    assert r.schemas_by_topic["/mission/route"] == "foxglove.SceneUpdate"
+    (msg,) = r.messages(["/mission/route"])
+    (entity,) = msg.decoded.entities
+    assert (entity.frame_id, entity.id, entity.frame_locked) == ("world", "route", True)  # NED at home, via /tf
+    assert [(p.x, p.y, p.z) for p in entity.lines[0].points] == corners
+    assert [(s.pose.position.x, s.pose.position.z) for s in entity.spheres] == [(c[0], c[2]) for c in corners]
+    assert [t.text for t in entity.texts] == ["home", "0 takeoff", "2 waypoint", "3 land"]
+    assert r.frame_count == 0 and r.models == []  # a drawing, not a frame
 
 
 def test_existing_file_is_not_overwritten(tmp_path):
