@@ -47,8 +47,13 @@ def register(subparsers) -> None:
     p.add_argument("--live-scale", type=float, default=1.0, metavar="S",
                    help="camera images on the live view resized by S (0.1..1, e.g. 0.5 for a radio link; their "
                         "calibration with them); the record keeps them whole")  # fmt: skip
-    p.add_argument("--live-jpeg-quality", type=int, default=None, metavar="Q",
-                   help="camera images on the live view as JPEG of quality Q (1..100; default: the record's)")
+    p.add_argument(
+        "--live-jpeg-quality",
+        type=int,
+        default=None,
+        metavar="Q",
+        help="camera images on the live view as JPEG of quality Q (1..100; default: the record's)",
+    )
     p.add_argument("--speed", type=float, help="sim: times real time (overrides the spec)")
     p.add_argument("--seed", type=int, help="sim: random seed (overrides the spec)")
     p.add_argument("--lockstep", action="store_true", help="sim: step only as fast as the flight loop keeps up")
@@ -78,6 +83,9 @@ def register(subparsers) -> None:
     p.add_argument("--every", type=int, default=1, metavar="N", help="score every Nth frame (default 1)")
     p.add_argument("--contact-every", type=int, default=None, metavar="N", help="contact sheet row every N frames")
     p.add_argument("--out", metavar="DIR", help="report folder (default: RECORD's folder/report)")
+    p.add_argument("--bench", type=float, default=3.0, metavar="S",
+                   help="afterwards time every model's network S seconds on this machine, one after another, so "
+                        "their FPS compare like with like (default 3; 0: skip)")  # fmt: skip
     p.set_defaults(func=_cmd_compare)
 
     p = subparsers.add_parser(
@@ -216,7 +224,9 @@ def _cmd_compare(args) -> int:
     if args.every < 1:
         raise UserError(f"--every {args.every}: must be at least 1")
     out = Path(args.out) if args.out else Path(args.record).parent / "report"
-    metrics, html = run_compare(args.record, args.reference, args.every, out, args.contact_every)
+    if not 0 <= args.bench <= 600:
+        raise UserError(f"--bench {args.bench}: seconds per model, 0..600 (0: no bench)")
+    metrics, html = run_compare(args.record, args.reference, args.every, out, args.contact_every, bench_s=args.bench)
     print_summary(json.loads(metrics.read_text()))
     print(f"metrics: {metrics}")
     print(f"report:  {html}")

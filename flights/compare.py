@@ -73,6 +73,8 @@ class ModelComparison:
     untrained: bool
     per_frame: list[dict]  # index, t_s, metrics, scale, n_valid, north, east
     backend: str = ""  # what ran it (e.g. "onnxruntime CPU, 2 threads"), from the record's model metadata
+    # every model timed the same way on this machine at the end of compare (compare --bench; flights.model_bench)
+    bench: dict | None = None  # fps, latency_ms {p50, p95}, backend, input_size, runs — or skipped: why not
 
 
 @dataclass
@@ -103,6 +105,7 @@ class Comparison:
     reference_temporal_consistency: float
     models: dict[str, ModelComparison]
     software: dict = field(default_factory=dict)  # the record's software versions (its "software" metadata)
+    bench: dict | None = None  # where and how compare --bench timed the models: machine, seconds, threads
     sheet_every: int = 1
     sheet: list[SheetRow] = field(default_factory=list)  # not in metrics.json
 
@@ -166,11 +169,13 @@ def compare(
     progress: bool = True,
     sheet_every: int | None = None,
     sheet_rows: int = 8,
+    bench_s: float = 0.0,
 ) -> Comparison:
     """Score every model of ``record`` against ``reference``.
 
     ``sheet_every``: frames between contact-sheet rows (default: about 7 rows over the record); at most
-    ``sheet_rows`` rows are kept.
+    ``sheet_rows`` rows are kept.  ``bench_s`` > 0: afterwards, time each model's network for that long,
+    one after another on this machine (:mod:`flights.model_bench`), so their FPS compare like with like.
     """
     reader = RecordReader(record)
     reader.require_frames("compare")
@@ -294,7 +299,19 @@ def compare(
             per_frame=res.per_frame,
             backend=str(reader.meta_json(f"model/{m}", "backend") or ""),
         )
+    bench = None
+    if bench_s > 0:
+        from dataclasses import asdict as as_dict
+
+        from flights.model_bench import bench_models, machine
+
+        threads = 2
+        timed = bench_models({m: r.card for m, r in out_models.items()}, bench_s, threads=threads)
+        for m, b in timed.items():
+            out_models[m].bench = as_dict(b)
+        bench = {"machine": machine(), "seconds": bench_s, "threads": threads, "backend": "auto"}
     return Comparison(
+        bench=bench,
         record=str(reader.path),
         record_complete=reader.complete,
         record_cut=cut,
@@ -363,25 +380,35 @@ def print_summary(metrics: dict) -> None:
 
     ref = "ground truth" if metrics["reference"] == "truth" else f"reference model {metrics['reference']}"
     table = Table(title=f"{Path(metrics['record']).name}: against {ref}, {metrics['frames_common']} common frames")
-    for col in ("model", "Abs Rel ↓", "RMSE ↓", "δ<1.25 ↑", "FPS (model)", "measured in", "TC Abs Rel ↓", "pairs"):
+    benched = metrics.get("bench") is not None
+    cols = ["model", "Abs Rel ↓", "RMSE ↓", "δ<1.25 ↑", *(["FPS (bench)"] if benched else []), "FPS (model)",
+            "measured in", "TC Abs Rel ↓", "pairs"]  # fmt: skip
+    for col in cols:
         table.add_column(col, justify="left" if col in ("model", "measured in") else "right")
     for name, m in metrics["models"].items():
         o, tc = m["overall"], m["temporal_consistency"]
         label = name + (" †" if m.get("untrained") else "")
-        table.add_row(label, f(o.get("abs_rel")), f(o.get("rmse")), f(o.get("a1")), f(m.get("fps_model"), 1),
+        bench = [f((m.get("bench") or {}).get("fps"), 1)] if benched else []
+        table.add_row(label, f(o.get("abs_rel")), f(o.get("rmse")), f(o.get("a1")), *bench, f(m.get("fps_model"), 1),
                       m.get("measured_in", ""), f(tc.get("tc_abs_rel")), str(tc.get("pairs", 0)))  # fmt: skip
-    console = Console()
+    if benched:
+        b = metrics["bench"]
+        table.caption = (f"FPS (bench): every model's network timed the same way here ({b['machine']}, {b['threads']} "
+                         f"threads, {b['seconds']:g} s each); FPS (model): as measured in its flight or replay")  # fmt: skip
+    # A pipe or a log file gets the whole row, not rich's 80-column fallback that wraps every header.
+    console = Console(width=None if sys.stdout.isatty() else 160)
     console.print(table)
     if any(m.get("untrained") for m in metrics["models"].values()):
         console.print("† untrained weights: these numbers measure the pipeline, not the method")
 
 
-def run_compare(record, reference="auto", every=1, out_dir="report", contact_every=None, progress=True) -> tuple[Path, Path]:  # fmt: skip
+def run_compare(record, reference="auto", every=1, out_dir="report", contact_every=None, progress=True, bench_s=0.0) -> tuple[Path, Path]:  # fmt: skip
     """compare + metrics.json + report.html; returns their paths."""
     from flights.report import write_report
 
     out = writable_dir(out_dir, "--out")
-    result = compare(record, reference=reference, every=every, progress=progress, sheet_every=contact_every)
+    result = compare(record, reference=reference, every=every, progress=progress, sheet_every=contact_every,
+                     bench_s=bench_s)  # fmt: skip
     metrics_path = write_metrics(result, out)
     html = write_report(result, out)
     return metrics_path, html

@@ -65,7 +65,7 @@ def run_demo(
     print(f"[2/3] replaying with {REPLAY_MODEL} …", flush=True)
     replay(record, [REPLAY_MODEL], replayed)
     print("[3/3] comparing against the simulator's truth …", flush=True)
-    metrics, html = run_compare(replayed, "truth", 1, report)
+    metrics, html = run_compare(replayed, "truth", 1, report, bench_s=3.0)
     print()
     print(f"record:   {record}")
     print(f"replayed: {replayed}")

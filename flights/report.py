@@ -2,11 +2,16 @@
 
 Sections, following the paper's presentation:
 
-1. accuracy table (Abs Rel, Sq Rel, RMSE, RMSE log ↓; δ<1.25, 1.25², 1.25³ ↑), best value in bold;
-2. speed and consistency table (params, GFLOPs, latency, FPS, drops, temporal consistency);
-3. δ1-vs-FPS and RMSE-vs-FPS scatter plots;
-4. error along the route: a map of the flown path coloured by Abs Rel, and Abs Rel over time;
-5. a contact sheet every N frames: image | each model's depth | reference | each model's error
+1. the paper's deployment table (params, FPS, latency, δ1, RMSE), with every model's FPS timed the same
+   way on this machine when ``compare --bench`` ran (:mod:`flights.model_bench`);
+2. accuracy table (Abs Rel, Sq Rel, RMSE, RMSE log ↓; δ<1.25, 1.25², 1.25³ ↑), best value in bold (none on a
+   tie), with each model's spread over frames (the middle half of its per-frame Abs Rel);
+3. speed and consistency table (params, GFLOPs, latency, FPS as measured in flight or replay, drops,
+   temporal consistency and its pair counts);
+4. δ1-vs-FPS and RMSE-vs-FPS scatter plots on axes from zero (δ1 0..1), each point with its spread over
+   frames, so two models within each other's noise do not look ranked;
+5. error along the route: a map of the flown path coloured by Abs Rel, and Abs Rel over time;
+6. a contact sheet every N frames: image | each model's depth | reference | each model's error
    (the rows :func:`flights.compare.compare` kept; the record is not read again).
 
 Models whose card says their weights are untrained are marked on *every*
@@ -84,6 +89,55 @@ def _label(name: str, r: ModelComparison) -> str:
     return html.escape(name) + (" †" if r.untrained else "")
 
 
+def spread(r: ModelComparison, key: str) -> tuple[float, float] | None:
+    """The middle half (25th to 75th percentile) of a model's per-frame ``key`` over all its scored frames."""
+    v = np.asarray([p[key] for p in r.per_frame if p.get(key) is not None], dtype=float)
+    v = v[np.isfinite(v)]
+    if v.size < 2:
+        return None
+    lo, hi = np.percentile(v, [25, 75])
+    return float(lo), float(hi)
+
+
+def _bench_fps(r: ModelComparison) -> float | None:
+    return (r.bench or {}).get("fps")
+
+
+def deployment_table(result: Comparison) -> str:
+    """The paper's deployment table: params, FPS and latency on this machine, δ1 and RMSE on this flight."""
+    rows = []
+    for name, r in result.models.items():
+        b = r.bench or {}
+        lat = (b.get("latency_ms") or {}).get("p50")
+        why = b.get("skipped")
+        fps = _fmt(b.get("fps"), 1) if not why else f'<span title="{html.escape(why)}">–</span>'
+        rows.append(
+            f"<tr><td>{_label(name, r)}</td><td>{_fmt(r.card.get('params_m') or _params_m(r.card), 2)}</td>"
+            f"<td>{_input_size(r.card)}</td><td>{fps}</td><td>{_fmt(lat, 1)}</td>"
+            f"<td>{_fmt(r.overall.get('a1'))}</td><td>{_fmt(r.overall.get('rmse'))}</td>"
+            f"<td>{html.escape(b.get('backend') or r.backend or '–')}</td>"
+            f"<td>{_fmt(r.fps_model, 1)} ({html.escape(r.measured_in)})</td></tr>"
+        )
+    if result.bench:
+        how = (f"FPS and latency (p50, the network alone on one frame) timed for every model the same way, one after "
+               f"another, on {html.escape(result.bench['machine'])} with {result.bench['threads']} threads "
+               f"({result.bench['seconds']:g} s each) when this report was made.")  # fmt: skip
+    else:
+        how = (
+            "No bench ran for this report (compare --bench 0): only the FPS as measured where each model ran is known."
+        )
+    caption = (
+        f"{how} The last column is the FPS each model had where it ran (in flight it shares the CPU with the sim, "
+        f"renderer and recorder; a replay has the machine to itself), which is not comparable across models. "
+        f"δ1 and RMSE as in the accuracy table. {_untrained_note(result)}"
+    )
+    return (
+        "<table><tr><th>Model</th><th>Params (M)</th><th>input</th><th>FPS</th><th>latency ms</th><th>δ<1.25 ↑</th>"
+        "<th>RMSE ↓</th><th>backend</th><th>FPS where it ran</th></tr>"
+        f"{''.join(rows)}<caption>{caption}</caption></table>"
+    )
+
+
 def accuracy_table(result: Comparison) -> str:
     models = result.models
     best = {}  # the one best value of each metric; a tie (at the printed precision) has no bold
@@ -103,15 +157,20 @@ def accuracy_table(result: Comparison) -> str:
             if len(models) > 1 and v is not None and np.isfinite(v) and best.get(key) == round(v, 3):
                 s = f"<b>{s}</b>"
             cells.append(f"<td>{s}</td>")
+        sp = spread(r, "abs_rel")
+        cells.append(f"<td>{_fmt(sp[0])}–{_fmt(sp[1])}</td>" if sp else "<td>–</td>")
         rows.append(f"<tr><td>{_label(name, r)}</td>{''.join(cells)}</tr>")
     ref = "ground truth (simulator)" if result.reference == "truth" else f"reference model {result.reference}"
     caption = (
         f"Eigen metrics against {html.escape(ref)}; depth capped at {result.cap_m:g} m, per-frame median scaling; "
         f"mean over the {result.frames_common} frames every model has depth for (every {result.every}; "
-        "metrics.json also has each model over all its frames). "
+        "metrics.json also has each model over all its frames). Spread: the middle half (25th–75th percentile) "
+        "of the model's per-frame Abs Rel over all its frames; means whose spreads overlap this much are not a "
+        "ranking. "
         f"{_untrained_note(result)}"
     )
-    return f"<table><tr><th>Model</th>{head}</tr>{''.join(rows)}<caption>{caption}</caption></table>"
+    return (f"<table><tr><th>Model</th>{head}<th>Abs Rel spread</th></tr>{''.join(rows)}"
+            f"<caption>{caption}</caption></table>")  # fmt: skip
 
 
 def speed_table(result: Comparison) -> str:
@@ -176,18 +235,28 @@ def scatter_plots(result: Comparison) -> tuple[bytes, bytes]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    # FPS from the bench when every model has it (timed alike), else as measured where each ran (marked)
+    benched = all(_bench_fps(r) for r in result.models.values())
     out = []
     for key, label in (("a1", "δ<1.25 (higher is better)"), ("rmse", "RMSE m (lower is better)")):
         fig, ax = plt.subplots(figsize=(5, 3.6))
+        top, right = 0.0, 0.0
         for name, r in result.models.items():
-            fps = r.fps_model or r.fps_achieved
+            fps = _bench_fps(r) if benched else (r.fps_model or r.fps_achieved)
             v = r.overall.get(key)
             if fps is None or v is None or not np.isfinite(v):
                 continue
-            ax.scatter([fps], [v], s=60, marker="s" if r.measured_in == "replay" else "o")
+            sp = spread(r, key)
+            yerr = None if sp is None else [[max(0.0, v - sp[0])], [max(0.0, sp[1] - v)]]
+            marker = "o" if benched else ("s" if r.measured_in == "replay" else "o")
+            ax.errorbar([fps], [v], yerr=yerr, fmt=marker, ms=7, capsize=4)
             ax.annotate(name + (" †" if r.untrained else ""), (fps, v), textcoords="offset points", xytext=(6, 4))
-        ax.margins(0.3)
-        ax.set_xlabel("FPS (model, this machine; ● in flight, ■ in replay)")
+            top, right = max(top, v, sp[1] if sp else v), max(right, fps)
+        # Axes from zero (δ1 on all of 0..1): a zoom onto two close means would draw noise as a ranking.
+        ax.set_ylim(0, 1.0 if key == "a1" else max(top * 1.15, 1e-3))
+        ax.set_xlim(0, max(right * 1.3, 1.0))
+        how = "bench, all models alike" if benched else "where each ran: ● in flight, ■ in replay"
+        ax.set_xlabel(f"FPS ({how})")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
         ax.set_title(("Accuracy" if key == "a1" else "RMSE") + " vs FPS")
@@ -328,14 +397,16 @@ def write_report(result: Comparison, out_dir: Path) -> Path:
         warn = '<p class="warn">Some models run with <b>untrained</b> weights (marked †). Their accuracy is meaningless until trained weights are installed; the report shows the pipeline works end to end.</p>'  # fmt: skip
     if not result.record_complete:
         warn += '<p class="warn">The record was unfinished (the recorder stopped without closing it); this report covers what could be read.</p>'  # fmt: skip
+    bench_row = ""
+    if result.bench:
+        bench_row = f"<tr><td>bench</td><td>{html.escape(result.bench['machine'])}, {result.bench['threads']} threads</td></tr>"  # fmt: skip
     meta = (
         '<table class="meta">'
         f"<tr><td>record</td><td>{html.escape(result.record)}</td></tr>"
         f"<tr><td>frames</td><td>{result.frames} ({result.frames_scored} scored, every {result.every})</td></tr>"
         f"<tr><td>duration</td><td>{result.duration_s:.1f} s</td></tr>"
         f"<tr><td>reference</td><td>{html.escape(result.reference)}</td></tr>"
-        f"<tr><td>software</td><td>{_software(result.software)}</td></tr>"
-        "</table>"
+        f"<tr><td>software</td><td>{_software(result.software)}</td></tr>" + bench_row + "</table>"
     )
     parts = [
         f"<!doctype html><html><head><meta charset='utf-8'><title>uavdepth comparison — {html.escape(Path(result.record).name)}</title>",
@@ -343,6 +414,8 @@ def write_report(result: Comparison, out_dir: Path) -> Path:
         "<h1>Depth model comparison</h1>",
         meta,
         warn,
+        "<h2>Deployment</h2>",
+        deployment_table(result),
         "<h2>Accuracy</h2>",
         accuracy_table(result),
         "<h2>Speed and temporal consistency</h2>",
@@ -350,6 +423,7 @@ def write_report(result: Comparison, out_dir: Path) -> Path:
         "<h2>Accuracy and RMSE vs FPS</h2>",
         _img_tag(pngs["accuracy_vs_fps.png"], "accuracy vs FPS"),
         _img_tag(pngs["rmse_vs_fps.png"], "RMSE vs FPS"),
+        "<p>Bars: the middle half (25th–75th percentile) of each model's per-frame values. Axes start at zero.</p>",
         _untrained_note(result),
     ]
     if route is not None:

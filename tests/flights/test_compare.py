@@ -1,6 +1,7 @@
 """compare: truth pass-through scores exactly zero, worse models score worse, no-truth records use a reference."""
 
 import json
+from html import escape as html_escape
 
 import numpy as np
 import pytest
@@ -117,3 +118,45 @@ def test_record_without_camera_frames(tmp_path):
         w.log_telemetry(1, {"armed": False})
     with pytest.raises(UserError, match="no camera frames"):
         compare(path, progress=False)
+
+
+def test_bench_times_every_known_model_alike_and_skips_an_unknown_one_with_its_reason(tmp_path):
+    """compare --bench: each model the record names is timed here the same way; one this install lacks is named."""
+    from flights.report import write_report
+    from perception.registry import get_card
+
+    path = write_synthetic_record(tmp_path / "b.mcap", n_frames=4, models={"rtsmono-xs": scaled_noisy, "mine": passthrough})  # fmt: skip
+    res = compare(path, progress=False, bench_s=0.3)
+    xs, mine = res.models["rtsmono-xs"].bench, res.models["mine"].bench
+    assert xs["fps"] > 0 and xs["runs"] >= 1 and xs["skipped"] is None
+    assert xs["latency_ms"]["p50"] <= xs["latency_ms"]["p95"]
+    assert xs["fps"] == pytest.approx(1000 / xs["latency_ms"]["p50"])
+    assert tuple(xs["input_size"]) == tuple(get_card("rtsmono-xs").input.size)
+    assert mine["fps"] is None and "mine" in mine["skipped"]
+    assert res.bench["seconds"] == 0.3 and res.bench["threads"] == 2 and "cores" in res.bench["machine"]
+    # metrics.json and the report's deployment table carry it
+    metrics, report = run_compare(path, out_dir=tmp_path / "rep", progress=False, bench_s=0.3)
+    data = json.loads(metrics.read_text())
+    assert data["models"]["rtsmono-xs"]["bench"]["fps"] > 0 and data["models"]["mine"]["bench"]["skipped"]
+    html = report.read_text()
+    deployment = html.split("<h2>Deployment</h2>", 1)[1].split("</table>", 1)[0]
+    assert "timed for every model the same way" in deployment
+    assert f"<td>{data['models']['rtsmono-xs']['bench']['fps']:.1f}</td>" in deployment
+    assert f'title="{html_escape(mine["skipped"])}">–' in deployment  # the unknown model's dash says why
+    # without a bench the table says so, and no model has bench figures
+    html = write_report(compare(path, progress=False), tmp_path / "rep0").read_text()
+    assert "No bench ran for this report" in html
+
+
+def test_the_accuracy_table_shows_each_models_spread_over_frames(sim_record):
+    """The middle half of each model's per-frame Abs Rel is printed beside its mean (no spread, no ranking)."""
+    from flights.report import accuracy_table, spread
+
+    res = compare(sim_record, progress=False)
+    noisy = res.models["noisy"]
+    lo, hi = spread(noisy, "abs_rel")
+    per_frame = [p["abs_rel"] for p in noisy.per_frame]
+    assert (lo, hi) == pytest.approx(tuple(np.percentile(per_frame, [25, 75])))
+    assert lo < noisy.overall["abs_rel"] < hi
+    assert spread(res.models["passthrough"], "abs_rel") == (0.0, 0.0)
+    assert f"<td>{lo:.3f}–{hi:.3f}</td>" in accuracy_table(res)

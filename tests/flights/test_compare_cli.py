@@ -86,3 +86,13 @@ def test_import_kitti_cli(cli, tmp_path):
     assert "imported 4 frames" in r.stdout
     r = cli("import", str(tmp_path / "nothing"), "--out", str(tmp_path / "x.mcap"))
     assert r.returncode == 2 and "no such file or folder" in r.stderr
+
+
+def test_compare_bench_seconds_zero_skips_it_and_a_bad_value_is_one_message(cli, record, tmp_path):
+    r = cli("compare", str(record), "--bench", "0", "--out", str(tmp_path / "rep"))
+    assert r.returncode == 0, r.stderr
+    assert json.loads((tmp_path / "rep" / "metrics.json").read_text())["bench"] is None
+    assert "FPS (bench)" not in r.stdout
+    r = cli("compare", str(record), "--bench", "-1", "--out", str(tmp_path / "rep2"))
+    assert r.returncode == 2 and "--bench -1" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "rep2").exists()
