@@ -79,3 +79,19 @@ def test_export_errors_exit_2(tmp_path):
     junk.write_bytes(b"junk")
     out = run_cli("models", "import", str(junk), env=env())
     assert out.returncode == 2 and "junk.onnx" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_export_int8_calibrated_on_a_flight_record(tmp_path):
+    """`models export --int8 --calibrate RECORD.mcap` on a record as fly writes it: camera frames among JSON stats,
+    depth maps and depth previews (it once decoded every channel and died on the JSON ones)."""
+    pytest.importorskip("torch")
+    from flights.synthetic import write_synthetic_record
+
+    rec = write_synthetic_record(tmp_path / "f.mcap", n_frames=6, size=(128, 64), depth_preview_hz=10.0,
+                                 models={"rtsmono-xs": lambda d, r: d * 0.5})  # fmt: skip
+    target = tmp_path / "t8.onnx"
+    out = run_cli("models", "export", "litemono-tiny", "--size", "128x64", "--int8", "--calibrate", str(rec),
+                  "--out", str(target), env=env())  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    assert "Traceback" not in out.stderr and "int8" in out.stdout
+    assert "QuantizeLinear" in {n.op_type for n in onnx.load(str(target)).graph.node}
