@@ -4,8 +4,10 @@ For each model, in one process and one after the other on the same input:
 
 * ONNX Runtime CPU fp32 (the reference and ``ort_fps``);
 * OpenVINO f32 and bf16 (bf16 only where the CPU has bf16 units), and int8
-  (a static QDQ file calibrated on synthetic scenes) on ONNX Runtime and
-  OpenVINO when ``int8=True``;
+  (a static QDQ file calibrated on synthetic scenes, by NNCF where the ``int8``
+  extra installed it, else ONNX Runtime's quantiser) on ONNX Runtime and
+  OpenVINO when ``int8=True``; ``int8_fps`` / ``int8_abs_rel_vs_fp32`` are the
+  fastest int8 backend's, whether or not its accuracy made it ``best``;
 * PyTorch eager (``torch.inference_mode``, same thread count) when torch is
   installed.
 
@@ -148,8 +150,8 @@ def time_round_robin(runners: dict, x: np.ndarray, seconds: float, rounds: int =
     return times
 
 
-def _int8_file(card: ModelCard, workdir: Path) -> Path:
-    """A QDQ int8 export calibrated on synthetic scenes (needs torch)."""
+def _int8_file(card: ModelCard, workdir: Path) -> tuple[Path, str]:
+    """A QDQ int8 export calibrated on synthetic scenes (needs torch), and the tool that quantised it."""
     from perception.export import export_model
 
     calib = workdir / "calib"
@@ -159,8 +161,8 @@ def _int8_file(card: ModelCard, workdir: Path) -> Path:
     for i in range(16):
         cv2.imwrite(str(calib / f"{i:02d}.png"), synthetic_scene(seed=100 + i)[:, :, ::-1])
     out = workdir / f"{card.name}-int8.onnx"
-    export_model(card, out, int8=True, calibrate=calib, verify=False)
-    return out
+    report = export_model(card, out, int8=True, calibrate=calib, verify=False)
+    return out, report["quantizer"]
 
 
 def bench_model(
@@ -204,11 +206,12 @@ def bench_model(
         add("tensorrt-fp32", lambda: OrtBackend(path, threads, gpu_providers_for("tensorrt"), "fp32"))
         add("tensorrt-fp16", lambda: OrtBackend(path, threads, gpu_providers_for("tensorrt"), "fp16"))
     tmp = None
+    int8_quantizer_used = None
     if int8 and torch_available():
         tmp = tempfile.TemporaryDirectory()
         say(f"{name}: int8 export")
         try:
-            q = _int8_file(card, Path(tmp.name))
+            q, int8_quantizer_used = _int8_file(card, Path(tmp.name))
         except Exception as exc:  # record it and go on with the other backends
             errors["int8-export"] = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:200]
             q = None
@@ -239,6 +242,8 @@ def bench_model(
     ok = {k: r for k, r in rows.items() if r["abs_rel_vs_fp32"] <= max_abs_rel}
     best = max(ok, key=lambda k: ok[k]["fps"])
     ort = rows[ref_label]
+    int8_rows = {k: r for k, r in rows.items() if k.endswith("-int8")}
+    int8_best = max(int8_rows, key=lambda k: int8_rows[k]["fps"]) if int8_rows else None
     return {
         "params_m": round(card.params_m, 3),
         "gflops": card.gflops,
@@ -251,6 +256,11 @@ def bench_model(
         "best_fps": rows[best]["fps"],
         "best_backend": best,
         "best_abs_rel_vs_fp32": rows[best]["abs_rel_vs_fp32"],
+        # the fastest int8 backend, whether or not its accuracy let it be "best"
+        "int8_fps": int8_rows[int8_best]["fps"] if int8_best else None,
+        "int8_backend": int8_best,
+        "int8_abs_rel_vs_fp32": int8_rows[int8_best]["abs_rel_vs_fp32"] if int8_best else None,
+        "int8_quantizer": int8_quantizer_used if int8_best else None,
         "backends": rows,
         "errors": errors,
     }

@@ -35,6 +35,8 @@ def register(subparsers) -> None:
     p.add_argument("--fp16", action="store_true", help="float16 weights and activations (float32 input/output)")
     p.add_argument("--int8", action="store_true", help="static int8 QDQ quantisation; needs --calibrate")
     p.add_argument("--calibrate", metavar="RECORD", help="images for int8 calibration: a folder, a video or an .mcap")
+    p.add_argument("--quantizer", default="auto", choices=("auto", "nncf", "onnxruntime"),
+                   help="int8 tool: NNCF (OpenVINO's; auto where installed) or ONNX Runtime's quantize_static")  # fmt: skip
     p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("import", help="add your own ONNX depth model after checking it against its card")
@@ -169,10 +171,12 @@ def cmd_export(args) -> int:
         fp16=args.fp16,
         int8=args.int8,
         calibrate=args.calibrate,
+        quantizer=args.quantizer,
     )
     status = "trained" if checkpoint else card.weights.status
     print(
-        f"wrote {report['path']}: {card.name} {w}x{h} {report['precision']} opset {report['opset']}, weights {status}; "
+        f"wrote {report['path']}: {card.name} {w}x{h} {report['precision']}"
+        f"{' (' + report['quantizer'] + ')' if report['quantizer'] else ''} opset {report['opset']}, weights {status}; "
         f"max |ONNX - PyTorch| = {report['max_abs_diff']:.2e}"
     )
     return 0

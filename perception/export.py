@@ -16,10 +16,15 @@ or ``checkpoint``), wraps it for deployment and writes ONNX:
 * fp32 parity: ONNX Runtime against PyTorch on a fixed random input; more
   than ``1e-4`` max abs difference is an error;
 * ``fp16``: weights and activations in float16, float32 input/output kept
-  (ONNX Runtime's own converter); ``int8``: static QDQ quantisation (per-channel
-  weights, activations calibrated on images from ``calibrate``: a folder of
-  images, a video file or an MCAP flight record).  Their max abs difference to
-  PyTorch is reported, not bounded.
+  (ONNX Runtime's own converter); ``int8``: static post-training QDQ quantisation,
+  activations calibrated on images from ``calibrate`` (a folder of images, a
+  video file or an MCAP flight record), by ``quantizer``: ``nncf`` (OpenVINO's own
+  tool, the default where the ``int8`` extra installed it: it places the QDQ pairs
+  where OpenVINO's CPU plugin fuses them, with SmoothQuant and bias correction for
+  the transformer blocks) or ``onnxruntime`` (``quantize_static``, per-channel
+  weights, Conv/MatMul/Gemm only).  Either file is plain QDQ ONNX that both
+  runtimes load; the metadata says which tool made it.  Their max abs difference
+  to PyTorch is reported, not bounded.
 
 Run as ``python -m perception.export NAME --size WxH --out FILE`` — the
 torch-free runtime does exactly that, in a subprocess, to make the ONNX of an
@@ -94,12 +99,13 @@ def sample_input(card: ModelCard, batch: int = 1, seed: int = 1) -> np.ndarray:
     return ((rng.random((batch, card.input_channels, h, w), dtype=np.float32) - 0.45) / 0.225).astype(np.float32)
 
 
-def _write_metadata(path: Path, card: ModelCard, precision: str) -> None:
+def _write_metadata(path: Path, card: ModelCard, precision: str, quantizer: str = "") -> None:
     import onnx
 
     model = onnx.load(str(path))
     del model.metadata_props[:]
-    for key, value in {**onnx_metadata(card), "precision": precision}.items():
+    extra = {"precision": precision, **({"quantizer": quantizer} if quantizer else {})}
+    for key, value in {**onnx_metadata(card), **extra}.items():
         entry = model.metadata_props.add()
         entry.key, entry.value = key, value
     model.producer_name = "uavdepth"
@@ -159,6 +165,7 @@ def export_model(
     int8: bool = False,
     calibrate: str | Path | None = None,
     verify: bool = True,
+    quantizer: str = "auto",
 ) -> dict:
     """Write ``card``'s network as ONNX to ``out``; returns {path, precision, max_abs_diff, opset}."""
     import torch
@@ -169,6 +176,7 @@ def export_model(
         raise UserError("choose one of --fp16 and --int8")
     if int8 and not calibrate:
         raise UserError("--int8 needs --calibrate RECORD (a folder of images, a video or an .mcap flight record)")
+    quantizer = int8_quantizer(quantizer) if int8 else ""
     check_export_memory(card)
     checkpoint = own_checkpoint(card, checkpoint)
     if checkpoint:
@@ -200,8 +208,9 @@ def export_model(
         if fp16:
             final, precision = _to_fp16(fp32_path, Path(tmp) / "fp16.onnx"), "fp16"
         elif int8:
-            final, precision = _to_int8(fp32_path, Path(tmp) / "int8.onnx", card, calibrate), "int8"
-        _write_metadata(final, card, precision)
+            convert = _to_int8_nncf if quantizer == "nncf" else _to_int8
+            final, precision = convert(fp32_path, Path(tmp) / "int8.onnx", card, calibrate), "int8"
+        _write_metadata(final, card, precision, quantizer)
         diff = float("nan")
         if verify:
             diff = float(np.max(np.abs(_ort_run(final, x) - reference)))
@@ -211,7 +220,7 @@ def export_model(
                     "this is a bug in the exporter, please report it"
                 )
         os.replace(final, out)
-    return {"path": str(out), "precision": precision, "max_abs_diff": diff, "opset": opset}
+    return {"path": str(out), "precision": precision, "max_abs_diff": diff, "opset": opset, "quantizer": quantizer}
 
 
 def _to_fp16(src: Path, dst: Path) -> Path:
@@ -223,28 +232,79 @@ def _to_fp16(src: Path, dst: Path) -> Path:
     return dst
 
 
-def _to_int8(src: Path, dst: Path, card: ModelCard, calibrate) -> Path:
-    from onnxruntime.quantization import CalibrationDataReader, QuantFormat, QuantType, quantize_static
+QUANTIZERS = ("nncf", "onnxruntime")
 
+
+def nncf_installed() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("nncf") is not None
+
+
+def int8_quantizer(choice: str = "auto") -> str:
+    """The int8 tool to use: ``auto`` is NNCF where it is installed (``pip install 'uavdepth[int8]'``), else ONNX Runtime's."""
+    if choice == "auto":
+        return "nncf" if nncf_installed() else "onnxruntime"
+    if choice not in QUANTIZERS:
+        raise UserError(f"--quantizer {choice!r}: one of auto, {', '.join(QUANTIZERS)}")
+    if choice == "nncf" and not nncf_installed():
+        raise UserError("--quantizer nncf: NNCF is not installed (pip install 'uavdepth[int8]')")
+    return choice
+
+
+def _calibration_inputs(card: ModelCard, calibrate) -> list[np.ndarray]:
+    """The network inputs (N=1, normalised as the runtime does) of up to 32 calibration images."""
     from perception.calibration import calibration_images
     from perception.runtime import Preprocessor
 
     pre = Preprocessor(card)
-    images = calibration_images(calibrate, limit=32)
-    name = "image"
+    out = []
+    for img in calibration_images(calibrate, limit=32):
+        x = pre(img)[0][None]
+        if card.task == "pose":  # a frame pair: the image and a slightly shifted copy (a small camera motion)
+            x = np.concatenate([x, np.roll(x, 4, axis=3)], axis=1)
+        out.append(x)
+    return out
+
+
+def _to_int8_nncf(src: Path, dst: Path, card: ModelCard, calibrate) -> Path:
+    import logging
+
+    import nncf
+    import onnx
+
+    inputs = _calibration_inputs(card, calibrate)
+    logging.getLogger("nncf").setLevel(logging.ERROR)  # its INFO lines and progress bars are not ours to print
+    # The transformer preset keeps the attention's softmax and the layer norms in float (SmoothQuant moves the
+    # activations' outliers into the weights first); PERFORMANCE = symmetric activations, what the CPU plugin runs best.
+    model = nncf.quantize(
+        onnx.load(str(src)),
+        nncf.Dataset(inputs, lambda x: {"image": x}),
+        subset_size=len(inputs),
+        preset=nncf.QuantizationPreset.PERFORMANCE,
+        model_type=nncf.ModelType.TRANSFORMER if _has_attention(card) else None,
+    )
+    onnx.save(model, str(dst))
+    return dst
+
+
+def _has_attention(card: ModelCard) -> bool:
+    """Lite-Mono's and RTS-Mono's encoders have attention blocks; the ResNet-18 baseline and PoseNet do not."""
+    return (card.architecture or "").startswith(("litemono", "rtsmono"))
+
+
+def _to_int8(src: Path, dst: Path, card: ModelCard, calibrate) -> Path:
+    from onnxruntime.quantization import CalibrationDataReader, QuantFormat, QuantType, quantize_static
+
+    inputs = _calibration_inputs(card, calibrate)
 
     class Reader(CalibrationDataReader):
         def __init__(self):
-            self._it = iter(images)
+            self._it = iter(inputs)
 
         def get_next(self):
-            img = next(self._it, None)
-            if img is None:
-                return None
-            x = pre(img)[0][None]
-            if card.task == "pose":  # a frame pair: the image and a slightly shifted copy (a small camera motion)
-                x = np.concatenate([x, np.roll(x, 4, axis=3)], axis=1)
-            return {name: x}
+            x = next(self._it, None)
+            return None if x is None else {"image": x}
 
     import logging
 

@@ -9,6 +9,7 @@ torch = pytest.importorskip("torch")
 onnx = pytest.importorskip("onnx")
 ort = pytest.importorskip("onnxruntime")
 
+from flights.common.errors import UserError  # noqa: E402
 from perception.card import CARD_METADATA_KEY  # noqa: E402
 from perception.export import deploy_module, export_model, sample_input  # noqa: E402
 from perception.registry import BUILTIN_NAMES, get_card  # noqa: E402
@@ -88,3 +89,31 @@ def test_fp16_and_int8_variants(tmp_path):
     r8 = export_model(card, tmp_path / "t8.onnx", int8=True, calibrate=calib)
     assert r8["precision"] == "int8" and r8["max_abs_diff"] < 0.1
     assert "QuantizeLinear" in {n.op_type for n in onnx.load(r8["path"]).graph.node}
+
+
+def test_int8_by_nncf_and_by_onnxruntime_both_run_near_fp32(tmp_path):
+    """Each quantiser writes QDQ ONNX that says which tool made it, and its depth stays near fp32's."""
+    import cv2
+
+    from perception.bench import synthetic_scene
+    from perception.export import int8_quantizer, nncf_installed
+
+    card = get_card("rtsmono-xs").at_size(*SMALL)
+    calib = tmp_path / "calib"
+    calib.mkdir()
+    for i in range(6):
+        cv2.imwrite(str(calib / f"{i}.png"), synthetic_scene(*SMALL, seed=i))
+    x = sample_input(card)
+    ref = _ort(export_model(card, tmp_path / "f32.onnx")["path"], x)
+    tools = ["onnxruntime"] + (["nncf"] if nncf_installed() else [])
+    for tool in tools:
+        r = export_model(card, tmp_path / f"{tool}.onnx", int8=True, calibrate=calib, quantizer=tool)
+        model = onnx.load(r["path"])
+        meta = {p.key: p.value for p in model.metadata_props}
+        assert r["quantizer"] == tool and meta["quantizer"] == tool and meta["precision"] == "int8"
+        assert "QuantizeLinear" in {n.op_type for n in model.graph.node}
+        out = _ort(r["path"], x)
+        assert np.mean(np.abs(out - ref) / np.abs(ref)) < 0.1, tool  # int8 disparity within 10 % of fp32's
+    assert int8_quantizer("auto") == ("nncf" if nncf_installed() else "onnxruntime")
+    with pytest.raises(UserError, match="--quantizer 'tflite'"):
+        int8_quantizer("tflite")
