@@ -26,6 +26,7 @@ Choices where the request was silent:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -40,6 +41,7 @@ from mission.route import Route
 from mission.route_checks import RouteError
 from mission.spec import (
     MAX_ROUTE_ITEMS,
+    PLANNER_TYPES,
     CameraItem,
     CorridorItem,
     LandItem,
@@ -320,12 +322,35 @@ def _plan_corridor(item: CorridorItem, home: GeoPoint, start_en: np.ndarray) -> 
 # ---------------------------------------------------------------------------
 
 
+def _with_route_alt(item, index: int, alt: float | None):
+    """A planner item without ``alt`` flies at the altitude the route is at (``alt`` m above home) when it starts."""
+    if item.alt is not None:
+        return item
+    if alt is None:
+        raise PlanError(
+            f"route[{index}] ({item.TYPE}): no alt, and no item before it gives one (a takeoff or a positioned item); "
+            "give it an alt"
+        )
+    return dataclasses.replace(item, alt=alt, alt_mode="relative")
+
+
 def expand(spec: MissionSpec) -> list:
-    """The spec's route with every planner replaced by the items it plans."""
+    """The spec's route with every planner replaced by the items it plans.
+
+    Planners without ``alt`` inherit the route's altitude where they start, as a new item does in QGroundControl.
+    """
     home = spec.home.geo()
     here = np.zeros(2)
+    alt: float | None = None  # metres above home of the route so far (None before a take-off or positioned item)
     out: list = []
-    for item in spec.route:
+    for index, item in enumerate(spec.route):
+        if isinstance(item, PLANNER_TYPES):
+            item = _with_route_alt(item, index, alt)
+            alt = item.alt - home.alt if item.alt_mode == "amsl" else item.alt
+        elif isinstance(item, TakeoffItem):
+            alt = item.alt
+        elif getattr(item, "alt", None) is not None and hasattr(item, "alt_mode"):
+            alt = item.alt - home.alt if item.alt_mode == "amsl" else item.alt
         if isinstance(item, SurveyItem):
             items, here = _plan_survey(item, home, here)
         elif isinstance(item, OrbitItem):

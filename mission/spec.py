@@ -223,7 +223,8 @@ class _CameraSweep:
     extends each pass; ``speed`` applies from the first pass on.
     """
 
-    alt: float = field(default=50.0, metadata={"range": (1, 10000)})
+    # None: the altitude the route is at when the sweep starts (the item before's, or the take-off's)
+    alt: float | None = field(default=None, metadata={"range": (1, 10000)})
     alt_mode: AltMode = "relative"
     hfov_deg: float = field(default=70.0, metadata={"range": (1, 170)})
     vfov_deg: float = field(default=50.0, metadata={"range": (1, 170)})
@@ -276,6 +277,8 @@ class OrbitItem(_Positioned):
     """
 
     TYPE: ClassVar[str] = "orbit"
+    # None: the altitude the route is at when the orbit starts (the item before's, or the take-off's)
+    alt: float | None = field(default=None, metadata={"range": (-500, 10000)})
     radius: float = field(default=30.0, metadata={"range": (1, 10000)})
     laps: float = field(default=1.0, metadata={"range": (0.05, 100)})
     direction: Literal["cw", "ccw"] = "cw"

@@ -72,6 +72,9 @@ class Flight:
             finally:
                 stop.set()
                 t.join(2)
+            # The sampler may have last run just before the vehicle settled (a loaded host starves it): the
+            # flight's final state is the one wait_for saw, so sample it once more.
+            self.samples.append((self.current, sim.truth()))
         return self
 
     async def _mission(self, port: int):

@@ -139,7 +139,7 @@ def test_survey_starts_at_the_corner_nearest_the_vehicle():
 def test_self_intersecting_survey_polygon_is_refused():
     bowtie = ((0.0, 0.0), (100.0, 100.0), (0.0, 100.0), (100.0, 0.0))
     with pytest.raises(PlanError, match="self-intersecting"):
-        route_from_spec(MissionSpec(home=HOME, route=(SurveyItem(polygon_ne=bowtie),)))
+        route_from_spec(MissionSpec(home=HOME, route=(SurveyItem(polygon_ne=bowtie, alt=50.0),)))
 
 
 def test_orbit_points_lie_on_the_circle_facing_the_centre():
@@ -322,3 +322,32 @@ def test_corner_speed_is_an_arc_inside_the_acceptance_radius():
     )
     assert dogleg.length_m() == pytest.approx(straight.length_m(), abs=0.01)
     assert dogleg.duration_s() > straight.duration_s() + 1.0
+
+
+def test_planners_without_alt_fly_at_the_routes_altitude_where_they_start():
+    """An orbit, corridor or survey without alt inherits the altitude of the item before it (QGC's habit)."""
+    home = HOME
+    route = route_from_spec(
+        MissionSpec(
+            home=home,
+            route=(
+                TakeoffItem(alt=60.0),
+                SurveyItem(polygon_ne=((20.0, 20.0), (20.0, 80.0), (80.0, 80.0))),  # at the take-off's 60 m
+                WaypointItem(north=0.0, east=100.0, alt=home.alt + 45.0, alt_mode="amsl"),  # 45 m above home
+                OrbitItem(north=0.0, east=150.0, radius=30.0),  # at 45 m
+                CorridorItem(path_ne=((0.0, 200.0), (0.0, 400.0)), width=20.0, passes=2),  # at 45 m too
+                OrbitItem(north=0.0, east=450.0, radius=20.0, alt=25.0),  # its own
+            ),
+        )
+    )
+    wps = [i for i in route.items if isinstance(i, WaypointItem)]
+    alts = [round(route.alt_relative(w), 6) for w in wps]
+    east = [route.ned(w)[1] for w in wps]
+    survey = [a for a, e in zip(alts, east) if 1 < e < 95]  # (the finish's waypoint over home is at east 0)
+    later = [a for a, e in zip(alts, east) if 99 < e < 430]
+    assert set(survey) == {60.0} and len(survey) >= 4
+    assert set(later) == {45.0} and len(later) > 10
+    assert 25.0 in alts
+    # with nothing before it to inherit from, the planner says so instead of guessing
+    with pytest.raises(PlanError, match=r"route\[0\] \(orbit\): no alt, and no item before it gives one"):
+        route_from_spec(MissionSpec(home=home, route=(OrbitItem(north=10.0, east=0.0, radius=20.0),)))
