@@ -37,7 +37,7 @@ from shapely.validation import explain_validity
 
 from flights.common.errors import UserError
 from flights.common.frames import GeoPoint, enu_to_geodetic, geodetic_to_enu
-from mission.route import Route
+from mission.route import PlannedArea, Route
 from mission.route_checks import RouteError
 from mission.spec import (
     MAX_ROUTE_ITEMS,
@@ -397,6 +397,26 @@ def _finish(spec: MissionSpec, items: list) -> list:
     return [*items, WaypointItem(north=0.0, east=0.0, alt=alt), LandItem(north=0.0, east=0.0)]
 
 
+def planned_areas(spec: MissionSpec) -> tuple[PlannedArea, ...]:
+    """The areas the spec's planners cover, in lat/lon (what ``plan --png`` draws under the path)."""
+    home = spec.home.geo()
+
+    def latlon(geo, ne):
+        pts = geo if geo is not None else to_latlon(home, ne_to_local(ne))
+        return tuple((float(a), float(b)) for a, b in pts)
+
+    out = []
+    for i, item in enumerate(spec.route):
+        if isinstance(item, SurveyItem):
+            out.append(PlannedArea("survey", i, latlon(item.polygon, item.polygon_ne)))
+        elif isinstance(item, CorridorItem):
+            out.append(PlannedArea("corridor", i, latlon(item.path, item.path_ne), item.width))
+        elif isinstance(item, OrbitItem):
+            centre = [(item.lat, item.lon)] if item.lat is not None else None
+            out.append(PlannedArea("orbit", i, latlon(centre, [(item.north, item.east)]), item.radius))
+    return tuple(out)
+
+
 def route_from_spec(spec: MissionSpec, name: str = "") -> Route:
     """Plan a :class:`Route` from a mission spec: planners expanded, positions resolved to lat/lon.
 
@@ -405,12 +425,12 @@ def route_from_spec(spec: MissionSpec, name: str = "") -> Route:
     """
     items = expand(spec)
     try:
-        return _route(spec, items, name)
+        return _route(spec, items, name, planned_areas(spec))
     except RouteError as exc:
         raise PlanError(f"{name + ': ' if name else ''}the planned route cannot be flown: {exc}") from None
 
 
-def _route(spec: MissionSpec, items: list, name: str) -> Route:
+def _route(spec: MissionSpec, items: list, name: str, areas=()) -> Route:
     return Route(
         home=spec.home.geo(),
         items=tuple(items),
@@ -425,6 +445,7 @@ def _route(spec: MissionSpec, items: list, name: str) -> Route:
         climb_rate=spec.climb_rate,
         descent_rate=spec.descent_rate,
         name=name,
+        areas=tuple(areas),
     )
 
 

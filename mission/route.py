@@ -65,6 +65,20 @@ class BBox(NamedTuple):
     max_lon: float
 
 
+@dataclass(frozen=True)
+class PlannedArea:
+    """What a planner of the spec covered, kept for pictures: the route's items alone have lost it.
+
+    ``points`` (lat, lon): a survey's polygon, a corridor's centre line, an orbit's centre; ``size`` metres: the
+    corridor's width, the orbit's radius.
+    """
+
+    kind: str  # "survey" | "corridor" | "orbit"
+    index: int  # the spec's route entry that planned it
+    points: tuple[tuple[float, float], ...]
+    size: float = 0.0
+
+
 class Vertex(NamedTuple):
     """One corner of the flown path: local NED metres at home, and the item that put it there (-1 = home)."""
 
@@ -90,6 +104,8 @@ class Route:
     climb_rate: float = 3.0
     descent_rate: float = 1.5
     name: str = field(default="", compare=False)
+    # the spec's planners (survey polygons, corridors, orbits) for pictures; not flown, not in any file format
+    areas: tuple[PlannedArea, ...] = field(default=(), compare=False)
 
     def __post_init__(self) -> None:
         if len(self.items) > MAX_ROUTE_ITEMS:  # before normalising a million items

@@ -2,17 +2,68 @@
 
 Shows the flown path, numbered positioned items, home, rally points and
 the fence (inclusion zones outlined green, exclusion zones filled red);
-item violations from validation, if given, are circled in red.
+under the path, what the spec's planners cover (a survey's polygon, a
+corridor's band, an orbit's circle); item violations from validation, if
+given, are circled in red.  Item numbers are placed only where they do not
+land on one already drawn (:data:`LABEL_GAP_PX` apart on the picture), so a
+survey's hundred close waypoints leave a readable subset rather than a smudge.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from mission.route import Route
+
+LABEL_GAP_PX = 16  # least distance between two item numbers' anchors on the picture (7-pt text is ~10 px tall)
 
 
 def write_png(route: Route, path: str | Path, violations=(), title: str | None = None) -> None:
+    import matplotlib.pyplot as plt
+
+    fig, _ = route_figure(route, violations, title)
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def _draw_areas(ax, route: Route) -> None:
+    """The planners' areas, under everything else."""
+    from matplotlib.patches import Circle
+    from matplotlib.patches import Polygon as MplPolygon
+    from shapely.geometry import LineString
+
+    for a in route.areas:
+        pts = np.asarray(route.east_north([p[0] for p in a.points], [p[1] for p in a.points])).reshape(-1, 2)
+        if a.kind == "survey":
+            ax.add_patch(MplPolygon(pts, closed=True, fc="tab:orange", alpha=0.15, ec="tab:orange", lw=1.5,
+                                    label="survey area", zorder=0))  # fmt: skip
+        elif a.kind == "corridor":
+            band = LineString(pts).buffer(a.size / 2.0, cap_style="flat")
+            ax.add_patch(MplPolygon(np.asarray(band.exterior.coords), closed=True, fc="tab:cyan", alpha=0.15,
+                                    ec="tab:cyan", lw=1, label="corridor", zorder=0))  # fmt: skip
+            ax.plot(pts[:, 0], pts[:, 1], "--", color="tab:cyan", lw=1, zorder=0)
+        elif a.kind == "orbit":
+            ax.add_patch(Circle(tuple(pts[0]), a.size, fill=False, ec="tab:olive", ls=":", lw=1.5, label="orbit",
+                                zorder=0))  # fmt: skip
+            ax.plot(*pts[0], "+", color="tab:olive", ms=10, zorder=0)
+
+
+def _label_items(ax, points: list[tuple[int, float, float]]) -> None:
+    """Number the items at (east, north), skipping any whose anchor is within LABEL_GAP_PX of a placed one."""
+    ax.figure.canvas.draw()  # fixes the limits (aspect "equal" on a datalim) so display positions are final
+    placed = np.empty((0, 2))
+    for i, e, n in points:
+        xy = ax.transData.transform((e, n))
+        if placed.size and np.min(np.hypot(*(placed - xy).T)) < LABEL_GAP_PX:
+            continue
+        placed = np.vstack([placed, xy])
+        ax.annotate(str(i), (e, n), textcoords="offset points", xytext=(4, 4), fontsize=7)
+
+
+def route_figure(route: Route, violations=(), title: str | None = None):
+    """The route's picture as a matplotlib (figure, axes); :func:`write_png` saves it."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -21,6 +72,7 @@ def write_png(route: Route, path: str | Path, violations=(), title: str | None =
     from matplotlib.patches import Polygon as MplPolygon
 
     fig, ax = plt.subplots(figsize=(8, 8), dpi=110)
+    _draw_areas(ax, route)
     for poly in route.geofence.polygons:
         pts = route.east_north([p[0] for p in poly.points], [p[1] for p in poly.points])
         if poly.inclusion:
@@ -41,15 +93,13 @@ def write_png(route: Route, path: str | Path, violations=(), title: str | None =
         ax.add_patch(Circle((0, 0), route.geofence.max_distance, fill=False, ec="tab:gray", ls=":", lw=1))
     track = route.path_ned()
     ax.plot(track[:, 1], track[:, 0], "-", color="tab:blue", lw=1.5, label="path")
-    k = 0
+    numbered = []
     for i, item in enumerate(route.items):
         p = route.ned(item)
         if p is None:
             continue
         ax.plot(p[1], p[0], "o", color="tab:blue", ms=4)
-        k += 1
-        if len(route.items) <= 150 or k % 10 == 0:
-            ax.annotate(str(i), (p[1], p[0]), textcoords="offset points", xytext=(4, 4), fontsize=7)
+        numbered.append((i, p[1], p[0]))
     for r in route.rally:
         e = route.east_north(r.lat, r.lon)
         ax.plot(e[0], e[1], "^", color="tab:purple", ms=8, label="rally")
@@ -67,5 +117,5 @@ def write_png(route: Route, path: str | Path, violations=(), title: str | None =
     uniq = dict(zip(labels, handles))
     ax.legend(uniq.values(), uniq.keys(), loc="best", fontsize=8)
     fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    _label_items(ax, numbered)
+    return fig, ax

@@ -14,7 +14,7 @@ from mission.formats.qgc import dumps_plan, loads_plan
 from mission.formats.wpl import dumps_wpl, loads_wpl
 from mission.formats.yamlfile import dumps_yaml, loads_yaml
 from mission.mavlink import from_mavlink, to_mavlink
-from mission.spec import Home, MissionSpec, OrbitItem, SurveyItem, TakeoffItem, WaypointItem
+from mission.spec import CorridorItem, Home, MissionSpec, OrbitItem, SurveyItem, TakeoffItem, WaypointItem
 
 from .strategies import homes, mav_items, routes
 
@@ -211,3 +211,41 @@ def test_plan_route_reads_every_format(tmp_path):
     with pytest.raises(UserError, match="unknown route file type '.kml'"):
         load_route(tmp_path / "r.kml")
     assert isinstance(route.items[0], TakeoffItem) and any(isinstance(i, WaypointItem) for i in route.items)
+
+
+def test_png_draws_the_planners_areas_and_keeps_item_numbers_apart():
+    """plan --png: the survey polygon, the corridor band and the orbit circle under the path; no two numbers overlap."""
+    import matplotlib.pyplot as plt
+
+    from mission.formats.png import LABEL_GAP_PX, route_figure
+
+    spec = MissionSpec(
+        home=Home(47.397742, 8.545594, 488.0),
+        route=(
+            TakeoffItem(alt=40.0),
+            SurveyItem(polygon_ne=((20, 20), (20, 150), (120, 150), (120, 20)), alt=40.0, side_overlap=0.9),
+            OrbitItem(north=60.0, east=80.0, radius=25.0, alt=40.0),
+            CorridorItem(path_ne=((0, 200), (150, 260)), width=40.0, passes=3),
+        ),
+        finish="rtl",
+    )
+    route = route_from_spec(spec)
+    assert [(a.kind, a.index) for a in route.areas] == [("survey", 1), ("orbit", 2), ("corridor", 3)]
+    fig, ax = route_figure(route)
+    try:
+        patches = {p.get_label(): p for p in ax.patches}
+        survey = patches["survey area"].get_xy()[:4]  # (east, north) corners, closed polygon
+        assert np.allclose(sorted(map(tuple, np.round(survey))), sorted([(20, 20), (150, 20), (150, 120), (20, 120)]))
+        assert patches["orbit"].get_radius() == pytest.approx(25.0)
+        band = patches["corridor"].get_xy()
+        assert np.ptp(band[:, 0]) > 40 and np.ptp(band[:, 1]) > 150  # the 40 m band along the 162 m centre line
+        # every item's number is placed unless it would land on one already drawn
+        anchors = np.array([ax.transData.transform(t.xy) for t in ax.texts])
+        positioned = sum(route.ned(i) is not None for i in route.items)
+        assert 10 < len(anchors) < positioned  # the dense survey was thinned, and not to nothing
+        gaps = np.hypot(*(anchors[:, None] - anchors[None]).transpose(2, 0, 1))
+        assert gaps[~np.eye(len(anchors), dtype=bool)].min() >= LABEL_GAP_PX
+        first = next(i for i, item in enumerate(route.items) if route.ned(item) is not None)
+        assert str(first) in {t.get_text() for t in ax.texts}  # the first positioned item is always numbered
+    finally:
+        plt.close(fig)
