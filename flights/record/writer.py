@@ -8,6 +8,7 @@ records (or only build the CLI) do not load it.
 
 from __future__ import annotations
 
+import functools
 import json
 import queue
 import shutil
@@ -130,8 +131,13 @@ class RecordWriter:
         self.error: BaseException | None = None
         self._closed = False
         self._server = None
+        # live view: the channels every flight has are advertised now, so a viewer that is already connected has
+        # subscribed to them before their first message (a one-off one — the route, a mission event — would
+        # otherwise go out while its subscription is still on the way)
+        self._live_ready: dict[str, Any] = {}
         if live:
             self._server = LiveServer(live if isinstance(live, LiveOptions) else LiveOptions())
+            self._live_ready = {topic: make(self._server.context) for topic, make in _standard_channels().items()}
         self._thread = threading.Thread(target=self._run, name="record-writer", daemon=True)
         self._thread.start()
 
@@ -311,7 +317,8 @@ class RecordWriter:
         if ch is None:
             live = None
             if self._server is not None:
-                live = _LiveRated(_Typed(factory(self._server.context)), self._server.options.interval_s(topic))
+                made = self._live_ready.pop(topic, None) or factory(self._server.context)
+                live = _LiveRated(_Typed(made), self._server.options.interval_s(topic))
             ch = self._channels[topic] = _Typed(factory(self._ctx), live)
         return ch
 
@@ -321,16 +328,17 @@ class RecordWriter:
         from foxglove import messages as fm
 
         kind = item[0]
+        std = _standard_channels()
         live = self._server.options if self._server is not None and self._server.options.reencodes_images else None
         if kind == "image":
             _, t, rgb = item
             data = codecs.encode_image(rgb, self.image_encoding, self.jpeg_quality)
-            ch = self._channel(TOPIC_IMAGE, lambda c: fc.CompressedImageChannel(TOPIC_IMAGE, context=c))
+            ch = self._channel(TOPIC_IMAGE, std[TOPIC_IMAGE])
             msg = fm.CompressedImage(timestamp=stamp(t), frame_id=FRAME_CAMERA, data=data, format=self.image_encoding)
             ch.log(msg, log_time=int(t), live_msg=(lambda: self._live_image(t, rgb, live)) if live else None)
         elif kind == "calib":
             _, t, intr = item
-            ch = self._channel(TOPIC_CALIBRATION, lambda c: fc.CameraCalibrationChannel(TOPIC_CALIBRATION, context=c))
+            ch = self._channel(TOPIC_CALIBRATION, std[TOPIC_CALIBRATION])
             live_msg = None
             if live:  # the live view's images are resized: so is the calibration Foxglove projects them with
                 live_msg = lambda: _calibration_msg(t, intr.scaled(*live.live_image_size(intr.width, intr.height)))  # noqa: E731
@@ -362,11 +370,11 @@ class RecordWriter:
                 self._write_preview(topic, int(t), depth)
         elif kind == "pose":
             _, topic, t, p, q = item
-            ch = self._channel(topic, lambda c: fc.PoseInFrameChannel(topic, context=c))
+            ch = self._channel(topic, _pose_channel(topic))
             ch.log(fm.PoseInFrame(timestamp=stamp(t), frame_id=FRAME_WORLD, pose=pose_msg(p, q)), log_time=int(t))
         elif kind == "tf":
             _, t, parent, child, tr, q = item
-            ch = self._channel(TOPIC_TF, lambda c: fc.FrameTransformChannel(TOPIC_TF, context=c))
+            ch = self._channel(TOPIC_TF, std[TOPIC_TF])
             v, r = vec_quat(tr, q)
             msg = fm.FrameTransform(
                 timestamp=stamp(t), parent_frame_id=parent, child_frame_id=child, translation=v, rotation=r,
@@ -374,7 +382,7 @@ class RecordWriter:
             ch.log(msg, log_time=int(t))
         elif kind == "gps":
             _, t, lat, lon, alt, h_acc = item
-            ch = self._channel(TOPIC_GPS, lambda c: fc.LocationFixChannel(TOPIC_GPS, context=c))
+            ch = self._channel(TOPIC_GPS, std[TOPIC_GPS])
             kw = {}
             if h_acc is not None:
                 var = float(h_acc) ** 2
@@ -389,13 +397,11 @@ class RecordWriter:
             ch.log(msg, log_time=int(t))
         elif kind == "json":
             _, topic, schema_key, t, values = item
-            ch = self._channel(
-                topic, lambda c: foxglove.Channel(topic, schema=JSON_SCHEMAS[schema_key], message_encoding="json", context=c)
-            )  # fmt: skip
+            ch = self._channel(topic, _json_channel(topic, schema_key))
             ch.log(json.dumps(jsonable(values)).encode(), log_time=int(t))
         elif kind == "route":
             _, t, pts, labels = item
-            ch = self._channel(TOPIC_ROUTE, lambda c: fc.SceneUpdateChannel(TOPIC_ROUTE, context=c))
+            ch = self._channel(TOPIC_ROUTE, std[TOPIC_ROUTE])
             ch.log(_route_msg(t, pts, labels), log_time=int(t))
         elif kind == "raw":
             _, topic, sname, senc, sdata, menc, t, data, meta = item
@@ -494,6 +500,35 @@ def _route_msg(t: int, pts: np.ndarray, labels: list[str]):
 
 PREVIEW_MAX_WIDTH = 320  # a depth preview's largest width (px); 640x192 maps preview at 320x96
 PREVIEW_JPEG_QUALITY = 80  # ~4-5 KB a preview at 320x96 (the demo's truth and RTS-Mono-XS depth)
+
+
+def _json_channel(topic: str, schema_key: str):
+    import foxglove
+
+    return lambda c: foxglove.Channel(topic, schema=JSON_SCHEMAS[schema_key], message_encoding="json", context=c)
+
+
+def _pose_channel(topic: str):
+    from foxglove import channels as fc
+
+    return lambda c: fc.PoseInFrameChannel(topic, context=c)
+
+
+@functools.cache
+def _standard_channels() -> dict:
+    """topic -> channel factory (``factory(context)``) of the topics every flight writes, in the record and live."""
+    from foxglove import channels as fc
+
+    return {
+        TOPIC_IMAGE: lambda c: fc.CompressedImageChannel(TOPIC_IMAGE, context=c),
+        TOPIC_CALIBRATION: lambda c: fc.CameraCalibrationChannel(TOPIC_CALIBRATION, context=c),
+        TOPIC_TF: lambda c: fc.FrameTransformChannel(TOPIC_TF, context=c),
+        TOPIC_POSE: _pose_channel(TOPIC_POSE),
+        TOPIC_GPS: lambda c: fc.LocationFixChannel(TOPIC_GPS, context=c),
+        TOPIC_TELEMETRY: _json_channel(TOPIC_TELEMETRY, "telemetry"),
+        TOPIC_EVENTS: _json_channel(TOPIC_EVENTS, "events"),
+        TOPIC_ROUTE: lambda c: fc.SceneUpdateChannel(TOPIC_ROUTE, context=c),
+    }
 
 
 class _Typed:

@@ -170,3 +170,29 @@ def test_live_scale_and_quality_out_of_range_are_one_clear_error():
             _live_options(argparse.Namespace(**{**base, **bad}))
     opts = _live_options(argparse.Namespace(**{**base, "live_scale": 0.5, "live_jpeg_quality": 60}))
     assert opts.image_scale == 0.5 and opts.jpeg_quality == 60 and opts.live_image_size(640, 192) == (320, 96)
+
+
+def test_a_viewer_connected_before_the_flight_gets_the_first_message_of_every_standard_channel(writer):
+    """The channels every flight has are advertised when the live view starts: a viewer already there subscribes
+    before their first message, so a one-off one (a mission event, the route) is not lost in the subscribe round
+    trip (channels made on first use went out before their subscription arrived)."""
+    from flights.record.schema import TOPIC_EVENTS, TOPIC_IMAGE, TOPIC_POSE, TOPIC_ROUTE, TOPIC_TELEMETRY, TOPIC_TF
+    from tests.helpers import LiveViewer
+
+    w = writer(rates=())
+    viewer = LiveViewer(w.live_port)
+    viewer.start()
+    standard = {TOPIC_EVENTS, TOPIC_IMAGE, TOPIC_POSE, TOPIC_ROUTE, TOPIC_TELEMETRY, TOPIC_TF}
+    wait_for(lambda: standard <= set(viewer.advertised), 30, "the standard channels advertised before any message")
+    ready = w._live_ready
+    wait_for(lambda: all(ready[t].has_sinks() for t in standard), 30, "the viewer subscribed to each")
+    w.log_event(1_000, "mission", "uploaded 12 items")  # one message each, once
+    w.log_telemetry(1_000, {"armed": False})
+    w.log_pose(1_000, np.zeros(3), np.array([1.0, 0, 0, 0]))
+    wait_for(lambda: {TOPIC_EVENTS, TOPIC_TELEMETRY, TOPIC_POSE} <= set(viewer.received), 30, "the first messages")
+    w.close()
+    viewer.join(10)
+    assert viewer.error is None
+    assert (
+        viewer.received[TOPIC_EVENTS] == 1 and json.loads(viewer.payloads[TOPIC_EVENTS])["text"] == "uploaded 12 items"
+    )
