@@ -76,7 +76,8 @@ The package, one job a module:
 
 ==================  ===========================================================================
 :mod:`.schema`      topic names, frame ids, JSON schemas, Foxglove message pieces
-:mod:`.codecs`      camera images (JPEG/PNG) and depth maps (log16, 32FC1) to bytes and back
+:mod:`.codecs`      camera images (JPEG/PNG) and depth maps (log16z, log16, 32FC1) to bytes and back
+:mod:`.channels`    the Foxglove channels and messages written (record and live view alike)
 :mod:`.writer`      :class:`RecordWriter`: the background writer thread and its failure report
 :mod:`.reader`      :class:`RecordReader`: frames and messages of a finished or unfinished file
 :mod:`.recovery`    :func:`recover`: a cut file copied into a finalized one (``uavdepth repair``)

@@ -1,14 +1,14 @@
 """Writing a flight record: :class:`RecordWriter`, its background thread, and what it says when writing fails.
 
 How the thread, its queue and the timed chunk flushes bound what a crash can
-lose is told in :mod:`flights.record`.  foxglove-sdk is imported where the
+lose is told in :mod:`flights.record`; its channels and messages are made in
+:mod:`flights.record.channels`.  foxglove-sdk is imported where the
 writer opens its file, not at module level, so commands that only read
 records (or only build the CLI) do not load it.
 """
 
 from __future__ import annotations
 
-import functools
 import json
 import queue
 import shutil
@@ -24,11 +24,21 @@ from flights.common.jsonable import jsonable
 from flights.common.types import Intrinsics
 from flights.live import LiveOptions, LiveServer
 from flights.record import codecs
+from flights.record.channels import (
+    LiveRated,
+    TypedChannel,
+    calibration_msg,
+    json_channel,
+    live_image_msg,
+    location_fix_msg,
+    pose_channel,
+    preview_msg,
+    route_msg,
+    standard_channels,
+)
 from flights.record.schema import (
-    FRAME_BODY,
     FRAME_CAMERA,
     FRAME_WORLD,
-    JSON_SCHEMAS,
     PREVIEW_SUFFIX,
     TOPIC_CALIBRATION,
     TOPIC_EVENTS,
@@ -137,7 +147,7 @@ class RecordWriter:
         self._live_ready: dict[str, Any] = {}
         if live:
             self._server = LiveServer(live if isinstance(live, LiveOptions) else LiveOptions())
-            self._live_ready = {topic: make(self._server.context) for topic, make in _standard_channels().items()}
+            self._live_ready = {topic: make(self._server.context) for topic, make in standard_channels().items()}
         self._thread = threading.Thread(target=self._run, name="record-writer", daemon=True)
         self._thread.start()
 
@@ -318,8 +328,8 @@ class RecordWriter:
             live = None
             if self._server is not None:
                 made = self._live_ready.pop(topic, None) or factory(self._server.context)
-                live = _LiveRated(_Typed(made), self._server.options.interval_s(topic))
-            ch = self._channels[topic] = _Typed(factory(self._ctx), live)
+                live = LiveRated(TypedChannel(made), self._server.options.interval_s(topic))
+            ch = self._channels[topic] = TypedChannel(factory(self._ctx), live)
         return ch
 
     def _write(self, item: tuple) -> None:
@@ -328,7 +338,7 @@ class RecordWriter:
         from foxglove import messages as fm
 
         kind = item[0]
-        std = _standard_channels()
+        std = standard_channels()
         live = self._server.options if self._server is not None and self._server.options.reencodes_images else None
         if kind == "image":
             _, t, rgb = item
@@ -341,8 +351,8 @@ class RecordWriter:
             ch = self._channel(TOPIC_CALIBRATION, std[TOPIC_CALIBRATION])
             live_msg = None
             if live:  # the live view's images are resized: so is the calibration Foxglove projects them with
-                live_msg = lambda: _calibration_msg(t, intr.scaled(*live.live_image_size(intr.width, intr.height)))  # noqa: E731
-            ch.log(_calibration_msg(t, intr), log_time=int(t), live_msg=live_msg)
+                live_msg = lambda: calibration_msg(t, intr.scaled(*live.live_image_size(intr.width, intr.height)))  # noqa: E731
+            ch.log(calibration_msg(t, intr), log_time=int(t), live_msg=live_msg)
         elif kind == "depth":
             _, topic, t, depth = item
             # a topic carried over raw (a resumed replay) keeps the codec its messages already have
@@ -370,7 +380,7 @@ class RecordWriter:
                 self._write_preview(topic, int(t), depth)
         elif kind == "pose":
             _, topic, t, p, q = item
-            ch = self._channel(topic, _pose_channel(topic))
+            ch = self._channel(topic, pose_channel(topic))
             ch.log(fm.PoseInFrame(timestamp=stamp(t), frame_id=FRAME_WORLD, pose=pose_msg(p, q)), log_time=int(t))
         elif kind == "tf":
             _, t, parent, child, tr, q = item
@@ -382,27 +392,15 @@ class RecordWriter:
             ch.log(msg, log_time=int(t))
         elif kind == "gps":
             _, t, lat, lon, alt, h_acc = item
-            ch = self._channel(TOPIC_GPS, std[TOPIC_GPS])
-            kw = {}
-            if h_acc is not None:
-                var = float(h_acc) ** 2
-                kw = {
-                    "position_covariance": [var, 0, 0, 0, var, 0, 0, 0, 4 * var],
-                    "position_covariance_type": fm.LocationFixPositionCovarianceType.DiagonalKnown,
-                }
-            msg = fm.LocationFix(
-                timestamp=stamp(t), frame_id=FRAME_BODY, latitude=float(lat), longitude=float(lon),
-                altitude=float(alt), **kw,
-            )  # fmt: skip
-            ch.log(msg, log_time=int(t))
+            self._channel(TOPIC_GPS, std[TOPIC_GPS]).log(location_fix_msg(t, lat, lon, alt, h_acc), log_time=int(t))
         elif kind == "json":
             _, topic, schema_key, t, values = item
-            ch = self._channel(topic, _json_channel(topic, schema_key))
+            ch = self._channel(topic, json_channel(topic, schema_key))
             ch.log(json.dumps(jsonable(values)).encode(), log_time=int(t))
         elif kind == "route":
             _, t, pts, labels = item
             ch = self._channel(TOPIC_ROUTE, std[TOPIC_ROUTE])
-            ch.log(_route_msg(t, pts, labels), log_time=int(t))
+            ch.log(route_msg(t, pts, labels), log_time=int(t))
         elif kind == "raw":
             _, topic, sname, senc, sdata, menc, t, data, meta = item
 
@@ -428,150 +426,15 @@ class RecordWriter:
 
     def _live_image(self, t: int, rgb: np.ndarray, live: LiveOptions):
         """The live view's copy of a camera image: resized and JPEG-encoded as ``live`` says."""
-        from foxglove import messages as fm
-
-        size = live.live_image_size(rgb.shape[1], rgb.shape[0])
-        if size != (rgb.shape[1], rgb.shape[0]):
-            import cv2
-
-            rgb = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)
-        quality = live.jpeg_quality if live.jpeg_quality is not None else self.jpeg_quality
-        data = codecs.encode_image(rgb, "jpeg", quality)
-        return fm.CompressedImage(timestamp=stamp(t), frame_id=FRAME_CAMERA, data=data, format="jpeg")
+        return live_image_msg(t, rgb, live, self.jpeg_quality)
 
     def _write_preview(self, topic: str, t: int, depth: np.ndarray) -> None:
         from foxglove import channels as fc
-        from foxglove import messages as fm
 
-        from flights.common.depth_colours import colourize_depth
-
-        rgb, _, _ = colourize_depth(depth)
-        if rgb.shape[1] > PREVIEW_MAX_WIDTH:  # a picture for eyes: half of 640x192 is plenty, and 2.4x fewer bytes
-            import cv2
-
-            h = max(1, round(rgb.shape[0] * PREVIEW_MAX_WIDTH / rgb.shape[1]))
-            rgb = cv2.resize(rgb, (PREVIEW_MAX_WIDTH, h), interpolation=cv2.INTER_AREA)
-        data = codecs.encode_image(rgb, "jpeg", PREVIEW_JPEG_QUALITY)
         name = preview_topic(topic)
         meta = {"preview_of": topic}  # says what it shows (and that it is no camera frame)
         ch = self._channel(name, lambda c: fc.CompressedImageChannel(name, context=c, metadata=meta))
-        ch.log(fm.CompressedImage(timestamp=stamp(t), frame_id=FRAME_CAMERA, data=data, format="jpeg"), log_time=t)
-
-
-def _calibration_msg(t: int, intr: Intrinsics):
-    from foxglove import messages as fm
-
-    return fm.CameraCalibration(
-        timestamp=stamp(t),
-        frame_id=FRAME_CAMERA,
-        width=int(intr.width),
-        height=int(intr.height),
-        distortion_model="plumb_bob",
-        D=[float(d) for d in intr.distortion],
-        K=[intr.fx, 0.0, intr.cx, 0.0, intr.fy, intr.cy, 0.0, 0.0, 1.0],
-        R=[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-        P=[intr.fx, 0.0, intr.cx, 0.0, 0.0, intr.fy, intr.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
-    )
-
-
-ROUTE_RGBA = (0.1, 0.8, 1.0, 0.9)  # the planned path: cyan, as QGroundControl draws a mission
-
-
-def _route_msg(t: int, pts: np.ndarray, labels: list[str]):
-    """The route as one SceneUpdate entity in the world frame: a line through its corners, a ball and a label at each."""
-    from foxglove import messages as fm
-
-    colour = fm.Color(r=ROUTE_RGBA[0], g=ROUTE_RGBA[1], b=ROUTE_RGBA[2], a=ROUTE_RGBA[3])
-    at = [pose_msg(p, (1.0, 0.0, 0.0, 0.0)) for p in pts]
-    entity = fm.SceneEntity(
-        timestamp=stamp(t),
-        frame_id=FRAME_WORLD,
-        id="route",
-        frame_locked=True,
-        lines=[fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineStrip, pose=pose_msg((0, 0, 0), (1, 0, 0, 0)),
-                                thickness=3.0, scale_invariant=True, color=colour,
-                                points=[fm.Point3(x=float(x), y=float(y), z=float(z)) for x, y, z in pts])],
-        spheres=[fm.SpherePrimitive(pose=p, size=fm.Vector3(x=1.5, y=1.5, z=1.5), color=colour) for p in at],
-        texts=[fm.TextPrimitive(pose=p, billboard=True, font_size=14.0, scale_invariant=True, color=colour, text=label)
-               for p, label in zip(at, labels)],
-    )  # fmt: skip
-    return fm.SceneUpdate(entities=[entity])
-
-
-PREVIEW_MAX_WIDTH = 320  # a depth preview's largest width (px); 640x192 maps preview at 320x96
-PREVIEW_JPEG_QUALITY = 80  # ~4-5 KB a preview at 320x96 (the demo's truth and RTS-Mono-XS depth)
-
-
-def _json_channel(topic: str, schema_key: str):
-    import foxglove
-
-    return lambda c: foxglove.Channel(topic, schema=JSON_SCHEMAS[schema_key], message_encoding="json", context=c)
-
-
-def _pose_channel(topic: str):
-    from foxglove import channels as fc
-
-    return lambda c: fc.PoseInFrameChannel(topic, context=c)
-
-
-@functools.cache
-def _standard_channels() -> dict:
-    """topic -> channel factory (``factory(context)``) of the topics every flight writes, in the record and live."""
-    from foxglove import channels as fc
-
-    return {
-        TOPIC_IMAGE: lambda c: fc.CompressedImageChannel(TOPIC_IMAGE, context=c),
-        TOPIC_CALIBRATION: lambda c: fc.CameraCalibrationChannel(TOPIC_CALIBRATION, context=c),
-        TOPIC_TF: lambda c: fc.FrameTransformChannel(TOPIC_TF, context=c),
-        TOPIC_POSE: _pose_channel(TOPIC_POSE),
-        TOPIC_GPS: lambda c: fc.LocationFixChannel(TOPIC_GPS, context=c),
-        TOPIC_TELEMETRY: _json_channel(TOPIC_TELEMETRY, "telemetry"),
-        TOPIC_EVENTS: _json_channel(TOPIC_EVENTS, "events"),
-        TOPIC_ROUTE: lambda c: fc.SceneUpdateChannel(TOPIC_ROUTE, context=c),
-    }
-
-
-class _Typed:
-    """A channel that takes typed Foxglove messages even when it was opened raw (a carried-over topic).
-
-    Replay and resume copy a topic's first messages as bytes, then log typed
-    messages on the same topic; foxglove's raw ``Channel`` wants bytes, so
-    typed messages are encoded for it (same protobuf schema).
-    """
-
-    def __init__(self, channel, live: _LiveRated | None = None):
-        import foxglove
-
-        self.channel = channel
-        self.live = live
-        self._raw = type(channel) is foxglove.Channel
-
-    def log(self, msg, log_time: int, live_msg=None) -> None:
-        """``live_msg``: a callable making the live view's own version of ``msg`` (made only when one is sent)."""
-        if self.live is not None:
-            self.live.log(live_msg or msg, log_time)
-        if self._raw and hasattr(msg, "encode"):
-            msg = msg.encode()
-        self.channel.log(msg, log_time=log_time)
-
-
-class _LiveRated:
-    """The live view's copy of a channel, at most one message per ``interval_s`` of wall time (0: every one).
-
-    The record keeps every message; a radio link to the ground station gets the rate the user chose
-    (``--live-rate``), so heavy channels (images, depth) do not crowd out telemetry in the SDK's backlog.
-    """
-
-    def __init__(self, channel: _Typed, interval_s: float):
-        self.channel, self.interval_s, self._next = channel, interval_s, 0.0
-
-    def log(self, msg, log_time: int) -> None:
-        """``msg`` a message, or a callable that makes it (called only when it is sent)."""
-        now = time.monotonic()
-        if now < self._next:
-            return
-        self._next = now + self.interval_s
-        self.channel.log(msg() if callable(msg) else msg, log_time)
+        ch.log(preview_msg(t, depth), log_time=t)
 
 
 def _io_reason(exc: BaseException | None) -> str:
