@@ -16,9 +16,10 @@
 * ``loop_30hz_*`` — a 30 Hz loop on the main thread that logs one frame per
   tick while the writer is saturated: the slowest ``log_*`` call and the
   worst lateness of a tick (the writer must never stall the flight loop).
-* ``replay_vs_infer`` — ``uavdepth replay``'s frames/s divided by the bare
-  ``infer_batch`` frames/s of the same model on the same frames (target ≥ 0.9),
-  when the perception package is importable.
+* ``replay_vs_infer`` (also as ``replay_fps_vs_bench: {MODEL: ...}``) —
+  ``uavdepth replay``'s frames/s, decode and write included, divided by the bare
+  ``infer_batch`` frames/s of the same model on the same frames, measured before
+  and after it (target ≥ 0.9), when the perception package is importable.
 * ``flight_model_fps_vs_bench`` — the depth worker's model FPS in a one-minute
   ``fly --sim`` flight (640x192 camera at 10 Hz, RTS-Mono-XS) divided by the same
   model's bench FPS measured right after it (target ≥ 0.8), with the flight's
@@ -243,6 +244,7 @@ def bench_replay(tmp: Path, n: int = 96, model: str = "rtsmono-xs") -> dict:
     infer_fps = (infer_before + bare()) / 2
     return {
         "replay_vs_infer": round(replay_fps / infer_fps, 3),
+        "replay_fps_vs_bench": {model: round(replay_fps / infer_fps, 3)},  # the issue's name for the same ratio
         "replay_fps": round(replay_fps, 2),
         "infer_fps": round(infer_fps, 2),
         "replay_model": model,
