@@ -103,7 +103,7 @@ def _sources(data, split, every: int, min_height: float = 0.0) -> list[_Source]:
             raise UserError(f"--data {p}: no such file or folder")
         if p.is_file():
             records.append(p)
-        elif found := sorted(p.glob("*.mcap")):
+        elif found := sorted(p.rglob("*.mcap")):  # a folder of records, at any depth (as train's --data reads it)
             records += found
         elif kitti.drive_folders(p):
             kitti_roots.append(p)

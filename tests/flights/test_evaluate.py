@@ -250,6 +250,12 @@ def test_records_with_truth_pool_all_frames(tmp_path):
     metric = evaluate(model, a, metric=True, every=2, backend="onnxruntime", progress=False)
     assert metric["frames"] == 2
     assert_metrics(metric["metrics"], record_reference([fa[0], fa[2]], scale=False)[0])
+    # a folder of flight folders, as training_data writes it (heldout/w7-streets/record.mcap ...): found below
+    for name, rec in (("w1", a), ("w2", b)):
+        (tmp_path / "flights" / name).mkdir(parents=True)
+        rec.rename(tmp_path / "flights" / name / "record.mcap")
+    nested = evaluate(model, tmp_path / "flights", backend="onnxruntime", progress=False)
+    assert nested["frames"] == 5 and nested["metrics"] == pytest.approx(res["metrics"])
 
 
 # ---------------------------------------------------------------------------
