@@ -30,10 +30,14 @@ def test_replay_then_compare(cli, record, tmp_path):
     out = tmp_path / "new.mcap"
     r = cli("replay", str(record), "--models", "rtsmono-xs,rtsmono-s", "--out", str(out), "--batch", "3")
     assert r.returncode == 0, r.stderr
-    r = cli("compare", str(out), "--out", str(tmp_path / "rep"))
+    r = cli("compare", str(out), "--out", str(tmp_path / "rep"), "--bench", "0.2")
     assert r.returncode == 0, r.stderr
     data = json.loads((tmp_path / "rep" / "metrics.json").read_text())
     assert set(data["models"]) == {"a", "rtsmono-xs", "rtsmono-s"}
+    # the bench timed the two built-ins here and left out the record's own synthetic "a", saying why
+    assert data["models"]["rtsmono-xs"]["bench"]["fps"] > 0 and data["models"]["rtsmono-s"]["bench"]["fps"] > 0
+    assert data["models"]["a"]["bench"]["fps"] is None and "'a'" in data["models"]["a"]["bench"]["skipped"]
+    assert "FPS (bench)" in r.stdout
     for name in ("rtsmono-xs", "rtsmono-s"):  # the shipped default, and a built-in with no weights
         assert data["models"][name]["untrained"] is (get_card(name).weights.status == "untrained")
     assert data["models"]["rtsmono-s"]["untrained"] is True

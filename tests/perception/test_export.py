@@ -98,7 +98,7 @@ def test_int8_by_nncf_and_by_onnxruntime_both_run_near_fp32(tmp_path):
     from perception.bench import synthetic_scene
     from perception.export import int8_quantizer, nncf_installed
 
-    card = get_card("rtsmono-xs").at_size(*SMALL)
+    card = get_card("litemono-tiny").at_size(*SMALL)  # attention blocks, as RTS-Mono has; the smallest
     calib = tmp_path / "calib"
     calib.mkdir()
     for i in range(6):
