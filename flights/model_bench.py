@@ -35,18 +35,21 @@ class ModelBench:
     skipped: str | None = None
 
 
-def machine() -> str:
-    """The CPU this bench ran on, in words (model name and cores)."""
-    name = platform.processor() or platform.machine()
+def cpu_model() -> str:
+    """This machine's CPU model name (/proc/cpuinfo's, else what ``platform`` knows)."""
     try:
         with open("/proc/cpuinfo") as f:
             for line in f:
                 if line.startswith("model name"):
-                    name = line.split(":", 1)[1].strip()
-                    break
+                    return line.split(":", 1)[1].strip()
     except OSError:
         pass
-    return f"{name}, {os.cpu_count()} cores"
+    return platform.processor() or platform.machine()
+
+
+def machine() -> str:
+    """The CPU this bench ran on, in words (model name and cores)."""
+    return f"{cpu_model()}, {os.cpu_count()} cores"
 
 
 def bench_models(cards: dict[str, dict], seconds: float, backend: str = "auto", threads: int = 2) -> dict[str, ModelBench]:  # fmt: skip
@@ -76,4 +79,4 @@ def bench_models(cards: dict[str, dict], seconds: float, backend: str = "auto", 
     return out
 
 
-__all__ = ["ModelBench", "bench_models", "machine"]
+__all__ = ["ModelBench", "bench_models", "cpu_model", "machine"]

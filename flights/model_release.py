@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import platform
 import sys
 import tempfile
 from pathlib import Path
@@ -38,15 +37,9 @@ HELDOUT_MIN_HEIGHT_M = 10.0  # frames in flight only (take-off and landing frame
 def _hardware() -> str:
     import os
 
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{os.cpu_count()} cores of {cpu}, no GPU"
+    from flights.model_bench import cpu_model
+
+    return f"{os.cpu_count()} cores of {cpu_model()}, no GPU"
 
 
 def _precision(cfg: dict) -> str:
