@@ -1,21 +1,34 @@
 # Built-in model card: litemono. params/gflops are measured from perception.nets at input.size
 # (gflops = multiply-accumulates x 1e-9, the papers' convention); tests keep them in sync.
+# Written by `python -m flights.model_release` from a finished `uavdepth train` run.
 name: litemono
 version: 0.1.0
 task: depth
 architecture: litemono
 description: 'Lite-Mono (base): encoder [48,80,128]x[4,4,10] with Lite-Mono''s decoder'
 params: 3074747
-gflops: 5.015
+gflops: 1.254
 input:
-  size: [640, 192]
+  size: [320, 96]
   multiple: 16
   color: rgb
   mean: [0.45, 0.45, 0.45]
   std: [0.225, 0.225, 0.225]
   resize: stretch
-output: {kind: disparity, min_depth: 0.1, max_depth: 100.0, relative: true}
-weights: {status: untrained, seed: 0, checkpoint: null}
-licence: MIT (this implementation); no trained weights shipped
-training_data: 'none: seeded random initialisation (torch.manual_seed(0)); train or load a checkpoint for real depth'
+output: {kind: disparity, min_depth: 1.0, max_depth: 1000.0, relative: true}
+weights: {status: trained, seed: 0, checkpoint: weights/litemono.pt, onnx: weights/litemono-320x96.onnx}
+licence: MIT (this implementation and these weights, trained by the uavdepth authors)
+training_data: simulated city flights of uavdepth's own sim; see training.data
 paper: Zhang et al., Lite-Mono, CVPR 2023
+heldout_metrics: {abs_rel: 0.1952, sq_rel: 3.4744, rmse: 10.7737, rmse_log: 0.2229, a1: 0.7383, a2: 0.9152, a3: 0.9664, frames: 825}
+training:
+  data: 'uavdepth sim flights (python -m flights.training_data): w1-corridor, w1-orbit, w1-streets, w1-survey, w2-corridor,
+    w2-orbit, w2-streets, w2-survey, w3-corridor, w3-orbit, w3-streets, w3-survey; held out: world 7 (w7-corridor, w7-orbit,
+    w7-streets, every 5th frame at least 10 m above home)'
+  recipe: 'self-supervised (RTS-Mono''s loss: photometric min-reprojection with auto-masking, edge-aware smoothness, cross-scale
+    consistency on 4 of each batch), poses record, Adam lr 0.0002 cosine, batch 12, fp32 (this CPU has no bf16) precision,
+    depth range 1-1000 m, seed 0'
+  resolution: [320, 96]
+  steps: 1000
+  wall_time_s: 3406.6
+  hardware: 2 cores of AMD EPYC, no GPU

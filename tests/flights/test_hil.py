@@ -98,7 +98,8 @@ def test_fly_over_a_serial_line_to_the_sim_with_a_video_camera_then_compare(cli,
     assert heights.max() > 8.0  # the frames were taken in flight, at the mission's 10 m
 
     report = tmp_path / "report"
-    r = cli("compare", str(out / "record.mcap"), "--reference", "rtsmono-xs", "--out", str(report), timeout=300)
+    r = cli("compare", str(out / "record.mcap"), "--reference", "rtsmono-xs", "--out", str(report), "--bench", "0",
+            timeout=300)  # fmt: skip
     assert r.returncode == 0, r.stdout + r.stderr
     metrics = json.loads((report / "metrics.json").read_text())
     assert metrics["reference"] == "rtsmono-xs"

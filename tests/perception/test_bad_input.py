@@ -86,7 +86,7 @@ def test_card_missing_a_field(tmp_path):
 
 
 def test_builtin_cards_reject_bad_sizes(tmp_path):
-    text = (CARDS_DIR / "litemono.yaml").read_text().replace("size: [640, 192]", "size: [640, 190]")
+    text = (CARDS_DIR / "litemono-small.yaml").read_text().replace("size: [640, 192]", "size: [640, 190]")
     (tmp_path / "c.yaml").write_text(text)
     with pytest.raises(ConfigError, match="divisible by 16"):
         load_card(tmp_path / "c.yaml")

@@ -209,9 +209,9 @@ def test_untrained_label_only_on_untrained_models(pkg, capsys):
     assert not _is_untrained(trained) and _is_untrained(untrained)
     from types import SimpleNamespace as Result  # the report reads a flights.compare.Comparison by attribute
 
-    result = Result(models={NAME: Result(untrained=_is_untrained(trained)), "litemono": Result(untrained=True)})
-    assert _label(NAME, result.models[NAME]) == NAME and _label("litemono", result.models["litemono"]).endswith("†")
-    assert NAME not in _untrained_note(result) and "litemono" in _untrained_note(result)
+    result = Result(models={NAME: Result(untrained=_is_untrained(trained)), "rtsmono-s": Result(untrained=True)})
+    assert _label(NAME, result.models[NAME]) == NAME and _label("rtsmono-s", result.models["rtsmono-s"]).endswith("†")
+    assert NAME not in _untrained_note(result) and "rtsmono-s" in _untrained_note(result)
 
 
 def test_models_info_shows_training_and_where_the_files_are(pkg, capsys):
@@ -219,7 +219,7 @@ def test_models_info_shows_training_and_where_the_files_are(pkg, capsys):
     out = capsys.readouterr().out
     assert "training:" in out and "heldout_metrics:" in out and "wall_time_s: 0.0" in out
     assert f"# weights.onnx: {pkg / 'weights' / f'{NAME}-96x32.onnx'}" in out
-    cmd_info(argparse.Namespace(name="litemono"))
+    cmd_info(argparse.Namespace(name="litemono-small"))  # a built-in that ships no weights
     out = capsys.readouterr().out
     assert "training:" not in out and "heldout_metrics" not in out and "# weights" not in out
 
