@@ -244,10 +244,11 @@ def fly(opts: FlightOptions) -> FlightSummary:
     return summary
 
 
-# A frame's share of a record (JPEG q90 + one model's log16 depth + the sim's truth + poses), measured on
-# bench/record.py's rendered 640x192 frames: 137 KB, i.e. ~1.1 byte per camera pixel; a model adds ~0.6.
-RECORD_BYTES_PER_PIXEL = 0.6
-RECORD_BYTES_PER_PIXEL_PER_MODEL = 0.6
+# A frame's share of a record (JPEG q90, the sim's truth, log16z depth, 2 Hz depth previews, poses), measured:
+# bench/record.py's 640x192 frames 117 KB with one model's depth (0.95 byte per camera pixel, the model's map 0.42);
+# the demo's 480x270 flight 0.79 (RTS-Mono-XS's map 0.26), its replay with Lite-Mono added 0.99. Rounded up.
+RECORD_BYTES_PER_PIXEL = 0.55
+RECORD_BYTES_PER_PIXEL_PER_MODEL = 0.45
 
 
 def expected_record_bytes(spec, route, n_models: int, timeout_s: float | None) -> tuple[int, float]:
