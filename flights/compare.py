@@ -301,15 +301,13 @@ def compare(
         )
     bench = None
     if bench_s > 0:
-        from dataclasses import asdict as as_dict
-
         from flights.model_bench import bench_models, machine
 
-        threads = 2
-        timed = bench_models({m: r.card for m, r in out_models.items()}, bench_s, threads=threads)
+        threads, backend = 2, "auto"
+        timed = bench_models({m: r.card for m, r in out_models.items()}, bench_s, backend=backend, threads=threads)
         for m, b in timed.items():
-            out_models[m].bench = as_dict(b)
-        bench = {"machine": machine(), "seconds": bench_s, "threads": threads, "backend": "auto"}
+            out_models[m].bench = asdict(b)
+        bench = {"machine": machine(), "seconds": bench_s, "threads": threads, "backend": backend}
     return Comparison(
         bench=bench,
         record=str(reader.path),

@@ -112,7 +112,7 @@ def deployment_table(result: Comparison) -> str:
         why = b.get("skipped")
         fps = _fmt(b.get("fps"), 1) if not why else f'<span title="{html.escape(why)}">–</span>'
         rows.append(
-            f"<tr><td>{_label(name, r)}</td><td>{_fmt(r.card.get('params_m') or _params_m(r.card), 2)}</td>"
+            f"<tr><td>{_label(name, r)}</td><td>{_fmt(_params_m(r.card), 2)}</td>"
             f"<td>{_input_size(r.card)}</td><td>{fps}</td><td>{_fmt(lat, 1)}</td>"
             f"<td>{_fmt(r.overall.get('a1'))}</td><td>{_fmt(r.overall.get('rmse'))}</td>"
             f"<td>{html.escape(b.get('backend') or r.backend or '–')}</td>"
@@ -181,7 +181,7 @@ def speed_table(result: Comparison) -> str:
         d = r.drops
         rows.append(
             "<tr>"
-            f"<td>{_label(name, r)}</td><td>{_fmt(card.get('params_m') or _params_m(card), 2)}</td>"
+            f"<td>{_label(name, r)}</td><td>{_fmt(_params_m(card), 2)}</td>"
             f"<td>{_input_size(card)}</td><td>{_fmt(card.get('gflops'), 2)}</td>"
             f"<td>{_fmt(lat['mean'], 1)}</td><td>{_fmt(lat['p95'], 1)}</td>"
             f"<td>{_fmt(r.fps_model, 1)}</td><td>{html.escape(r.measured_in)}</td><td>{html.escape(r.backend or '–')}</td>"
@@ -223,6 +223,9 @@ def _input_size(card: dict) -> str:
 
 
 def _params_m(card: dict):
+    """A card's parameter count in millions (its ``params_m``, or ``params`` when that is a raw count)."""
+    if card.get("params_m"):
+        return card["params_m"]
     p = card.get("params")
     if isinstance(p, (int, float)) and p > 1000:
         return p / 1e6

@@ -346,8 +346,7 @@ def expand(spec: MissionSpec) -> list:
     for index, item in enumerate(spec.route):
         if isinstance(item, PLANNER_TYPES):
             item = _with_route_alt(item, index, alt)
-            alt = item.alt - home.alt if item.alt_mode == "amsl" else item.alt
-        elif isinstance(item, TakeoffItem):
+        if isinstance(item, TakeoffItem):
             alt = item.alt
         elif getattr(item, "alt", None) is not None and hasattr(item, "alt_mode"):
             alt = item.alt - home.alt if item.alt_mode == "amsl" else item.alt

@@ -208,7 +208,7 @@ def export_model(
         if fp16:
             final, precision = _to_fp16(fp32_path, Path(tmp) / "fp16.onnx"), "fp16"
         elif int8:
-            convert = _to_int8_nncf if quantizer == "nncf" else _to_int8
+            convert = _to_int8_nncf if quantizer == "nncf" else _to_int8_ort
             final, precision = convert(fp32_path, Path(tmp) / "int8.onnx", card, calibrate), "int8"
         _write_metadata(final, card, precision, quantizer)
         diff = float("nan")
@@ -293,7 +293,7 @@ def _has_attention(card: ModelCard) -> bool:
     return (card.architecture or "").startswith(("litemono", "rtsmono"))
 
 
-def _to_int8(src: Path, dst: Path, card: ModelCard, calibrate) -> Path:
+def _to_int8_ort(src: Path, dst: Path, card: ModelCard, calibrate) -> Path:
     from onnxruntime.quantization import CalibrationDataReader, QuantFormat, QuantType, quantize_static
 
     inputs = _calibration_inputs(card, calibrate)

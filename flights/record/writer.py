@@ -131,7 +131,6 @@ class RecordWriter:
         self.depth_mantissa_bits = depth_mantissa_bits  # 32FC1 only
         self.flush_interval_s = flush_interval_s
         self._channels: dict[str, Any] = {}
-        self._raw_schemas: dict[str, str] = {}  # topic -> schema name, for topics opened by log_raw
         self._raw_codecs: dict[str, str] = {}  # topic -> depth codec name, for depth topics opened by log_raw
         self._queue: queue.Queue = queue.Queue(maxsize=queue_size)
         self._block = block_when_full  # offline work (replay, import) waits instead of dropping
@@ -345,7 +344,11 @@ class RecordWriter:
             data = codecs.encode_image(rgb, self.image_encoding, self.jpeg_quality)
             ch = self._channel(TOPIC_IMAGE, std[TOPIC_IMAGE])
             msg = fm.CompressedImage(timestamp=stamp(t), frame_id=FRAME_CAMERA, data=data, format=self.image_encoding)
-            ch.log(msg, log_time=int(t), live_msg=(lambda: self._live_image(t, rgb, live)) if live else None)
+            ch.log(
+                msg,
+                log_time=int(t),
+                live_msg=(lambda: live_image_msg(t, rgb, live, self.jpeg_quality)) if live else None,
+            )
         elif kind == "calib":
             _, t, intr = item
             ch = self._channel(TOPIC_CALIBRATION, std[TOPIC_CALIBRATION])
@@ -409,7 +412,6 @@ class RecordWriter:
                 return foxglove.Channel(topic, schema=schema, message_encoding=menc, context=c, metadata=meta or None)
 
             self._channel(topic, make).log(data, log_time=int(t))
-            self._raw_schemas.setdefault(topic, sname)
             if topic not in self._raw_codecs:
                 named = codecs.codec_of(meta) if meta else None
                 if named is not None or sname == "foxglove.RawImage":
@@ -423,10 +425,6 @@ class RecordWriter:
             self._mcap.write_metadata(name, values)
         else:  # pragma: no cover - programming error
             raise ValueError(f"unknown record item {kind!r}")
-
-    def _live_image(self, t: int, rgb: np.ndarray, live: LiveOptions):
-        """The live view's copy of a camera image: resized and JPEG-encoded as ``live`` says."""
-        return live_image_msg(t, rgb, live, self.jpeg_quality)
 
     def _write_preview(self, topic: str, t: int, depth: np.ndarray) -> None:
         from foxglove import channels as fc
