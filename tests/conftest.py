@@ -30,3 +30,12 @@ def run_cli(
 @pytest.fixture
 def cli():
     return run_cli
+
+
+@pytest.fixture
+def s3_server(monkeypatch):
+    """A real S3-compatible server (moto, loopback) with one bucket; see :mod:`tests.s3_server`."""
+    from tests.s3_server import s3_server as start_s3_server
+
+    with start_s3_server(monkeypatch) as server:
+        yield server
