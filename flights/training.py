@@ -5,7 +5,10 @@ run is :func:`perception.train.fit`, and ``--out DIR`` receives its
 checkpoints, CSV and TensorBoard logs (``DIR/weights.pt`` is what
 ``uavdepth models export NAME --checkpoint DIR/weights.pt`` and ``uavdepth eval``
 take).  ``--resume DIR`` continues a run where it stopped (a killed run
-included), with the data and settings it started with.
+included), with the data and settings it started with.  ``--workers N`` (N > 1)
+trains data-parallel: PyTorch DDP through Ray Train
+(:mod:`perception.train_ddp`), on this machine or, with ``--address``, a Ray
+cluster; ``--batch`` stays the global batch.
 """
 
 from __future__ import annotations
@@ -53,6 +56,10 @@ def register(subparsers) -> None:
     p.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto")
     p.add_argument("--threads", type=int, help="torch threads (default: torch's choice)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, metavar="N",
+                   help="data-parallel ranks (PyTorch DDP through Ray; default 1: one process); --batch is the global batch")  # fmt: skip
+    p.add_argument("--address", metavar="ADDR",
+                   help="Ray cluster to run the --workers on (auto, HOST:PORT, ray://HOST:PORT; default: start Ray here)")  # fmt: skip
     p.add_argument("--checkpoint-every", type=float, default=300.0, metavar="S", help="seconds between checkpoints")
     p.add_argument("--val-every", type=int, default=500, metavar="STEPS")
     p.add_argument("--cache", metavar="DIR", help="frame cache folder (default ~/.cache/uavdepth/train)")
@@ -72,7 +79,8 @@ def _resolve(args) -> dict:
         if args.min_baseline:
             s["min_baseline"] = args.min_baseline  # triplets chosen anew from here on (run.json's sessions say when)
         s["out"], s["resume"] = args.resume, True
-        return s
+        s["workers"] = args.workers or s.get("workers") or 1  # a DDP run resumes as one unless told otherwise
+        return _check_workers(s, args)
     if not args.model or not args.data:
         raise UserError("train needs --model and --data (or --resume DIR)")
     from perception.registry import get_card, parse_size
@@ -95,7 +103,7 @@ def _resolve(args) -> dict:
             assert len(depth_range) == 2 and 0 < depth_range[0] < depth_range[1]
         except (ValueError, AssertionError):
             raise UserError(f"--depth-range {args.depth_range!r}: expected MIN,MAX metres with 0 < MIN < MAX") from None
-    return {
+    s = {
         "depth_range": depth_range, "init_depth": args.init_depth, "warmup": args.warmup,
         "model": args.model, "data": args.data, "val": args.val or [], "size": list(size), "steps": args.steps,
         "epochs": args.epochs, "batch": args.batch, "lr": args.lr, "poses": args.poses,
@@ -103,8 +111,21 @@ def _resolve(args) -> dict:
         "min_baseline": args.min_baseline or 1.0, "intrinsics": intrinsics, "split": args.split, "init": args.init,
         "out": args.out or f"runs/{args.model}", "device": args.device, "precision": args.precision,
         "threads": args.threads, "seed": args.seed, "checkpoint_every": args.checkpoint_every,
-        "val_every": args.val_every, "cache": args.cache, "resume": False,
+        "val_every": args.val_every, "cache": args.cache, "resume": False, "workers": args.workers or 1,
     }  # fmt: skip
+    return _check_workers(s, args)
+
+
+def _check_workers(s: dict, args) -> dict:
+    n = s["workers"]
+    if n < 1:
+        raise UserError(f"--workers {n}: must be at least 1")
+    if s["batch"] % n:
+        raise UserError(f"--batch {s['batch']} is the global batch: it must divide evenly among --workers {n} "
+                        f"(each worker takes batch/N), e.g. --batch {s['batch'] - s['batch'] % n or n}")  # fmt: skip
+    if args.address and n < 2:
+        raise UserError("--address runs data-parallel workers on a Ray cluster: it needs --workers 2 or more")
+    return s
 
 
 def _cmd_train(args) -> int:
@@ -149,8 +170,15 @@ def _cmd_train(args) -> int:
                             description=f"training {s['model']} loss {row['loss']:.4f}{val_txt}")  # fmt: skip
 
         try:
-            last = fit(s["model"], cache, out, cfg, val_cache=val, resume=s["resume"], init=s["init"], log=log,
-                       min_baseline=s["min_baseline"], run_args=s)  # fmt: skip
+            if s["workers"] > 1:
+                from perception.train_ddp import fit_distributed
+
+                last = fit_distributed(s["model"], cache, out, cfg, s["workers"], args.address, val_cache=val,
+                                       resume=s["resume"], init=s["init"], log=log, min_baseline=s["min_baseline"],
+                                       run_args=s)  # fmt: skip
+            else:
+                last = fit(s["model"], cache, out, cfg, val_cache=val, resume=s["resume"], init=s["init"], log=log,
+                           min_baseline=s["min_baseline"], run_args=s)  # fmt: skip
         except KeyboardInterrupt:
             err.print(f"stopped; checkpoint saved: resume with `uavdepth train --resume {out}`")
             return 130

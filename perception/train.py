@@ -25,6 +25,9 @@ Adam (lr 1e-4, batch 12, cosine schedule: the paper's settings).
   validation frames) and TensorBoard scalars in ``tb/`` when tensorboard is
   installed.  ``resume=True`` continues a run from its ``checkpoint.pt``;
   random seeds are fixed, so a run is repeatable.
+* ``dist`` (:mod:`perception.train_ddp`, ``uavdepth train --workers N``) runs the
+  same loop as one rank of a PyTorch DDP group: each step's global batch is
+  split among the ranks, and rank 0 alone validates and writes ``out/``.
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ import json
 import math
 import os
 import signal
+import threading
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -138,6 +142,9 @@ class Trainer:
         self.scaler = torch.amp.GradScaler("cuda") if self.device.type == "cuda" else None
         self.gen = torch.Generator().manual_seed(cfg.seed)
         self.step = 0
+        # Data-parallel hooks (perception.train_ddp sets them): the modules each step's first forward goes
+        # through (DDP wrappers), the number of ranks and a mean of a tensor over them.
+        self.model, self.pose_model, self.world, self.reduce = self.net, self.pose_net, 1, None
 
     def start_at_depth(self, depth_m: float) -> None:
         """Set the disparity heads' bias so the untrained network predicts ``depth_m`` everywhere.
@@ -212,7 +219,7 @@ class Trainer:
         net_in = batch["net_input"].to(self.device)
         K = batch["K"].to(self.device)
         with _autocast(cfg):
-            outputs = self.net(net_in)
+            outputs = self.model(net_in)
         outputs = {k: v.float() for k, v in outputs.items()}
         scales = sorted(s for (_, s) in outputs)
         terms = {}
@@ -222,7 +229,7 @@ class Trainer:
         else:
             if self.pose_net is not None:
                 with _autocast(cfg):
-                    T_prev = losses.pose_to_matrix(self.pose_net(torch.cat([cur, prev], 1)).float())
+                    T_prev = losses.pose_to_matrix(self.pose_model(torch.cat([cur, prev], 1)).float())
                     T_next = losses.pose_to_matrix(self.pose_net(torch.cat([cur, nxt], 1)).float())
             else:
                 poses = batch["poses"].to(self.device)
@@ -245,14 +252,20 @@ class Trainer:
                     with _autocast(cfg):
                         return self.net(x)[("disp", 0)].float()
 
-                n = cfg.consistency_batch or len(net_in)  # the term is a mean: a sub-batch estimates it unbiased
+                # the term is a mean: a sub-batch estimates it unbiased (under DDP, each rank takes its share)
+                n = -(-cfg.consistency_batch // self.world) if cfg.consistency_batch else len(net_in)
                 ld = losses.cross_scale_consistency(
                     disp_fn, net_in[:n], self.gen, mid=outputs[("disp", 0)][:n], mask=used0[:n]
                 )
             total = cfg.gamma * lp + cfg.beta * ls + cfg.lam * ld
             terms = {"photometric": float(lp.detach()), "smooth": float(ls.detach()), "consistency": float(ld.detach())}
-        if not torch.isfinite(total):
-            raise UserError(f"training {self.name}: the loss became {float(total)} at step {self.step}; lower --lr")
+        loss = float(total.detach())
+        if self.reduce is not None:  # DDP: log the mean over the ranks, and let every rank see the same verdict
+            parts = [total, lp, ls, ld] if cfg.supervision == "self" else [total]
+            means = self.reduce(torch.stack([p.detach().float().reshape(()) for p in parts])).tolist()
+            loss, terms = means[0], dict(zip(terms, means[1:] if len(means) > 1 else means))
+        if not math.isfinite(loss):
+            raise UserError(f"training {self.name}: the loss became {loss} at step {self.step}; lower --lr")
         self.opt.zero_grad(set_to_none=True)
         if self.scaler is not None:
             self.scaler.scale(total).backward()
@@ -263,7 +276,7 @@ class Trainer:
             self.opt.step()
         self.sched.step()
         self.step += 1
-        return {"step": self.step, "loss": float(total.detach()), **terms, "lr": self.opt.param_groups[0]["lr"]}
+        return {"step": self.step, "loss": loss, **terms, "lr": self.opt.param_groups[0]["lr"]}
 
     def _silog(self, disp, truth):
         import torch
@@ -336,17 +349,19 @@ def _atomic_save(obj, path: Path) -> None:
 class _Logs:
     """train.csv, val.csv and (when tensorboard is installed) TensorBoard scalars under ``out/tb``."""
 
-    def __init__(self, out: Path):
-        self.out = out
+    def __init__(self, out: Path, enabled: bool = True):
+        self.out, self.enabled = out, enabled  # disabled: a DDP rank other than 0 writes nothing
         self.tb = None
         try:
             from torch.utils.tensorboard import SummaryWriter
 
-            self.tb = SummaryWriter(str(out / "tb"))
+            self.tb = SummaryWriter(str(out / "tb")) if enabled else None
         except ImportError:  # tensorboard is optional: the CSV files hold the same numbers
             pass
 
     def write(self, name: str, row: dict) -> None:
+        if not self.enabled:
+            return
         path = self.out / name
         new = not path.exists()
         with open(path, "a", newline="") as fh:
@@ -375,8 +390,12 @@ def fit(
     log=None,
     min_baseline: float = 1.0,
     run_args: dict | None = None,
+    dist=None,
 ) -> dict:
-    """Train ``name`` on ``cache`` into ``out/``; returns the last training row and validation metrics."""
+    """Train ``name`` on ``cache`` into ``out/``; returns the last training row and validation metrics.
+
+    ``dist``: this process is one rank of a DDP group (a :class:`perception.train_ddp.Rank`).
+    """
     import torch
 
     from perception.data import TripletDataset, select_triplets
@@ -394,44 +413,55 @@ def fit(
     if config.poses == "record" and config.init_depth is None and not resume and not init:
         config = replace(config, init_depth=typical_depth(cache))
     trainer = Trainer(name, tuple(cache.size), config)
+    rank0 = dist is None or dist.rank == 0
     ckpt_path = out / "checkpoint.pt"
     if resume:
-        if not ckpt_path.exists():
+        if rank0 and not ckpt_path.exists():
             raise UserError(f"--resume {out}: no checkpoint.pt there")
-        trainer.load_state_dict(torch.load(ckpt_path, map_location="cpu", weights_only=False))
-    elif init:
+        state = torch.load(ckpt_path, map_location="cpu", weights_only=False) if rank0 else None
+        trainer.load_state_dict(state if dist is None else dist.broadcast(state))  # rank 0 reads, all ranks load
+    elif init and rank0:  # under DDP the other ranks get these weights from rank 0 when the nets are wrapped
         from perception.export import load_encoder_init
 
         load_encoder_init(trainer.net, init)
+    if dist is not None:
+        dist.wrap(trainer, len(triplets))
     run = {"model": name, "size": list(cache.size), "config": asdict(config), "args": run_args or {},
            "train_sources": cache.sources, "triplets": len(triplets),
            "val_sources": val_cache.sources if val_cache else []}  # fmt: skip
+    if dist is not None:
+        run["distributed"] = dist.describe()
     if resume and (out / "run.json").exists():  # keep the first session's record; add this one
         first = json.loads((out / "run.json").read_text())
         first.setdefault("sessions", []).append({"resumed_at_step": trainer.step, "args": run_args or {},
                                                  "triplets": len(triplets)})  # fmt: skip
+        if dist is not None:
+            first["sessions"][-1]["distributed"] = run["distributed"]
         run = first
-    (out / "run.json").write_text(json.dumps(run, indent=1))
+    if rank0:
+        (out / "run.json").write_text(json.dumps(run, indent=1))
     val_frames = None
     if val_cache is not None and val_cache.truth is not None:
         flying = np.flatnonzero(~(-val_cache.T[:, 2, 3] < VAL_MIN_HEIGHT_M))  # unknown poses count as flying
         pick = np.linspace(0, len(flying) - 1, min(config.val_frames, len(flying))).round().astype(int)
         val_frames = flying[pick]
     dataset = TripletDataset(cache, triplets, augment=True, seed=config.seed)
-    logs = _Logs(out)
+    logs = _Logs(out, enabled=rank0)
     stop = {"signal": None}
 
     def on_signal(signum, _frame):
         stop["signal"] = signum
 
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    main = threading.current_thread() is threading.main_thread()  # a Ray worker runs fit in another thread
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)} if main else {}
     per_epoch = max(1, len(dataset) // config.batch)
     last, val = {}, {}
     t_last_ckpt = t0 = time.monotonic()
 
     def save():
-        _atomic_save(trainer.state_dict(), ckpt_path)
-        _atomic_save(trainer.weights(), out / "weights.pt")
+        if rank0:
+            _atomic_save(trainer.state_dict(), ckpt_path)
+            _atomic_save(trainer.weights(), out / "weights.pt")
 
     try:
         while trainer.step < config.steps and stop["signal"] is None:
@@ -439,13 +469,14 @@ def fit(
             dataset.epoch = epoch
             order = np.random.default_rng((config.seed, epoch)).permutation(len(dataset))
             ids = order[k * config.batch : (k + 1) * config.batch]
+            ids = ids if dist is None else dist.shard(ids)
             items = [dataset[int(i)] for i in ids]
             batch = {key: torch.stack([it[key] for it in items]) for key in items[0] if key != "truth"}
             if "truth" in items[0]:
                 batch["truth"] = torch.stack([it["truth"] for it in items])
             t_step = time.monotonic()
             last = trainer.train_step(batch)
-            last["samples_per_s"] = round(len(ids) / (time.monotonic() - t_step), 3)
+            last["samples_per_s"] = round(len(ids) * trainer.world / (time.monotonic() - t_step), 3)
             if trainer.step % config.log_every == 0 or trainer.step == config.steps:
                 logs.write("train.csv", {**last, "elapsed_s": round(time.monotonic() - t0, 1)})
             if val_frames is not None and (trainer.step % config.val_every == 0 or trainer.step == config.steps):
@@ -456,6 +487,8 @@ def fit(
             if time.monotonic() - t_last_ckpt > config.checkpoint_every_s:
                 save()
                 t_last_ckpt = time.monotonic()
+            if dist is not None and dist.should_stop(stop["signal"] is not None):  # all ranks stop at one step
+                stop["signal"] = stop["signal"] or signal.SIGINT
     finally:
         save()
         logs.close()
