@@ -25,6 +25,7 @@ COMMAND_MODULES = (
     "flights.commands",  # fly, replay, compare, demo, import
     "flights.evaluate",  # eval
     "flights.training",  # train
+    "flights.fleet.cli",  # batch
     "mission.cli",  # plan, mission
     "sim.cli",  # sim, render
     "perception.cli",  # models

@@ -58,31 +58,55 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, help="sim: random seed (overrides the spec)")
     p.add_argument("--lockstep", action="store_true", help="sim: step only as fast as the flight loop keeps up")
     p.add_argument("--timeout", type=float, default=None, metavar="S", help="end the flight after S seconds wall time")
+    p.add_argument(
+        "--tag",
+        action="append",
+        metavar="KEY=VALUE",
+        default=[],
+        help="a label for the record's `tags` metadata (repeatable), e.g. --tag site=field-3",
+    )
     p.set_defaults(func=_cmd_fly)
 
     p = subparsers.add_parser(
         "replay",
         help="re-run depth models on a record's frames into a new record (the original is untouched)",
     )
-    p.add_argument("record", help="a flight record (.mcap)")
+    p.add_argument(
+        "record",
+        nargs="+",
+        metavar="RECORD|DIR",
+        help="a flight record (.mcap); several, folders of them or s3:// URLs: one Ray task per record",
+    )
     p.add_argument("--models", required=True, metavar="A,B", help="models to run, comma-separated (see `uavdepth models`)")  # fmt: skip
     p.add_argument("--out", metavar="NEW", help="new record (default: RECORD.replayed.mcap next to it)")
     p.add_argument("--batch", type=int, default=8, help="frames per inference call (default 8)")
     p.add_argument("--input-size", default=None, metavar="WxH", help="network input size (default: each model's card size)")  # fmt: skip
     p.add_argument("--backend", default="auto", choices=("auto", "onnxruntime", "openvino"))
     p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--address", metavar="ADDR", help="many records: a Ray cluster to run on (default: this machine)")
     p.set_defaults(func=_cmd_replay)
 
     p = subparsers.add_parser(
         "compare",
         help="compare a record's depth models: Eigen metrics, temporal consistency, FPS; metrics.json + report.html",
     )
-    p.add_argument("record", help="a flight record (.mcap)")
+    p.add_argument(
+        "record",
+        nargs="+",
+        metavar="RECORD|DIR",
+        help="a flight record (.mcap); several, folders of them or s3:// URLs: a fleet report over all",
+    )
     p.add_argument("--reference", default="auto", metavar="truth|MODEL",
                    help="what to score against: truth (sim), a model in the record, or auto (truth if present)")  # fmt: skip
     p.add_argument("--every", type=int, default=1, metavar="N", help="score every Nth frame (default 1)")
     p.add_argument("--contact-every", type=int, default=None, metavar="N", help="contact sheet row every N frames")
-    p.add_argument("--out", metavar="DIR", help="report folder (default: RECORD's folder/report)")
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        help="report folder (default: RECORD's folder/report; a fleet: "
+        "DIR/fleet-report, or ./fleet-report for several sources)",
+    )
+    p.add_argument("--address", metavar="ADDR", help="a fleet: the Ray cluster to score on (default: this machine)")
     p.add_argument("--bench", type=float, default=3.0, metavar="S",
                    help="afterwards time every model's network S seconds on this machine, one after another, so "
                         "their FPS compare like with like (default 3; 0: skip)")  # fmt: skip
@@ -168,12 +192,35 @@ def _size(text: str | None) -> tuple[int, int] | None:
     return None if text is None else parse_size(text, "--input-size")
 
 
+def _is_fleet(args) -> bool:
+    """Several records, a folder, a URL or a cluster: the fleet path (one Ray task per record)."""
+    from pathlib import Path
+
+    from flights.storage import is_remote
+
+    one = args.record[0]
+    return len(args.record) > 1 or bool(args.address) or is_remote(one) or Path(one).is_dir()
+
+
 def _cmd_replay(args) -> int:
+    from flights.common.errors import UserError
     from flights.replay import parse_models, replay
 
     models = parse_models(args.models)
+    if _is_fleet(args):
+        from flights.fleet import replay_many
+
+        if args.out:
+            raise UserError("--out: with several records each replay goes beside its record (NAME.replayed.mcap)")
+        results = replay_many(args.record, models, args.address, batch=args.batch, input_size=_size(args.input_size),
+                              backend=args.backend, threads=args.threads)  # fmt: skip
+        for r in results:
+            print(f"{r.status}: {r.record}" + (f" -> {r.out}" if r.out else "") + (f" ({r.error})" if r.error else ""))
+        failed = sum(r.status == "failed" for r in results)
+        print(f"replayed {len(results) - failed} of {len(results)} record(s) with {', '.join(models)}")
+        return 1 if failed else 0
     out = replay(
-        args.record, models, args.out, batch=args.batch, input_size=_size(args.input_size), backend=args.backend,
+        args.record[0], models, args.out, batch=args.batch, input_size=_size(args.input_size), backend=args.backend,
         threads=args.threads,
     )  # fmt: skip
     print(f"replayed {', '.join(models)} -> {out}")
@@ -223,14 +270,35 @@ def _cmd_compare(args) -> int:
 
     if args.every < 1:
         raise UserError(f"--every {args.every}: must be at least 1")
-    out = Path(args.out) if args.out else Path(args.record).parent / "report"
     if not 0 <= args.bench <= 600:
         raise UserError(f"--bench {args.bench}: seconds per model, 0..600 (0: no bench)")
-    metrics, html = run_compare(args.record, args.reference, args.every, out, args.contact_every, bench_s=args.bench)
+    if _is_fleet(args):
+        return _compare_fleet(args)
+    out = Path(args.out) if args.out else Path(args.record[0]).parent / "report"
+    metrics, html = run_compare(args.record[0], args.reference, args.every, out, args.contact_every, bench_s=args.bench)
     print_summary(json.loads(metrics.read_text()))
     print(f"metrics: {metrics}")
     print(f"report:  {html}")
     return 0
+
+
+def _compare_fleet(args) -> int:
+    import json
+    from pathlib import Path
+
+    from flights.fleet import compare_many, write_fleet_report
+    from flights.fleet.report import print_fleet_summary
+    from flights.storage import is_remote
+
+    one = args.record[0]
+    default = Path(one) / "fleet-report" if len(args.record) == 1 and not is_remote(one) else Path("fleet-report")
+    # No bench per flight: on a shared cluster the timings would compare unlike with unlike; FPS are the flights' own.
+    results = compare_many(args.record, args.reference, args.every, args.address, bench_s=0.0)
+    metrics, html = write_fleet_report(results, Path(args.out) if args.out else default)
+    print_fleet_summary(json.loads(metrics.read_text()))
+    print(f"metrics: {metrics}")
+    print(f"report:  {html}")
+    return 1 if any(r.status == "failed" for r in results) else 0
 
 
 def _cmd_fly(args) -> int:

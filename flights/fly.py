@@ -53,6 +53,7 @@ class FlightOptions:
     timeout_s: float | None = None
     record_name: str = "record.mcap"
     force: bool = False  # replace an existing record at out_dir/record_name (that file only)
+    tags: dict = field(default_factory=dict)  # --tag KEY=VALUE: the record's `tags` metadata (batch: sweep, node)
 
 
 @dataclass
@@ -207,6 +208,8 @@ def fly(opts: FlightOptions) -> FlightSummary:
                                         "home": [spec.mission.home.lat, spec.mission.home.lon, spec.mission.home.alt]})  # fmt: skip
         rec.write_metadata("spec", {"source": spec.source, "yaml": spec.text})
         rec.write_metadata("software", software_versions())
+        if opts.tags:
+            rec.write_metadata("tags", opts.tags)
         for name, est in estimators.items():
             rec.write_metadata(f"model/{name}", estimator_metadata(name, est))
         flight = Flight(opts, estimators, rec, is_sim)
@@ -310,6 +313,17 @@ def _live_options(args) -> LiveOptions | None:
                        tuple(rates) + DEFAULT_LIVE_RATES, image_scale=scale, jpeg_quality=quality)  # fmt: skip
 
 
+def parse_tags(items) -> dict:
+    """``--tag KEY=VALUE`` options as a mapping; a malformed one is a UserError."""
+    tags = {}
+    for item in items or ():
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise UserError(f"--tag {item}: write KEY=VALUE")
+        tags[key.strip()] = value
+    return tags
+
+
 def fly_from_args(args) -> int:
     from flights.replay import parse_models
     from flights.spec import demo_spec_path, load_spec
@@ -322,7 +336,7 @@ def fly_from_args(args) -> int:
     opts = FlightOptions(
         spec=spec, out_dir=Path(args.out or spec.record.out), sim=bool(sim), connect=args.connect,
         camera=args.camera, models=models, live=_live_options(args), speed=args.speed,
-        seed=args.seed, lockstep=args.lockstep, timeout_s=args.timeout, force=args.force,
+        seed=args.seed, lockstep=args.lockstep, timeout_s=args.timeout, force=args.force, tags=parse_tags(args.tag),
     )  # fmt: skip
     s = fly(opts)
     print(f"flight ended: {s.end_reason}")

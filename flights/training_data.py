@@ -3,7 +3,8 @@
 ``python -m flights.training_data --out data/sim`` plans and flies a fixed set
 of simulated flights (``uavdepth fly --sim --models none --lockstep``), one
 record per flight, so anyone can regenerate the data the shipped models were
-trained on.  The same recipe with the same seeds gives the same routes.
+trained on; ``--ray`` (or ``--address ADDR``) flies them as a fleet
+(:mod:`flights.fleet`), on this machine's cores or a cluster's.  The same recipe with the same seeds gives the same routes.
 
 The recipe (:data:`TRAIN_WORLDS`, :data:`HELDOUT_WORLD`, :func:`flights_for`):
 
@@ -231,11 +232,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--worlds", default=",".join(map(str, TRAIN_WORLDS)), help="training world seeds, comma-separated")
     ap.add_argument("--no-heldout", action="store_true", help=f"skip the held-out world {HELDOUT_WORLD}")
     ap.add_argument("--plan-only", action="store_true", help="write the specs, fly nothing")
+    ap.add_argument("--ray", action="store_true", help="fly them as a fleet on Ray (flights.fleet), on this machine")
+    ap.add_argument("--address", metavar="ADDR", help="... or on the Ray cluster at ADDR (implies --ray)")
     args = ap.parse_args(argv)
     worlds = tuple(int(w) for w in args.worlds.split(",") if w)
     if HELDOUT_WORLD in worlds:
         raise SystemExit(f"world {HELDOUT_WORLD} is the held-out world; it cannot be a training world")
     jobs = plan(Path(args.out), worlds, heldout=not args.no_heldout)
+    if (args.ray or args.address) and not args.plan_only:
+        return _fly_on_ray(jobs, args.address)
     for spec_path, folder in jobs:
         if (folder / "record.mcap").exists():
             print(f"{folder}: already flown")
@@ -249,6 +254,21 @@ def main(argv: list[str] | None = None) -> int:
         subprocess.run(cmd, check=True)
         (folder / "partial" / "record.mcap").rename(folder / "record.mcap")  # complete records only: resumable
     return 0
+
+
+def _fly_on_ray(jobs: list[tuple[Path, Path]], address: str | None) -> int:
+    """Every planned flight as one task of a batch per split (flights.fleet), skipping those already flown."""
+    from flights.fleet import FlightJob, Sweep, run_batch
+    from flights.fleet.sweep import flight_key
+
+    failed = 0
+    for split in sorted({folder.parent for _, folder in jobs}):
+        todo = [FlightJob(flight_key({"flight": folder.name}), folder.name, {"flight": folder.name},
+                          spec_path.read_text(), {"models": [], "lockstep": True, "cpus": 2.0})
+                for spec_path, folder in jobs if folder.parent == split]  # fmt: skip
+        results = run_batch(Sweep(f"training-data-{split.name}", __name__, todo), split, address, resume=True)
+        failed += sum(r.status == "failed" for r in results)
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":
