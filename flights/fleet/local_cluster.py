@@ -67,7 +67,7 @@ class LocalCluster:
         for p in reversed(self._procs):
             try:
                 os.killpg(p.pid, signal.SIGTERM)
-                p.wait(30)
+                p.wait(5)  # `ray start --block` often outlives SIGTERM: its group is then killed outright
             except subprocess.TimeoutExpired:
                 os.killpg(p.pid, signal.SIGKILL)
                 p.wait()

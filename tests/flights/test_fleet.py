@@ -36,7 +36,7 @@ mission:
     - {type: waypoint, north: 25, east: 0, alt: 10}
     - {type: land}
 vehicle:
-  sim: {speed: 4, seed: 1}
+  sim: {speed: 8, seed: 1}
 camera: {source: sim, width: 160, height: 96, rate_hz: 4}
 perception: {models: []}
 """
