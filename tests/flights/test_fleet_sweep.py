@@ -33,7 +33,9 @@ def _specs(sweep):
 
 
 def test_a_grid_crossed_with_a_list_makes_every_combination_with_its_overrides_applied(tmp_path):
-    sweep = _sweep(tmp_path, """
+    sweep = _sweep(
+        tmp_path,
+        """
 name: wind-alt
 base: base.yaml
 fly: {cpus: 1, models: []}
@@ -43,7 +45,8 @@ grid:
 flights:
   - {vehicle.sim.world_seed: 3}
   - {vehicle.sim.world_seed: 5, fly.timeout: 60}
-""")
+""",
+    )
     assert sweep.name == "wind-alt" and len(sweep.jobs) == 8
     combos = {(s["vehicle"]["sim"]["world_seed"], s["vehicle"]["sim"]["wind"], s["mission"]["route"][1]["alt"])
               for s in _specs(sweep)}  # fmt: skip
@@ -115,3 +118,42 @@ def test_the_example_sweep_is_valid_and_crosses_its_list_with_its_grid():
     sweep = load_sweep(ROOT / "examples" / "sweep_wind_altitude.yaml")
     assert len(sweep.jobs) == 8 and all(j.fly["models"] == ["rtsmono-xs"] for j in sweep.jobs)
     assert sum("vehicle.sim.faults" in j.overrides for j in sweep.jobs) == 4
+
+
+def _record_with_summary(path, end: str | None):
+    from flights.record import RecordWriter
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    rec = RecordWriter(path)
+    if end is not None:
+        rec.write_metadata("summary", {"end": end, "end_reason": f"ended {end}"})
+    rec.close()
+    return path
+
+
+def test_a_flight_is_complete_by_its_flight_json_or_else_by_its_records_own_summary(tmp_path):
+    """What --resume trusts: batch's flight.json, or (records flown into the layout by fly or training_data) the
+    record's summary; a timed-out or unreadable record is not complete."""
+    from flights.fleet.batch import complete_flight
+
+    legacy = _record_with_summary(tmp_path / "legacy" / "record.mcap", "complete")
+    assert complete_flight(legacy.parent)["status"] == "complete"
+    assert complete_flight(_record_with_summary(tmp_path / "late" / "record.mcap", "timeout").parent) is None
+    assert complete_flight(_record_with_summary(tmp_path / "bare" / "record.mcap", None).parent) is None
+    cut = tmp_path / "cut" / "record.mcap"
+    cut.parent.mkdir()
+    cut.write_bytes(legacy.read_bytes()[:40])
+    assert complete_flight(cut.parent) is None
+    failed = _record_with_summary(tmp_path / "failed" / "record.mcap", "complete").parent
+    (failed / "flight.json").write_text('{"status": "failed"}')  # batch's own verdict wins
+    assert complete_flight(failed) is None
+    assert complete_flight(tmp_path / "nothing") is None
+
+
+def test_fly_tags_are_key_value_pairs():
+    from flights.fly import parse_tags
+
+    assert parse_tags(["site=field-3", "run=a=b"]) == {"site": "field-3", "run": "a=b"}
+    for bad in ("novalue", "=x"):
+        with pytest.raises(UserError, match="KEY=VALUE"):
+            parse_tags([bad])
