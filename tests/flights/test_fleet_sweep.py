@@ -157,3 +157,31 @@ def test_fly_tags_are_key_value_pairs():
     for bad in ("novalue", "=x"):
         with pytest.raises(UserError, match="KEY=VALUE"):
             parse_tags([bad])
+
+
+def test_the_batch_view_counts_flights_shows_each_running_ones_phase_and_prints_lines_in_a_log(tmp_path, capsys):
+    from rich.console import Console
+
+    from flights.fleet.batch import FlightResult
+    from flights.fleet.view import BatchView
+
+    sweep = _sweep(tmp_path, "base: base.yaml\nflights: [{vehicle.sim.seed: 1}, {vehicle.sim.seed: 2}, "
+                             "{vehicle.sim.seed: 3}]\n")  # fmt: skip
+    a, b, c = sweep.jobs
+    with BatchView(sweep, sweep.jobs, "Ray: 2 node(s)", live=False) as view:
+        assert view.eta_s() is None  # nothing finished: no estimate yet
+        view.update({b.key: ("status: AUTO.MISSION | height 10.0 m", "abcd1234", 0.0),
+                     a.key: ("complete", "abcd1234", 0.0)})  # fmt: skip
+        view.finished(FlightResult(a.key, a.name, "complete", node_id="abcd1234ffff", wall_s=20.0))
+        view.finished(FlightResult(c.key, c.name, "failed", error="fly exited 1: boom"))
+        assert view.done == 1 and view.failed == 1 and set(view.phases) == {b.key}
+        assert view.eta_s() is not None and view.eta_s() >= 0
+        console = Console(record=True, width=200)
+        console.print(view._render())
+    table = console.export_text()
+    assert "1 done · 1 running · 1 failed · 0 queued" in table and "AUTO.MISSION" in table and b.name in table
+    out = capsys.readouterr().out
+    assert "batch: 3 flight(s) to fly on Ray: 2 node(s)" in out
+    assert (
+        f"[1/3] {a.name}: complete on node abcd1234 in 20 s" in out and f"{c.name}: failed: fly exited 1: boom" in out
+    )
