@@ -29,12 +29,14 @@ import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 import uuid
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from flights.common.errors import UserError
+from flights.common.paths import writable_dir
 from flights.fleet.sweep import FlightJob, Sweep
 
 PHASE_EVERY_S = 0.5  # most often a flight tells the board its phase
@@ -52,6 +54,30 @@ class FlightResult:
     attempts: int = 0
     error: str | None = None  # the last lines of a failed flight's log, or the engine's error
     overrides: dict = field(default_factory=dict)
+
+
+def complete_flight_at(out: str, name: str) -> dict | None:
+    """:func:`complete_flight` for ``out/name``, ``out`` a folder or a URL."""
+    from flights import storage
+
+    if not storage.is_remote(out):
+        return complete_flight(Path(out) / name)
+    mark = storage.join(out, name, "flight.json")
+    if not storage.exists(mark) or not storage.exists(storage.join(out, name, "record.mcap")):
+        return None
+    with storage.local_copy(mark) as local:
+        info = json.loads(local.read_text())
+    return info if info.get("status") == "complete" else None
+
+
+def _put_text(url: str, text: str) -> None:
+    """A small file at ``url`` (a path or a URL), whole or not at all."""
+    from flights import storage
+
+    with tempfile.TemporaryDirectory(prefix="uavdepth-batch-") as tmp:
+        local = Path(tmp) / "file"
+        local.write_text(text)
+        storage.upload(local, url)
 
 
 def complete_flight(folder: Path) -> dict | None:
@@ -99,11 +125,31 @@ def fly_command(job: FlightJob, spec_path: Path, out: Path, tags: dict) -> list[
 
 
 def fly_one(job: FlightJob, sweep_name: str, out: str, board) -> dict:
-    """The Ray task of one flight (also callable without Ray, ``board`` None)."""
+    """The Ray task of one flight (``board`` None: no progress reports).
+
+    ``out`` a URL (``s3://…``): the flight is flown into a local staging folder on the node, then its files are
+    uploaded to ``out/NAME/``, ``flight.json`` last, so a complete mark never precedes its record.
+    """
+    from flights import storage
+
+    if not storage.is_remote(out):
+        return _fly_into(job, sweep_name, Path(out), board)
+    with tempfile.TemporaryDirectory(prefix="uavdepth-batch-") as stage:
+        result = _fly_into(job, sweep_name, Path(stage), board)
+        folder, dest = Path(stage) / job.name, storage.join(out, job.name)
+        for f in sorted(folder.iterdir(), key=lambda f: f.name == "flight.json"):
+            if f.is_file():
+                storage.upload(f, storage.join(dest, f.name))
+        if result.get("record"):
+            result["record"] = storage.join(dest, Path(result["record"]).name)
+        return result
+
+
+def _fly_into(job: FlightJob, sweep_name: str, out: Path, board) -> dict:
     from flights.fleet.engine import node_info
 
     node = node_info()
-    folder = Path(out) / job.name
+    folder = out / job.name
     attempt = uuid.uuid4().hex[:8]
     work = folder / f".attempt-{attempt}"
     work.mkdir(parents=True, exist_ok=True)
@@ -192,19 +238,21 @@ def run_batch(sweep: Sweep, out: str | Path, address: str | None = None, resume:
     """Fly every flight of ``sweep`` not already complete in ``out``; returns one result per flight."""
     import ray
 
+    from flights import storage
     from flights.fleet import engine
     from flights.fleet.view import BatchView
 
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    done = {j.key: complete_flight(out / j.name) for j in sweep.jobs}
+    out = str(out)
+    if not storage.is_remote(out):
+        writable_dir(out, "--out")
+    done = {j.key: complete_flight_at(out, j.name) for j in sweep.jobs}
     done = {k: v for k, v in done.items() if v}
     if done and not resume:
         raise UserError(f"{out} holds {len(done)} complete flight(s) of this sweep; pass --resume to keep them and fly "
                         f"only the rest, or choose another --out")  # fmt: skip
-    (out / "sweep.json").write_text(json.dumps({"name": sweep.name, "source": sweep.source, "flights": [
+    _put_text(storage.join(out, "sweep.json"), json.dumps({"name": sweep.name, "source": sweep.source, "flights": [
         {"key": j.key, "name": j.name, "overrides": j.overrides} for j in sweep.jobs]}, indent=2, default=str))  # fmt: skip
-    results = {k: FlightResult(k, (out / v["name"]).name, "skipped", str(out / v["name"] / "record.mcap"),
+    results = {k: FlightResult(k, v["name"], "skipped", storage.join(out, v["name"], "record.mcap"),
                                v.get("node_id"), v.get("wall_s"), v.get("attempts", 1), None, v.get("overrides", {}))
                for k, v in done.items()}  # fmt: skip
     todo = [j for j in sweep.jobs if j.key not in done]
@@ -218,7 +266,7 @@ def run_batch(sweep: Sweep, out: str | Path, address: str | None = None, resume:
     task = ray.remote(fly_one)
     board = engine.board()
     refs = {task.options(num_cpus=float(j.fly["cpus"]), max_retries=retries, retry_exceptions=False,
-                         name=f"fly {j.name}").remote(j, sweep.name, str(out), board): j for j in todo}  # fmt: skip
+                         name=f"fly {j.name}").remote(j, sweep.name, out, board): j for j in todo}  # fmt: skip
     pending = list(refs)
     try:
         with view:
@@ -251,6 +299,10 @@ def _first_line(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {text[0] if text else ''}"
 
 
-def _write_summary(out: Path, sweep: Sweep, results: dict) -> None:
+def _write_summary(out: str, sweep: Sweep, results: dict) -> None:
+    from flights import storage
+
     rows = [asdict(results[j.key]) for j in sweep.jobs if j.key in results]
-    (out / "batch.json").write_text(json.dumps({"sweep": sweep.name, "flights": rows}, indent=2, default=str))
+    _put_text(
+        storage.join(out, "batch.json"), json.dumps({"sweep": sweep.name, "flights": rows}, indent=2, default=str)
+    )

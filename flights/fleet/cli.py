@@ -11,7 +11,12 @@ def register(subparsers) -> None:
         "a worker that dies mid-flight is retried; --resume flies only the flights without a complete record.",
     )  # fmt: skip
     p.add_argument("sweep", help="the sweep file (YAML)")
-    p.add_argument("--out", metavar="DIR", help="where the flights go (default: out/batch/<sweep name>)")
+    p.add_argument(
+        "--out",
+        metavar="DIR|URL",
+        help="where the flights go: a folder (shared by every node of a "
+        "cluster) or an s3:// prefix (default: out/batch/<sweep name>)",
+    )
     p.add_argument("--address", metavar="ADDR", help="a Ray cluster to join: auto, HOST:PORT or ray://HOST:PORT "
                    "(default: start Ray on this machine)")  # fmt: skip
     p.add_argument("--resume", action="store_true", help="keep the complete flights in --out, fly the rest")
@@ -37,7 +42,7 @@ def _cmd_batch(args) -> int:
         return 0
     if not 0 <= args.retries <= 10:
         raise UserError(f"--retries {args.retries}: 0..10")
-    out = Path(args.out or Path("out/batch") / sweep.name)
+    out = args.out or str(Path("out/batch") / sweep.name)  # a folder or a URL (s3://bucket/prefix)
     results = run_batch(sweep, out, args.address, resume=args.resume, retries=args.retries, dashboard=args.dashboard)
     counts = {s: sum(r.status == s for r in results) for s in ("complete", "skipped", "failed")}
     print(f"batch {sweep.name}: {counts['complete']} flown, {counts['skipped']} complete before, "

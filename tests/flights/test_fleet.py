@@ -229,3 +229,17 @@ def test_a_replay_through_an_s3_server_leaves_the_originals_byte_identical(cli, 
     assert len(metrics["flights"]) == 2
     assert all(storage.exists(u.replace("record.mcap", "report/metrics.json")) for u in urls)  # reports beside them
     assert set(storage.list_records(s3_server.url("fleet/"))) == {*urls, *(u.replace(".mcap", ".replayed.mcap") for u in urls)}  # fmt: skip
+
+
+def test_a_batch_writes_its_flights_to_s3_and_resumes_from_there(cli, tmp_path, s3_server):
+    sweep = _write_sweep(tmp_path, "name: to-s3\nbase: base.yaml\nfly: {cpus: 1, lockstep: false, timeout: 180}\n")
+    out = s3_server.url("batches/to-s3")
+    r = cli("batch", str(sweep), "--out", out, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    [flight] = [u for u in storage.list_records(out)]
+    assert flight.endswith("/record.mcap") and storage.exists(flight.replace("record.mcap", "flight.json"))
+    with storage.local_copy(flight) as local:
+        assert RecordReader(local).metadata["summary"]["end"] == "complete" and _tags(local)["sweep"] == "to-s3"
+    assert storage.exists(storage.join(out, "batch.json"))
+    r = cli("batch", str(sweep), "--out", out, "--resume", timeout=300)
+    assert r.returncode == 0 and "0 flown, 1 complete before" in r.stdout, r.stdout + r.stderr
