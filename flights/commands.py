@@ -84,6 +84,9 @@ def register(subparsers) -> None:
     p.add_argument("--backend", default="auto", choices=("auto", "onnxruntime", "openvino"))
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--address", metavar="ADDR", help="many records: a Ray cluster to run on (default: this machine)")
+    p.add_argument("--chunk-frames", type=int, default=None, metavar="N",
+                   help="many records: replay a record of more than N frames as chunks of N on several tasks, joined "
+                        "into one record (default 2000; 0: every record in one task)")  # fmt: skip
     p.set_defaults(func=_cmd_replay)
 
     p = subparsers.add_parser(
@@ -212,8 +215,13 @@ def _cmd_replay(args) -> int:
 
         if args.out:
             raise UserError("--out: with several records each replay goes beside its record (NAME.replayed.mcap)")
-        results = replay_many(args.record, models, args.address, batch=args.batch, input_size=_size(args.input_size),
-                              backend=args.backend, threads=args.threads)  # fmt: skip
+        from flights.fleet.fanout import CHUNK_FRAMES
+
+        chunk = CHUNK_FRAMES if args.chunk_frames is None else args.chunk_frames
+        if chunk < 0:
+            raise UserError(f"--chunk-frames {chunk}: 0 (no chunks) or more")
+        results = replay_many(args.record, models, args.address, chunk_frames=chunk, batch=args.batch,
+                              input_size=_size(args.input_size), backend=args.backend, threads=args.threads)  # fmt: skip
         for r in results:
             print(f"{r.status}: {r.record}" + (f" -> {r.out}" if r.out else "") + (f" ({r.error})" if r.error else ""))
         failed = sum(r.status == "failed" for r in results)

@@ -85,10 +85,14 @@ def replay(
     threads: int = 2,
     estimators: dict | None = None,
     stop_after: int | None = None,
+    time_range: tuple[int, int] | None = None,
+    frames_before: int = 0,
 ) -> Path:
     """Write ``out`` (default ``SRC.replayed.mcap``) with ``models``' depth for every frame of ``src``.
 
     ``stop_after`` (frames) stops early leaving a resumable partial file — for tests of resuming.
+    ``time_range`` (log times ``[start, end)`` ns) replays one chunk of ``src``: only its messages, with
+    ``frames_before`` frames counted ahead of it (:mod:`flights.fleet.chunks` joins the chunks).
     """
     src = Path(src)
     out = Path(out) if out is not None else default_output(src)
@@ -155,7 +159,7 @@ def replay(
         pending: list = []  # RawMessage, or ("slot", t) where a frame's new depth goes
         frames: list[tuple[int, bytes]] = []
         open_slot = None
-        n_in = resumed
+        n_in = resumed + frames_before
 
         def infer(batch_frames):
             # A frame whose JPEG does not decode (a torn write, a bad sector) gets no depth and is counted;
@@ -216,6 +220,8 @@ def replay(
         decoder = MessageDecoder()
         for raw in reader.sorted_raw_messages():
             if resume_t is not None and raw.log_time_ns <= resume_t:
+                continue
+            if time_range is not None and not time_range[0] <= raw.log_time_ns < time_range[1]:
                 continue
             if raw.topic in replaced:
                 continue

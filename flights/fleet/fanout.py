@@ -23,6 +23,7 @@ from pathlib import Path
 from flights.common.errors import UserError
 
 REPLAYED_SUFFIX = ".replayed.mcap"
+CHUNK_FRAMES = 2000  # a record longer than this (a ~7-minute flight at 5 Hz) is replayed as chunks on several tasks
 
 
 @dataclass
@@ -154,10 +155,38 @@ def run_many(task, records: list[str], args: tuple, cpus: float, address: str | 
 
 
 def replay_many(sources, models: list[str], address: str | None = None, progress: bool = True,
-                **options) -> list[RecordResult]:  # fmt: skip
+                chunk_frames: int = CHUNK_FRAMES, **options) -> list[RecordResult]:  # fmt: skip
+    """One task per record; a local record of more than ``chunk_frames`` frames as one task per chunk of it."""
+    from flights import storage
+    from flights.fleet import engine
+    from flights.fleet.chunks import replay_chunked
+    from flights.record import RecordReader
+
     records = find_records(sources, include_replayed=False)
-    return run_many(_replay_task, records, (models, options), float(options.get("threads", 2)), address,
-                    "replaying", progress)  # fmt: skip
+    long = set()
+    if chunk_frames:
+        for r in records:  # remote records are replayed whole: counting their frames would mean fetching them
+            try:
+                if not storage.is_remote(r) and RecordReader(r).frame_count > chunk_frames:
+                    long.add(r)
+            except Exception:  # a broken record: its own task reports it
+                pass
+    engine.connect(address)
+    whole = [r for r in records if r not in long]
+    threads = options.get("threads", 2)
+    results = {}
+    if whole:
+        for res in run_many(_replay_task, whole, (models, options), float(threads), address, "replaying", progress):
+            results[res.record] = res
+    chunk_options = {**options, "threads": max(1, min(threads, int(engine.largest_node_cpus())))}
+    for r in sorted(long):
+        t0 = time.monotonic()
+        try:
+            d = replay_chunked(r, models, chunk_frames, chunk_options)
+            results[r] = RecordResult(d["record"], d["status"], d["out"], time.monotonic() - t0, d.get("task_s", 0.0))
+        except Exception as exc:  # the rest go on
+            results[r] = RecordResult(r, "failed", error=str(exc).strip().splitlines()[-1] if str(exc) else repr(exc))
+    return [results[r] for r in records]
 
 
 def compare_many(sources, reference: str = "auto", every: int = 1, address: str | None = None, bench_s: float = 0.0,

@@ -15,6 +15,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from flights import storage
@@ -243,3 +244,33 @@ def test_a_batch_writes_its_flights_to_s3_and_resumes_from_there(cli, tmp_path, 
     assert storage.exists(storage.join(out, "batch.json"))
     r = cli("batch", str(sweep), "--out", out, "--resume", timeout=300)
     assert r.returncode == 0 and "0 flown, 1 complete before" in r.stdout, r.stdout + r.stderr
+
+
+def test_a_long_record_is_replayed_as_chunks_and_joined_into_the_same_record_as_a_replay_in_one_piece(cli, tmp_path):
+    from flights.record.schema import depth_topic, preview_topic, stats_topic
+
+    src = write_synthetic_record(tmp_path / "long" / "record.mcap", n_frames=30, size=(128, 64), depth_preview_hz=2.0)
+    whole = tmp_path / "whole.mcap"
+    r = cli("replay", str(src), "--models", "rtsmono-xs", "--out", str(whole), timeout=300)  # one piece, no Ray
+    assert r.returncode == 0, r.stdout + r.stderr
+    sha = _sha(src)
+    r = cli("replay", str(src.parent), "--models", "rtsmono-xs", "--chunk-frames", "12", timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert _sha(src) == sha
+    joined, one = RecordReader(src.with_name("record.replayed.mcap")), RecordReader(whole)
+    assert joined.metadata["replay_summary"]["chunks"] == "3" and joined.metadata["replay_summary"]["frames"] == "30"
+    previews = preview_topic(depth_topic("rtsmono-xs"))
+    assert {k: v for k, v in joined.topics.items() if k != previews} == {
+        k: v for k, v in one.topics.items() if k != previews
+    }  # every message, once
+    # the 2 Hz depth previews run on each chunk's own clock: at most one more per chunk boundary
+    assert one.topics[previews] <= joined.topics[previews] <= one.topics[previews] + 2
+    depth = sorted(raw.log_time_ns for raw in joined.raw_messages([depth_topic("rtsmono-xs")]))
+    assert depth == sorted(raw.log_time_ns for raw in one.raw_messages([depth_topic("rtsmono-xs")]))  # every frame
+    for a, b in zip(joined.frames(["rtsmono-xs"], truth=False), one.frames(["rtsmono-xs"], truth=False)):
+        # the same network on the same frames (batched otherwise: within the depth codec's 0.1 % and float noise)
+        np.testing.assert_allclose(a.depths["rtsmono-xs"], b.depths["rtsmono-xs"], rtol=0.01)
+    times = [raw.log_time_ns for raw in joined.raw_messages()]
+    assert times == sorted(times)  # the chunks joined in log-time order
+    stats = [json.loads(m.raw.data) for m in joined.messages([stats_topic("rtsmono-xs")])]
+    assert [s["frames_in"] for s in stats] == list(range(1, 31))  # counted on across the chunks
