@@ -234,7 +234,7 @@ def _stop(proc: subprocess.Popen) -> None:
 
 
 def run_batch(sweep: Sweep, out: str | Path, address: str | None = None, resume: bool = False, retries: int = 2,
-              dashboard: bool = False, progress: bool = True) -> list[FlightResult]:  # fmt: skip
+              dashboard: bool = False, progress: bool = True, dashboard_host: str = "127.0.0.1") -> list[FlightResult]:  # fmt: skip
     """Fly every flight of ``sweep`` not already complete in ``out``; returns one result per flight."""
     import ray
 
@@ -256,7 +256,7 @@ def run_batch(sweep: Sweep, out: str | Path, address: str | None = None, resume:
                                v.get("node_id"), v.get("wall_s"), v.get("attempts", 1), None, v.get("overrides", {}))
                for k, v in done.items()}  # fmt: skip
     todo = [j for j in sweep.jobs if j.key not in done]
-    where = engine.connect(address, dashboard=dashboard)
+    where = engine.connect(address, dashboard=dashboard, dashboard_host=dashboard_host)
     largest = engine.largest_node_cpus()
     too_big = sorted({float(j.fly["cpus"]) for j in todo if float(j.fly["cpus"]) > largest})
     if too_big:

@@ -23,6 +23,8 @@ def register(subparsers) -> None:
     p.add_argument("--retries", type=int, default=2, metavar="N", help="re-runs of a flight whose worker died")
     p.add_argument("--dashboard", action="store_true",
                    help="embedded Ray: also serve the Ray dashboard on http://127.0.0.1:8265")  # fmt: skip
+    p.add_argument("--dashboard-host", default="127.0.0.1", metavar="ADDR",
+                   help="where the dashboard listens (default 127.0.0.1; 0.0.0.0 exposes it to the network)")  # fmt: skip
     p.add_argument("--plan-only", action="store_true", help="validate the sweep and list its flights; fly nothing")
     p.set_defaults(func=_cmd_batch)
 
@@ -43,7 +45,8 @@ def _cmd_batch(args) -> int:
     if not 0 <= args.retries <= 10:
         raise UserError(f"--retries {args.retries}: 0..10")
     out = args.out or str(Path("out/batch") / sweep.name)  # a folder or a URL (s3://bucket/prefix)
-    results = run_batch(sweep, out, args.address, resume=args.resume, retries=args.retries, dashboard=args.dashboard)
+    results = run_batch(sweep, out, args.address, resume=args.resume, retries=args.retries, dashboard=args.dashboard,
+                        dashboard_host=args.dashboard_host)  # fmt: skip
     counts = {s: sum(r.status == s for r in results) for s in ("complete", "skipped", "failed")}
     print(f"batch {sweep.name}: {counts['complete']} flown, {counts['skipped']} complete before, "
           f"{counts['failed']} failed; records under {out}")  # fmt: skip
