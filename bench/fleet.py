@@ -38,9 +38,10 @@ def _batch(address: str, records: list[Path]) -> tuple[float, list[float], set[s
     import ray
 
     from flights.fleet import fanout
+    from flights.replay import default_output
 
     for r in records:
-        Path(fanout.replayed_url(str(r))).unlink(missing_ok=True)
+        default_output(r).unlink(missing_ok=True)
     ray.init(address=address, log_to_driver=False, configure_logging=False)
     try:
         task = ray.remote(fanout._replay_task).options(num_cpus=1)

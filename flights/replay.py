@@ -45,9 +45,13 @@ from flights.record import (
 )
 from flights.repair import cut_note
 
+REPLAYED_SUFFIX = ".replayed.mcap"
 
-def default_output(src: Path) -> Path:
-    return src.with_name(f"{src.stem}.replayed.mcap")
+
+def default_output(src: str | Path) -> str | Path:
+    """``NAME.replayed.mcap`` beside ``src``: a Path for a Path, a string for a string (a URL too)."""
+    out = os.path.splitext(os.fspath(src))[0] + REPLAYED_SUFFIX
+    return Path(out) if isinstance(src, Path) else out
 
 
 def _partial_path(out: Path) -> Path:

@@ -16,18 +16,19 @@ from flights.common.net import free_port
 from flights.spec import SimOptions
 
 
-def _die_with_parent() -> None:
-    """In the sim child: die with ``uavdepth fly`` (even when fly is SIGKILLed), so no sim is left behind.
+def die_with_parent(sig: int = signal.SIGKILL) -> None:
+    """In a child process (``preexec_fn``): get ``sig`` when the parent dies, even when it is SIGKILLed.
 
-    SIGKILL, not SIGTERM: a sim whose flight is gone has nothing to save, and a graceful shutdown
-    on a loaded machine can take long enough to look like a leak.
+    The sim child of ``uavdepth fly`` takes SIGKILL: a sim whose flight is gone has nothing to save, and a
+    graceful shutdown on a loaded machine can take long enough to look like a leak.  (``uavdepth batch``'s
+    ``fly`` children take SIGTERM instead: they close their record.)
     """
     try:
         import ctypes
 
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, sig)  # PR_SET_PDEATHSIG
     except (OSError, AttributeError):
-        pass  # not Linux: fly's own cleanup still stops the child on every normal exit
+        pass  # not Linux: the parent's own cleanup still stops the child on every normal exit
 
 
 class SimProcess:
@@ -66,7 +67,7 @@ class SimProcess:
         self._stderr_path = Path(os.environ.get("TMPDIR", "/tmp")) / f"uavdepth-sim-{os.getpid()}-{self.api_port}.log"
         self._stderr = open(self._stderr_path, "w+")
         self.proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=self._stderr, text=True,
-                                     env={**os.environ, "PYTHONUNBUFFERED": "1"}, preexec_fn=_die_with_parent)  # fmt: skip
+                                     env={**os.environ, "PYTHONUNBUFFERED": "1"}, preexec_fn=die_with_parent)  # fmt: skip
         self.ready_line = self._wait_ready(ready_timeout_s)
         self.started_epoch_ns = time.time_ns()  # wall-clock time of sim time ~0: the sim has just started
 

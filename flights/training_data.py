@@ -4,7 +4,8 @@
 of simulated flights (``uavdepth fly --sim --models none --lockstep``), one
 record per flight, so anyone can regenerate the data the shipped models were
 trained on; ``--ray`` (or ``--address ADDR``) flies them as a fleet
-(:mod:`flights.fleet`), on this machine's cores or a cluster's.  The same recipe with the same seeds gives the same routes.
+(:mod:`flights.fleet`), on this machine's cores or a cluster's.  The same
+recipe with the same seeds gives the same routes.
 
 The recipe (:data:`TRAIN_WORLDS`, :data:`HELDOUT_WORLD`, :func:`flights_for`):
 

@@ -23,6 +23,7 @@ Failures:
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import shutil
@@ -38,6 +39,7 @@ from pathlib import Path
 from flights.common.errors import UserError
 from flights.common.paths import writable_dir
 from flights.fleet.sweep import FlightJob, Sweep
+from flights.sim_process import die_with_parent
 
 PHASE_EVERY_S = 0.5  # most often a flight tells the board its phase
 CANCEL_GRACE_S = 30.0  # a cancelled flight's time to land its record before it is killed
@@ -98,16 +100,6 @@ def complete_flight(folder: Path) -> dict | None:
     return None
 
 
-def _die_with_parent_gently() -> None:
-    """In the ``fly`` child: SIGTERM when the Ray worker that started it dies, so it closes its record."""
-    try:
-        import ctypes
-
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
-
-
 def fly_command(job: FlightJob, spec_path: Path, out: Path, tags: dict) -> list[str]:
     f = job.fly
     cmd = [sys.executable, "-m", "flights.cli", "fly", str(spec_path), "--sim", "--out", str(out)]
@@ -164,7 +156,7 @@ def _fly_into(job: FlightJob, sweep_name: str, out: Path, board) -> dict:
     log_path = folder / f"fly-{attempt}.log"
     proc = subprocess.Popen(fly_command(job, spec_path, work, tags), stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, errors="replace",
-                            preexec_fn=_die_with_parent_gently)  # fmt: skip
+                            preexec_fn=functools.partial(die_with_parent, signal.SIGTERM))  # fmt: skip
     tail: list[str] = []
     try:
         with open(log_path, "w") as log:
@@ -191,9 +183,9 @@ def _fly_into(job: FlightJob, sweep_name: str, out: Path, board) -> dict:
         os.replace(record, folder / "record.mcap")
         info = {**result, "status": "complete", "sweep": sweep_name, "fly": job.fly, "node": node,
                 "attempt": attempt, "finished": time.time()}  # fmt: skip
-        tmp = folder / "flight.json.partial"
-        tmp.write_text(json.dumps(info, indent=2, default=str))
-        os.replace(tmp, folder / "flight.json")  # written last, atomically: the mark --resume trusts
+        _put_text(
+            str(folder / "flight.json"), json.dumps(info, indent=2, default=str)
+        )  # last: the mark --resume trusts
         for stale in folder.glob(".attempt-*"):
             shutil.rmtree(stale, ignore_errors=True)
         report("complete")
@@ -203,8 +195,8 @@ def _fly_into(job: FlightJob, sweep_name: str, out: Path, board) -> dict:
         kept = folder / f"failed-{attempt}.mcap"
         os.replace(record, kept)
     shutil.rmtree(work, ignore_errors=True)
-    (folder / "flight.json").write_text(json.dumps({**result, "status": "failed", "exit_code": rc, "log": str(log_path),
-                                                   "tail": tail}, indent=2, default=str))  # fmt: skip
+    _put_text(str(folder / "flight.json"), json.dumps({**result, "status": "failed", "exit_code": rc,
+                                                      "log": str(log_path), "tail": tail}, indent=2, default=str))  # fmt: skip
     report(f"failed (exit {rc})")
     why = f"the flight ended {end}: {reason}" if rc == 0 else f"fly exited {rc}: " + " | ".join(tail[-3:])
     return {**result, "status": "failed", "record": str(kept) if kept else None, "error": why}

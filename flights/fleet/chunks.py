@@ -78,10 +78,10 @@ def replay_chunked(record: str, models: list[str], chunk_frames: int, options: d
     import ray
 
     from flights import storage
-    from flights.fleet.fanout import replayed_url
+    from flights.replay import default_output
 
     t0 = time.monotonic()
-    out_url = replayed_url(record)
+    out_url = default_output(record)
     if storage.exists(out_url):
         return {"record": record, "status": "skipped", "out": out_url}
     with storage.local_copy(record) as local:

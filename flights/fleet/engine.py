@@ -64,13 +64,6 @@ def largest_node_cpus() -> float:
     return max((n.get("Resources", {}).get("CPU", 0.0) for n in ray.nodes() if n.get("Alive")), default=0.0)
 
 
-def shutdown() -> None:
-    import ray
-
-    if ray.is_initialized():
-        ray.shutdown()
-
-
 def node_info() -> dict:
     """Where this task runs: Ray's node ID and IP, the host and the process."""
     import socket

@@ -21,8 +21,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from flights.common.errors import UserError
+from flights.replay import REPLAYED_SUFFIX, default_output
 
-REPLAYED_SUFFIX = ".replayed.mcap"
 CHUNK_FRAMES = 2000  # a record longer than this (a ~7-minute flight at 5 Hz) is replayed as chunks on several tasks
 
 
@@ -31,8 +31,8 @@ class RecordResult:
     record: str
     status: str  # done | skipped (its output already there) | failed
     out: str | None = None
-    wall_s: float = 0.0
-    task_s: float = 0.0  # time inside the task (the engine's overhead is wall_s - task_s)
+    wall_s: float = 0.0  # from submitting the records to this one's result
+    task_s: float = 0.0  # time inside the task
     node_id: str | None = None
     error: str | None = None
     metrics: dict | None = None  # compare: the flight's metrics.json
@@ -53,14 +53,10 @@ def find_records(sources, include_replayed: bool = True) -> list[str]:
     return found
 
 
-def replayed_url(record: str) -> str:
-    return record[: -len(".mcap")] + REPLAYED_SUFFIX
-
-
 def flights_to_score(records: list[str]) -> list[str]:
     """One record per flight: its replay where there is one (it has every model's depth), else the record."""
     have = set(records)
-    return [r for r in records if not (not r.endswith(REPLAYED_SUFFIX) and replayed_url(r) in have)]
+    return [r for r in records if not (not r.endswith(REPLAYED_SUFFIX) and default_output(r) in have)]
 
 
 def _replay_task(record: str, models: list[str], options: dict) -> dict:
@@ -69,7 +65,7 @@ def _replay_task(record: str, models: list[str], options: dict) -> dict:
     from flights.replay import replay
 
     t0 = time.monotonic()
-    out_url = replayed_url(record)
+    out_url = default_output(record)
     if storage.exists(out_url):
         return {"record": record, "status": "skipped", "out": out_url, "node_id": node_info()["node_id"]}
     with storage.local_copy(record) as local, tempfile.TemporaryDirectory(prefix="uavdepth-replay-") as tmp:
@@ -107,13 +103,8 @@ def _tags(record) -> dict:
     """The record's ``tags`` (batch: sweep, flight key, overrides, node), values JSON-decoded where they are JSON."""
     from flights.record import RecordReader
 
-    out = {}
-    for k, v in RecordReader(record).metadata.get("tags", {}).items():
-        try:
-            out[k] = json.loads(v)
-        except ValueError:
-            out[k] = v
-    return out
+    reader = RecordReader(record)
+    return {k: reader.meta_json("tags", k) for k in reader.metadata.get("tags", {})}
 
 
 def run_many(task, records: list[str], args: tuple, cpus: float, address: str | None, label: str,

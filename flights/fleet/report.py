@@ -126,6 +126,12 @@ def _fmt(v, digits=3) -> str:
     return "–" if v is None else f"{v:.{digits}f}"
 
 
+def _fmt_ci(v: dict) -> str:
+    """``mean [lo, hi]`` of a :func:`mean_ci` result (dashes where there is none)."""
+    lo, hi = v["ci95"] or (None, None)
+    return f"{_fmt(v['mean'])} [{_fmt(lo)}, {_fmt(hi)}]"
+
+
 def write_fleet_report(results, out: str | Path) -> tuple[Path, Path]:
     """metrics.json, the plots and report.html in ``out``; returns (metrics.json, report.html)."""
     out = Path(out)
@@ -148,8 +154,7 @@ def write_fleet_report(results, out: str | Path) -> tuple[Path, Path]:
     e = html.escape
     overall = "".join(
         f"<tr><td>{e(m)}</td>" + "".join(
-            f"<td>{_fmt(v['mean'])} [{_fmt((v['ci95'] or [None])[0])}, {_fmt((v['ci95'] or [None, None])[1])}]</td>"
-            for v in (s["overall"][m][k] for k in METRICS)) + f"<td>{s['overall'][m]['abs_rel']['n']}</td></tr>"
+            f"<td>{_fmt_ci(s['overall'][m][k])}</td>" for k in METRICS) + f"<td>{s['overall'][m]['abs_rel']['n']}</td></tr>"
         for m in s["models"])  # fmt: skip
     per_flight = "".join(
         f"<tr><td><a href='{e(str(Path(r['report'] or '.') / 'report.html'))}'>{e(r['flight'])}</a></td>"
@@ -181,9 +186,7 @@ def print_fleet_summary(metrics: dict) -> None:
     for col in ("model", "Abs Rel ↓", "RMSE ↓", "δ<1.25 ↑", "flights"):
         table.add_column(col, justify="left" if col == "model" else "right")
     for m, v in metrics["overall"].items():
-        cells = [f"{_fmt(v[k]['mean'])} [{_fmt((v[k]['ci95'] or [None])[0])}, {_fmt((v[k]['ci95'] or [None, None])[1])}]"
-                 for k in METRICS]  # fmt: skip
-        table.add_row(m, *cells, str(v["abs_rel"]["n"]))
+        table.add_row(m, *(_fmt_ci(v[k]) for k in METRICS), str(v["abs_rel"]["n"]))
     Console(width=None if sys.stdout.isatty() else 160).print(table)
     for f in metrics["failed"]:
         print(f"failed: {f['record']}: {f['error']}")
