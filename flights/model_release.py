@@ -44,13 +44,13 @@ def _hardware() -> str:
 
 def _precision(cfg: dict) -> str:
     """What ``precision: auto`` ran as (perception.train._autocast's choice; like ``_hardware``, this machine's)."""
-    import torch
+    from perception.train import cpu_has_bf16
 
     if cfg["precision"] != "auto":
         return cfg["precision"]
     if str(cfg.get("device", "cpu")).startswith("cuda"):
         return "fp16 AMP"
-    return "bf16 autocast (CPU)" if torch.ops.mkldnn._is_mkldnn_bf16_supported() else "fp32 (this CPU has no bf16)"
+    return "bf16 autocast (CPU)" if cpu_has_bf16() else "fp32 (this CPU has no native bf16)"
 
 
 def _wall_time(run: Path) -> float:

@@ -15,7 +15,7 @@ Adam (lr 1e-4, batch 12, cosine schedule: the paper's settings).
   who pre-train in the sim; the shipped defaults are self-supervised.
 * Multi-scale decoders (Lite-Mono, ResNet) are supervised at every scale, each
   upsampled to the input resolution (Monodepth2), RTS-Mono at its single scale.
-* bf16 autocast for the networks on CPUs that support it (AMX/AVX-512), AMP
+* bf16 autocast for the networks on CPUs with native bf16 (AMX, AVX512-BF16), AMP
   (fp16 + grad scaling) on CUDA; the losses run in float32.
 * ``out/`` holds ``checkpoint.pt`` (everything needed to resume: weights,
   optimiser, schedule, step, random states; written atomically every
@@ -72,7 +72,7 @@ class TrainConfig:
     seed: int = 0
     threads: int | None = None  # torch intra-op threads (None: torch's default)
     device: str = "cpu"
-    precision: str = "auto"  # auto (bf16 on capable CPUs, AMP on CUDA), fp32, bf16
+    precision: str = "auto"  # auto (bf16 on CPUs with native bf16, AMP on CUDA), fp32, bf16
     checkpoint_every_s: float = 300.0
     log_every: int = 10
     val_every: int = 500
@@ -92,6 +92,16 @@ def intrinsics_matrix(width: int, height: int, normalised=KITTI_NORMALISED) -> n
     return pinhole(fx * width, fy * height, cx * width, cy * height).astype(np.float32)
 
 
+def cpu_has_bf16() -> bool:
+    """Whether this CPU computes bf16 natively (AMX or AVX512-BF16): where ``precision: auto`` trains in bf16.
+
+    oneDNN also runs bf16 on plain AVX-512 by emulation, slower than fp32 there and less precise for nothing.
+    """
+    import torch
+
+    return torch.cpu._is_amx_tile_supported() or torch.cpu._is_avx512_bf16_supported()
+
+
 def _autocast(cfg: TrainConfig):
     import contextlib
 
@@ -101,7 +111,7 @@ def _autocast(cfg: TrainConfig):
         return contextlib.nullcontext()
     if cfg.device.startswith("cuda"):
         return torch.autocast("cuda", dtype=torch.float16)
-    if cfg.precision == "bf16" or torch.ops.mkldnn._is_mkldnn_bf16_supported():
+    if cfg.precision == "bf16" or cpu_has_bf16():
         return torch.autocast("cpu", dtype=torch.bfloat16)
     return contextlib.nullcontext()
 

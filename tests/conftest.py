@@ -39,3 +39,16 @@ def s3_server(monkeypatch):
 
     with start_s3_server(monkeypatch) as server:
         yield server
+
+
+def pytest_report_header(config):
+    """The CPU the suite runs on: which kernels torch and oneDNN pick (and so bf16 or not) depend on it."""
+    model = next((ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo") if ln.startswith("model name")), "?")
+    try:
+        import torch
+
+        kernels = f"torch {torch.__version__} {torch.backends.cpu.get_cpu_capability()}"
+        kernels += f", AMX {torch.cpu._is_amx_tile_supported()}, AVX512-BF16 {torch.cpu._is_avx512_bf16_supported()}"
+    except Exception as exc:  # no torch ([train] not installed) or an older one
+        kernels = f"torch: {type(exc).__name__}"
+    return f"cpu: {model} ({os.cpu_count()} cores); {kernels}"

@@ -70,16 +70,19 @@ def test_train_from_a_record_writes_logs_and_resumes(cli, sim_record, tmp_path):
 
 
 @pytest.mark.slow
-def test_a_hundred_cpu_steps_on_a_sim_record_lower_the_validation_abs_rel(sim_record, tmp_path):
-    from flights.datasets import build_cache
-    from perception.train import TrainConfig, fit
-
-    cache = build_cache([sim_record], (128, 48), tmp_path / "cache", log=lambda *_: None)
-    # 100 steps: Abs Rel 0.817x the constant baseline, measured here (150: 0.786x; the test took 300 before: 245 s)
-    cfg = TrainConfig(steps=100, batch=4, lr=2e-4, poses="record", consistency_batch=2, val_every=100,
-                      val_frames=60, threads=2, min_depth=1.0, max_depth=1000.0)  # fmt: skip
-    result = fit("rtsmono-xs", cache, tmp_path / "run", cfg, val_cache=cache)
-    val = result["val"]
+def test_a_hundred_cpu_steps_on_a_sim_record_lower_the_validation_abs_rel(cli, sim_record, tmp_path):
+    # Through the CLI, in a process of its own: a user's run, and pytest's process (which by now holds Ray, s3fs's
+    # event loop and the earlier tests' native libraries) stays out of the training's way.  A native crash fails
+    # this test with its stack (PYTHONFAULTHANDLER) instead of taking the whole suite down.
+    run = tmp_path / "run"
+    # 100 steps: Abs Rel 0.797x the constant baseline, measured (0.168 vs 0.211 on 200 frames; ~50 s here)
+    r = cli("train", "--model", "rtsmono-xs", "--data", str(sim_record), "--val", str(sim_record), "--size", "128x48",
+            "--steps", "100", "--batch", "4", "--lr", "2e-4", "--poses", "record", "--consistency-batch", "2",
+            "--val-every", "100", "--threads", "2", "--depth-range", "1,1000", "--cache", str(tmp_path / "cache"),
+            "--out", str(run), timeout=600, env={"PYTHONFAULTHANDLER": "1"})  # fmt: skip
+    assert r.returncode == 0, r.stderr[-4000:]
+    val = list(csv.DictReader(open(run / "val.csv")))[-1]
+    abs_rel, constant = float(val["abs_rel"]), float(val["constant_abs_rel"])
     # the untrained network predicts one depth everywhere, i.e. the constant baseline; training must beat it
-    assert np.isfinite(val["abs_rel"]) and val["frames"] >= 30
-    assert val["abs_rel"] < 0.9 * val["constant_abs_rel"], val
+    assert int(val["step"]) == 100 and int(val["frames"]) >= 30, val
+    assert np.isfinite(abs_rel) and abs_rel < 0.9 * constant, val

@@ -20,7 +20,6 @@ import numpy as np
 import pytest
 
 torch = pytest.importorskip("torch")
-ray = pytest.importorskip("ray")
 
 from perception.bench import synthetic_scene  # noqa: E402
 from tests.conftest import run_cli  # noqa: E402
@@ -45,6 +44,8 @@ def _cache(root):
 
 @pytest.fixture(scope="module")
 def embedded_ray():
+    # imported here, not at collection: Ray's native runtime stays out of pytest's process until this module runs
+    ray = pytest.importorskip("ray")
     ray.init(address="local", num_cpus=2, include_dashboard=False, logging_level="WARNING")  # not a cluster of others
     yield
     ray.shutdown()
