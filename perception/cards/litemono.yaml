@@ -20,15 +20,15 @@ weights: {status: trained, seed: 0, checkpoint: weights/litemono.pt, onnx: weigh
 licence: MIT (this implementation and these weights, trained by the uavdepth authors)
 training_data: simulated city flights of uavdepth's own sim; see training.data
 paper: Zhang et al., Lite-Mono, CVPR 2023
-heldout_metrics: {abs_rel: 0.1952, sq_rel: 3.4744, rmse: 10.7737, rmse_log: 0.2229, a1: 0.7383, a2: 0.9152, a3: 0.9664, frames: 825}
+heldout_metrics: {abs_rel: 0.1943, sq_rel: 3.527, rmse: 10.6725, rmse_log: 0.2223, a1: 0.7453, a2: 0.913, a3: 0.9639, frames: 825}
 training:
   data: 'uavdepth sim flights (python -m flights.training_data): w1-corridor, w1-orbit, w1-streets, w1-survey, w2-corridor,
     w2-orbit, w2-streets, w2-survey, w3-corridor, w3-orbit, w3-streets, w3-survey; held out: world 7 (w7-corridor, w7-orbit,
     w7-streets, every 5th frame at least 10 m above home)'
   recipe: 'self-supervised (RTS-Mono''s loss: photometric min-reprojection with auto-masking, edge-aware smoothness, cross-scale
-    consistency on 4 of each batch), poses record, Adam lr 0.0002 cosine, batch 12, fp32 (this CPU has no bf16) precision,
+    consistency on 4 of each batch), poses record, Adam lr 0.0002 cosine, batch 12, fp32 (this CPU has no native bf16) precision,
     depth range 1-1000 m, seed 0'
   resolution: [320, 96]
-  steps: 1000
-  wall_time_s: 3406.6
+  steps: 3000
+  wall_time_s: 9172.5
   hardware: 2 cores of AMD EPYC, no GPU
