@@ -59,9 +59,9 @@ def _openvino() -> Check:
 
 
 def _egl() -> Check:
-    import moderngl
+    from sim.render import create_gl_context
 
-    ctx = moderngl.create_context(standalone=True, backend="egl")
+    ctx = create_gl_context("egl")
     try:
         info = ctx.info
         return True, f"{info.get('GL_RENDERER', '?')} (OpenGL {ctx.version_code})", ""

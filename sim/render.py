@@ -215,6 +215,23 @@ def _mat(m) -> bytes:
     return np.asarray(m, dtype=np.float32).T.tobytes()  # GLSL matrices are column-major
 
 
+def create_gl_context(backend: str = "egl"):
+    """A standalone moderngl context, with Triton kept out of this process from then on.
+
+    Mesa's llvmpipe loads its own LLVM into the process; importing Triton (whose library carries another LLVM)
+    after that is a segmentation fault (seen: llvmpipe's LLVM 15, Triton 3.7).  PyTorch's CUDA wheels bring Triton
+    and import it lazily (``torch._dynamo``, reached by an optimiser's first step or the ONNX exporter), so a process
+    that renders and then trains or exports would crash.  A ``None`` in ``sys.modules`` makes ``import triton``
+    raise ImportError, which PyTorch reads as "no Triton" (it is of no use to a process rendering on the CPU).
+    """
+    import sys
+
+    import moderngl
+
+    sys.modules.setdefault("triton", None)
+    return moderngl.create_context(standalone=True, backend=backend)
+
+
 class Renderer:
     """Off-screen renderer of one World at one resolution.  ``render`` -> (rgb uint8 HxWx3, depth float32 HxW)."""
 
@@ -239,7 +256,7 @@ class Renderer:
         self.detail_distance_m = detail_distance_m
         self.lighting = lighting or Lighting()
         try:
-            self.ctx = moderngl.create_context(standalone=True, backend=backend)
+            self.ctx = create_gl_context(backend)
         except Exception as err:  # no EGL library, no driver, no device
             from flights.common.errors import UserError
 

@@ -133,3 +133,29 @@ def test_no_gl_context_is_a_user_error():
 
     with pytest.raises(UserError, match="uavdepth doctor"):
         Renderer(_ground_world(half=10.0), 16, 16, backend="no-such-backend")
+
+
+def test_a_process_that_renders_can_still_train_and_export_with_torch():
+    # Mesa's llvmpipe brings its own LLVM; importing Triton (PyTorch's CUDA wheels bring it, and torch._dynamo
+    # imports it) after that was a segmentation fault. In a fresh interpreter, as a user's process would be.
+    import os
+    import subprocess
+    import sys
+
+    script = """
+import importlib.util, sys
+from sim.render import create_gl_context
+create_gl_context("egl")
+try:
+    import triton
+    print("triton imported after the GL context")
+except ImportError:
+    print("triton kept out")
+if importlib.util.find_spec("torch") is not None:
+    import torch._dynamo  # what an optimiser's first step and the ONNX exporter reach
+    print("torch._dynamo imported")
+"""
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300,
+                       env={**os.environ, "PYTHONFAULTHANDLER": "1"})  # fmt: skip
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "triton kept out" in r.stdout, r.stdout
