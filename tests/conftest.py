@@ -43,12 +43,14 @@ def s3_server(monkeypatch):
 
 def pytest_report_header(config):
     """The CPU the suite runs on: which kernels torch and oneDNN pick (and so bf16 or not) depend on it."""
-    model = next((ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo") if ln.startswith("model name")), "?")
+    from flights.model_bench import cpu_model
+
     try:
         import torch
 
-        kernels = f"torch {torch.__version__} {torch.backends.cpu.get_cpu_capability()}"
-        kernels += f", AMX {torch.cpu._is_amx_tile_supported()}, AVX512-BF16 {torch.cpu._is_avx512_bf16_supported()}"
+        from perception.train import cpu_has_bf16
+
+        kernels = f"torch {torch.__version__} {torch.backends.cpu.get_cpu_capability()}, native bf16 {cpu_has_bf16()}"
     except Exception as exc:  # no torch ([train] not installed) or an older one
         kernels = f"torch: {type(exc).__name__}"
-    return f"cpu: {model} ({os.cpu_count()} cores); {kernels}"
+    return f"cpu: {cpu_model()} ({os.cpu_count()} cores); {kernels}"

@@ -71,9 +71,9 @@ def test_train_from_a_record_writes_logs_and_resumes(cli, sim_record, tmp_path):
 
 @pytest.mark.slow
 def test_a_hundred_cpu_steps_on_a_sim_record_lower_the_validation_abs_rel(cli, sim_record, tmp_path):
-    # Through the CLI, in a process of its own: a user's run, and pytest's process (which by now holds Ray, s3fs's
-    # event loop and the earlier tests' native libraries) stays out of the training's way.  A native crash fails
-    # this test with its stack (PYTHONFAULTHANDLER) instead of taking the whole suite down.
+    # Through the CLI, in a process of its own, as a user runs it: pytest's process holds every earlier test's
+    # native libraries (Mesa's LLVM once made torch's Triton import crash there; see sim.render.create_gl_context).
+    # A native crash fails this test with its stack (PYTHONFAULTHANDLER) instead of taking the whole suite down.
     run = tmp_path / "run"
     # 100 steps: Abs Rel 0.797x the constant baseline, measured (0.168 vs 0.211 on 200 frames; ~50 s here)
     r = cli("train", "--model", "rtsmono-xs", "--data", str(sim_record), "--val", str(sim_record), "--size", "128x48",

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -138,12 +142,8 @@ def test_no_gl_context_is_a_user_error():
 def test_a_process_that_renders_can_still_train_and_export_with_torch():
     # Mesa's llvmpipe brings its own LLVM; importing Triton (PyTorch's CUDA wheels bring it, and torch._dynamo
     # imports it) after that was a segmentation fault. In a fresh interpreter, as a user's process would be.
-    import os
-    import subprocess
-    import sys
-
     script = """
-import importlib.util, sys
+import importlib.util
 from sim.render import create_gl_context
 create_gl_context("egl")
 try:
