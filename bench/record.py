@@ -4,8 +4,8 @@
   ``log16z_vs_log16_size_ratio`` / ``depth_max_rel_err`` — the record's depth codecs
   (:mod:`flights.record.codecs`) on frames the sim renders along a demo-like loop
   over world 7 at 640×192: each frame is a JPEG image, the truth depth and
-  RTS-Mono-XS's depth (or, without the perception package, a smoothed, scaled
-  truth), written with ``log16z`` (the default), ``log16`` and ``32FC1`` (12
+  RTS-Mono-XS's depth at its card's 320x96, as ``fly`` stores it (or, without
+  the perception package, a smoothed, scaled truth at half size), written with ``log16z`` (the default), ``log16`` and ``32FC1`` (12
   mantissa bits) in the same run.  ``depth_max_rel_err`` is the largest relative
   error of any finite depth read back from the log16z and log16 records (the
   bound is ``DEPTH_MAX_REL_ERROR``); ``depth_encode_ms_per_map`` the encoder's time.
@@ -73,13 +73,15 @@ def _rendered_frames(n: int) -> tuple[list, str]:
     try:
         from perception import load_estimator
 
-        est = load_estimator("rtsmono-xs", input_size=(W, H), backend="auto", threads=2)
-        models = [res.depth_m for res in est.infer_batch([rgb for rgb, _ in views], batch_size=8)]
+        # at its card's size, stored as fly stores it: the network's own map (320x96 for a 640x192 camera)
+        est = load_estimator("rtsmono-xs", backend="auto", threads=2)
+        models = [res.native_m for res in est.infer_batch([rgb for rgb, _ in views], batch_size=8)]
         source = "rtsmono-xs"
     except Exception as exc:  # no perception package / model: a smooth stand-in of the same range
         import cv2
 
-        models = [cv2.GaussianBlur(np.where(np.isfinite(d), d, 300.0), (9, 9), 3) * 0.8 for _, d in views]
+        models = [cv2.resize(cv2.GaussianBlur(np.where(np.isfinite(d), d, 300.0), (9, 9), 3) * 0.8, (W // 2, H // 2))
+                  for _, d in views]  # fmt: skip
         source = f"blurred truth ({type(exc).__name__})"
     return [(rgb, d, np.asarray(m, np.float32)) for (rgb, d), m in zip(views, models)], source
 
@@ -114,12 +116,16 @@ def bench_codecs(tmp: Path, n: int = 120, repeat: int = 3) -> dict:
     # one depth map on its own: log16's PNG against 32FC1's 12-bit float32 through lz4 (what a chunk does to it)
     import lz4.frame
 
-    from flights.record import round_mantissa
-    from flights.record.codecs import encode_log16, encode_log16z
+    from flights.record import codecs, round_mantissa
+    from flights.record.codecs import LOG16Z_TRUTH_ZSTD_LEVEL, LOG16Z_ZSTD_LEVEL, encode_log16
 
     per_map, encode_ms = {}, {}
-    for name, k in (("truth", 1), ("model", 2)):
+    for name, k, level in (("truth", 1, LOG16Z_TRUTH_ZSTD_LEVEL), ("model", 2, LOG16Z_ZSTD_LEVEL)):
         maps = [f[k] for f in frames]
+
+        def encode_log16z(d, level=level):
+            return codecs.encode_log16z(d, level)
+
         for codec, fn in (("log16z", encode_log16z), ("log16", encode_log16)):
             t0 = time.perf_counter()
             for d in maps:

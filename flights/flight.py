@@ -202,11 +202,11 @@ class Flight:
         pose = inf.frame.meta.get("pose")
         pose = None if pose is None else (pose.position_ned, pose.q_ned_body)
         for name, res in inf.results.items():
-            self.rec.log_depth(name, t, res.depth_m)
+            self.rec.log_depth(name, t, res.native_m)
             DepthStats(
                 latency_ms=res.latency_ms, relative=bool(res.relative), age_ms=inf.age_ms,
                 frames_in=c.frames_in, frames_inferred=c.frames_inferred, frames_dropped=c.frames_dropped,
-                scale=depth_scale(res.depth_m, res.relative, inf.frame.intrinsics, pose, self.mount),
+                scale=depth_scale(res.native_m, res.relative, inf.frame.intrinsics, pose, self.mount),
             ).write(self.rec, name, t)  # fmt: skip
 
     # -- telemetry tasks ---------------------------------------------------------

@@ -248,10 +248,11 @@ def fly(opts: FlightOptions) -> FlightSummary:
 
 
 # A frame's share of a record (JPEG q90, the sim's truth, log16z depth, 2 Hz depth previews, poses), measured:
-# bench/record.py's 640x192 frames 117 KB with one model's depth (0.95 byte per camera pixel, the model's map 0.42);
-# the demo's 480x270 flight 0.79 (RTS-Mono-XS's map 0.26), its replay with Lite-Mono added 0.99. Rounded up.
+# bench/record.py's 640x192 frames 74 KB with one model's 320x96 map (0.60 byte per camera pixel, the map 0.10);
+# the demo's 480x270 flight 0.58 (RTS-Mono-XS's map 0.09), its replay with Lite-Mono added 0.65. Rounded up:
+# a model's map is stored at its network's size, so a model run at the camera's size costs ~4x its share.
 RECORD_BYTES_PER_PIXEL = 0.55
-RECORD_BYTES_PER_PIXEL_PER_MODEL = 0.45
+RECORD_BYTES_PER_PIXEL_PER_MODEL = 0.15
 
 
 def expected_record_bytes(spec, route, n_models: int, timeout_s: float | None) -> tuple[int, float]:

@@ -196,10 +196,10 @@ def replay(
                         bar.advance()
                         continue
                     for m, res in results[t].items():
-                        w.log_depth(m, t, res.depth_m)
+                        w.log_depth(m, t, res.native_m)
                         DepthStats(latency_ms=res.latency_ms, relative=bool(res.relative), frames_in=n_done_at[t],
                                    frames_inferred=n_done_at[t], frames_dropped=0, replay=True,
-                                   scale=depth_scale(res.depth_m, res.relative, intr, pose, mount)).write(w, m, t)  # fmt: skip
+                                   scale=depth_scale(res.native_m, res.relative, intr, pose, mount)).write(w, m, t)  # fmt: skip
                     bar.advance()
                     done += 1
                 else:

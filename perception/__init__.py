@@ -7,7 +7,8 @@ nothing here imports torch)::
     from perception.metrics import eigen_metrics, median_scale, ground_plane_scale
 
     est = load_estimator("rtsmono-xs", input_size=(640, 192), backend="auto", threads=2)
-    res = est.infer(rgb)          # H x W x 3 uint8 RGB -> DepthResult(depth_m, latency_ms, relative)
+    res = est.infer(rgb)          # H x W x 3 uint8 RGB -> DepthResult(native_m, latency_ms, relative)
+    res.depth_m                   # at camera resolution (made on first use); native_m at the network's
 
 PyTorch definitions are in :mod:`perception.nets` and the exporter in
 :mod:`perception.export` (both need the ``train`` extra).

@@ -1,4 +1,4 @@
-"""The torch-free depth runtime: camera image in, metric-or-relative depth at camera resolution out.
+"""The torch-free depth runtime: camera image in, metric-or-relative depth out (at camera resolution, or the network's).
 
 ``load_estimator(name_or_path, ...)`` gives a :class:`DepthEstimator` for a
 registered model (built-in or imported) or a path to an ``.onnx`` file (its
@@ -14,7 +14,12 @@ shrinking, linear when enlarging; then RGB/255, ``(x - mean) / std``, CHW.
 
 Post-processing: disparity -> depth by the card (``1 / (1/max + (1/min -
 1/max) * disp)``), or depth as is; non-finite or non-positive values become
-nan; resized (linear) back to the camera resolution.
+nan.  That is ``DepthResult.native_m``: the camera's whole view at the scale
+the network saw it — the network's own size for ``stretch``, the covering
+scale for ``crop`` (nan outside the crop).  Records store it: it holds all the
+network said, at a quarter of the camera's pixels for a 320x96 network and a
+480x270 camera.  ``DepthResult.depth_m`` is it resized (linear) to the camera
+resolution, made on first use, so a flight that only records never pays for it.
 
 Relative models (card ``output.relative: true``) give depth up to an unknown
 scale; ``DepthResult.relative`` says so and the caller scales it with
@@ -31,6 +36,7 @@ from __future__ import annotations
 import json
 import time
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import cv2
@@ -41,23 +47,52 @@ from perception.card import CARD_METADATA_KEY, ModelCard, card_from_dict, load_c
 from perception.runtime_backends import open_backend
 
 
+@dataclass(frozen=True)
+class Geometry:
+    """Where the network input sits in the camera image, and in the camera's view at the network's scale.
+
+    ``box`` is the camera-pixel box (x0, y0, x1, y1) the network input covers; ``native_size`` is the
+    camera's whole view at the scale the network saw it, and ``native_box`` where the network's output
+    sits in it (all of it for ``stretch``).
+    """
+
+    camera_size: tuple[int, int]  # (width, height)
+    box: tuple[int, int, int, int]
+    native_size: tuple[int, int]
+    native_box: tuple[int, int, int, int]
+
+
 @dataclass
 class DepthResult:
-    """One frame's depth: ``depth_m`` float32 H x W at camera resolution (nan = unknown)."""
+    """One frame's depth: ``native_m`` float32 at the network's scale, ``depth_m`` at camera resolution (nan = unknown).
 
-    depth_m: np.ndarray
+    ``latency_ms`` covers the work ``infer`` did; ``depth_m``'s resize is made when first asked for.
+    """
+
+    native_m: np.ndarray
     latency_ms: dict[str, float]
     relative: bool
     model: str = ""
     network_output: np.ndarray | None = field(default=None, repr=False)  # raw output at network size
+    geometry: Geometry | None = field(default=None, repr=False)  # None: native_m is at camera resolution
+
+    @cached_property
+    def depth_m(self) -> np.ndarray:
+        """H x W float32 at camera resolution."""
+        return self.native_m if self.geometry is None else to_camera(self.native_m, self.geometry)
 
 
-@dataclass(frozen=True)
-class Geometry:
-    """Where the network input sits in the camera image: the camera-pixel box (x0, y0, x1, y1) it covers."""
-
-    camera_size: tuple[int, int]  # (width, height)
-    box: tuple[int, int, int, int]
+def to_camera(native: np.ndarray, geo: Geometry) -> np.ndarray:
+    """A depth map at the network's scale (``DepthResult.native_m``) -> camera resolution, nan outside a crop."""
+    w, h = geo.camera_size
+    nx0, ny0, nx1, ny1 = geo.native_box
+    net = native[ny0:ny1, nx0:nx1]
+    x0, y0, x1, y1 = geo.box
+    if (x0, y0, x1, y1) == (0, 0, w, h):
+        return cv2.resize(net, (w, h), interpolation=cv2.INTER_LINEAR) if net.shape != (h, w) else net
+    canvas = np.full((h, w), np.nan, dtype=np.float32)
+    canvas[y0:y1, x0:x1] = cv2.resize(net, (x1 - x0, y1 - y0), interpolation=cv2.INTER_LINEAR)
+    return canvas
 
 
 def check_image(image, where: str = "image") -> np.ndarray:
@@ -100,20 +135,23 @@ class Preprocessor:
             x0, y0 = (w - cw) // 2, (h - ch) // 2
             box = (x0, y0, x0 + cw, y0 + ch)
             src = image[y0 : y0 + ch, x0 : x0 + cw]
+            vw, vh = max(nw, round(w * s)), max(nh, round(h * s))  # the whole view at the network's scale
+            vx, vy = min(round(x0 * s), vw - nw), min(round(y0 * s), vh - nh)
+            geo = Geometry((w, h), box, (vw, vh), (vx, vy, vx + nw, vy + nh))
         else:
-            box = (0, 0, w, h)
             src = image
+            geo = Geometry((w, h), (0, 0, w, h), (nw, nh), (0, 0, nw, nh))
         sh, sw = src.shape[:2]
         interp = cv2.INTER_AREA if (sw > nw and sh > nh) else cv2.INTER_LINEAR
         resized = cv2.resize(src, (nw, nh), interpolation=interp) if (sw, sh) != (nw, nh) else src
         if self.swap:
             resized = resized[:, :, ::-1]
         x = resized.astype(np.float32) * self.a + self.b
-        return np.ascontiguousarray(x.transpose(2, 0, 1)), Geometry((w, h), box)
+        return np.ascontiguousarray(x.transpose(2, 0, 1)), geo
 
 
 class Postprocessor:
-    """Network output (H x W at network size) -> depth in metres (or model units) at camera resolution."""
+    """Network output (H x W at network size) -> depth in metres (or model units) over the camera's whole view."""
 
     def __init__(self, card: ModelCard):
         self.kind = card.output.kind
@@ -127,15 +165,20 @@ class Postprocessor:
         depth[~np.isfinite(depth) | (depth <= 0)] = np.nan
         return depth.astype(np.float32, copy=False)
 
-    def __call__(self, out: np.ndarray, geo: Geometry) -> np.ndarray:
+    def native(self, out: np.ndarray, geo: Geometry) -> np.ndarray:
+        """Depth over the camera's whole view at the network's scale (nan outside a crop)."""
         depth = self.to_depth(out)
-        w, h = geo.camera_size
-        x0, y0, x1, y1 = geo.box
-        if (x0, y0, x1, y1) == (0, 0, w, h):
-            return cv2.resize(depth, (w, h), interpolation=cv2.INTER_LINEAR) if depth.shape != (h, w) else depth
-        canvas = np.full((h, w), np.nan, dtype=np.float32)
-        canvas[y0:y1, x0:x1] = cv2.resize(depth, (x1 - x0, y1 - y0), interpolation=cv2.INTER_LINEAR)
+        vw, vh = geo.native_size
+        if depth.shape == (vh, vw):
+            return depth
+        canvas = np.full((vh, vw), np.nan, dtype=np.float32)
+        x0, y0, x1, y1 = geo.native_box
+        canvas[y0:y1, x0:x1] = depth
         return canvas
+
+    def __call__(self, out: np.ndarray, geo: Geometry) -> np.ndarray:
+        """Depth at camera resolution."""
+        return to_camera(self.native(out, geo), geo)
 
 
 def card_from_onnx(path: str | Path) -> ModelCard | None:
@@ -236,10 +279,10 @@ class DepthEstimator:
         out = self.backend.run(x[None])
         t2 = time.perf_counter()
         raw = out.reshape(out.shape[0], *out.shape[-2:])[0]
-        depth = self.post(raw, geo)
+        native = self.post.native(raw, geo)
         t3 = time.perf_counter()
         lat = {"pre": (t1 - t0) * 1e3, "infer": (t2 - t1) * 1e3, "post": (t3 - t2) * 1e3, "total": (t3 - t0) * 1e3}
-        return DepthResult(depth, lat, self.card.output.relative, self.card.name, raw)
+        return DepthResult(native, lat, self.card.output.relative, self.card.name, raw, geo)
 
     def infer_batch(self, images: list[np.ndarray], batch_size: int = 8) -> list[DepthResult]:
         """Depth for many frames (replay): batches of ``batch_size`` through one inference call each."""
@@ -255,11 +298,11 @@ class DepthEstimator:
             n = len(chunk)
             for (_, geo), raw in zip(pre, raws):
                 p0 = time.perf_counter()
-                depth = self.post(raw, geo)
+                native = self.post.native(raw, geo)
                 p1 = time.perf_counter()
                 lat = {"pre": (t1 - t0) * 1e3 / n, "infer": (t2 - t1) * 1e3 / n, "post": (p1 - p0) * 1e3}
                 lat["total"] = lat["pre"] + lat["infer"] + lat["post"]
-                results.append(DepthResult(depth, lat, self.card.output.relative, self.card.name, raw))
+                results.append(DepthResult(native, lat, self.card.output.relative, self.card.name, raw, geo))
         return results
 
 
@@ -312,4 +355,7 @@ def load_estimator(
     return DepthEstimator(registry.resolve_onnx(the_card), the_card, backend, threads, precision, providers, color)
 
 
-__all__ = ["DepthEstimator", "DepthResult", "Preprocessor", "Postprocessor", "check_contract", "load_estimator"]
+__all__ = [
+    "DepthEstimator", "DepthResult", "Geometry", "Preprocessor", "Postprocessor", "check_contract", "load_estimator",
+    "to_camera",
+]  # fmt: skip

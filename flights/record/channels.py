@@ -34,6 +34,7 @@ from flights.record.schema import (
     TOPIC_ROUTE,
     TOPIC_TELEMETRY,
     TOPIC_TF,
+    TOPIC_TRUTH_DEPTH,
     pose_msg,
     stamp,
 )
@@ -173,18 +174,46 @@ def location_fix_msg(t: int, lat: float, lon: float, alt: float, h_acc: float | 
                           altitude=float(alt), **kw)  # fmt: skip
 
 
-def preview_msg(t: int, depth: np.ndarray):
-    """A depth map as the colourised JPEG Foxglove's image panel shows (at most PREVIEW_MAX_WIDTH wide)."""
+def depth_msg(topic: str, t: int, depth: np.ndarray, codec: str, mantissa_bits: int | None):
+    """A depth map as ``codec`` stores it: (the message, the factory of its channel)."""
+    from foxglove import channels as fc
+    from foxglove import messages as fm
+
+    if codec == "log16z":
+        level = codecs.LOG16Z_TRUTH_ZSTD_LEVEL if topic == TOPIC_TRUTH_DEPTH else codecs.LOG16Z_ZSTD_LEVEL
+        data, fmt = codecs.encode_log16z(depth, level), codecs.LOG16Z_FORMAT
+    elif codec == "log16":
+        data, fmt = codecs.encode_log16(depth), "png"
+    else:
+        d = codecs.round_mantissa(np.ascontiguousarray(depth, dtype=np.float32), mantissa_bits)
+        h, w = d.shape
+        msg = fm.RawImage(timestamp=stamp(t), frame_id=FRAME_CAMERA, width=w, height=h, encoding="32FC1",
+                          step=w * 4, data=d.tobytes())  # fmt: skip
+        return msg, lambda c: fc.RawImageChannel(topic, context=c)
+    meta = codecs.log16_metadata(name=codec)
+    msg = fm.CompressedImage(timestamp=stamp(t), frame_id=FRAME_CAMERA, data=data, format=fmt)
+    return msg, lambda c: fc.CompressedImageChannel(topic, context=c, metadata=meta)
+
+
+def preview_msg(t: int, depth: np.ndarray, camera_size: tuple[int, int] | None = None):
+    """A depth map as the colourised JPEG Foxglove's image panel shows: at most PREVIEW_MAX_WIDTH wide.
+
+    ``camera_size`` (w, h) gives the picture the camera's aspect: a model's map is stored at its network's
+    size (320x96 for a 480x270 camera), and its preview should sit beside the camera image undistorted.
+    """
     from foxglove import messages as fm
 
     from flights.common.depth_colours import colourize_depth
 
     rgb, _, _ = colourize_depth(depth)
-    if rgb.shape[1] > PREVIEW_MAX_WIDTH:  # a picture for eyes: half of 640x192 is plenty, and 2.4x fewer bytes
+    h, w = rgb.shape[:2]
+    width = min(w, PREVIEW_MAX_WIDTH)  # a picture for eyes: half of 640x192 is plenty, and 2.4x fewer bytes
+    height = max(1, round(width * (camera_size[1] / camera_size[0] if camera_size else h / w)))
+    if (width, height) != (w, h):
         import cv2
 
-        h = max(1, round(rgb.shape[0] * PREVIEW_MAX_WIDTH / rgb.shape[1]))
-        rgb = cv2.resize(rgb, (PREVIEW_MAX_WIDTH, h), interpolation=cv2.INTER_AREA)
+        interp = cv2.INTER_AREA if width < w and height < h else cv2.INTER_LINEAR
+        rgb = cv2.resize(rgb, (width, height), interpolation=interp)
     data = codecs.encode_image(rgb, "jpeg", PREVIEW_JPEG_QUALITY)
     return fm.CompressedImage(timestamp=stamp(t), frame_id=FRAME_CAMERA, data=data, format="jpeg")
 
@@ -204,4 +233,4 @@ def live_image_msg(t: int, rgb: np.ndarray, live: LiveOptions, default_quality: 
 
 
 __all__ = ["PREVIEW_JPEG_QUALITY", "PREVIEW_MAX_WIDTH", "ROUTE_RGBA", "LiveRated", "TypedChannel", "calibration_msg",
-           "json_channel", "live_image_msg", "location_fix_msg", "pose_channel", "preview_msg", "route_msg", "standard_channels"]  # fmt: skip
+           "depth_msg", "json_channel", "live_image_msg", "location_fix_msg", "pose_channel", "preview_msg", "route_msg", "standard_channels"]  # fmt: skip

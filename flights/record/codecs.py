@@ -19,9 +19,10 @@ rounding (:data:`DEPTH_MAX_REL_ERROR`).  Depths in (0, 0.01) m read back as
 0.01 m; codes beyond float32's range (never written) read back as float32's
 largest value.
 
-``log16z`` (the default) stores the same codes, so the same error bound, 1.8x
-smaller and 3x faster to encode than the PNG (a network's depth map at 640x192:
-34 against 60 KB, 6 against 19 ms; the sim's truth 24 against 28 KB): each code
+``log16z`` (the default) stores the same codes, so the same error bound, in
+fewer bytes than the PNG (``bench/record.py``: RTS-Mono-XS's 320x96 map 12.8
+against 20.7 KB, 0.6 against 2.1 ms; the sim's 640x192 truth 19.7 against
+23.8 KB, at zstd level 9 for truth, see :data:`LOG16Z_TRUTH_ZSTD_LEVEL`): each code
 minus its planar prediction ``left + up - up_left`` (a plane, which most of a
 depth map's log code locally is, predicts exactly), the residual as int16
 zig-zagged to unsigned, its high bytes then its low bytes, compressed with
@@ -66,7 +67,11 @@ LOG16_STEP = 0.0019
 LOG16_PNG_COMPRESSION = 3
 LOG16Z_MAGIC = b"L16Z"
 LOG16Z_FORMAT = "x-log16z"  # the CompressedImage format of a log16z depth map
-LOG16Z_ZSTD_LEVEL = 3  # level 1: 1.5 % larger, 40 % faster; 6: 6 % smaller, 2x slower (a model's 640x192 map)
+# zstd's level: a network's map gains 2 % from level 9 (320x96: 1.6 against 0.7 ms; 640x192: 12.5 against 4.4),
+# the sim's truth, all planes and long runs, 13 % (480x270: 20.6 KB in 4.6 ms against 23.7 KB in 1.9 ms, the
+# demo's frames).  Levels 12 and up cost 3x more time again for 5 %.
+LOG16Z_ZSTD_LEVEL = 3
+LOG16Z_TRUTH_ZSTD_LEVEL = 9
 # half a code step in log space, plus float32 rounding of the decoded value
 DEPTH_MAX_REL_ERROR = float(np.expm1(LOG16_STEP / 2) + 2.0**-23)
 
@@ -130,8 +135,8 @@ def encode_log16(depth: np.ndarray) -> bytes:
     return buf.tobytes()
 
 
-def encode_log16z(depth: np.ndarray) -> bytes:
-    """H x W depth (m) -> log16z bytes: the log codes' planar-prediction residuals, byte planes, zstd."""
+def encode_log16z(depth: np.ndarray, level: int = LOG16Z_ZSTD_LEVEL) -> bytes:
+    """H x W depth (m) -> log16z bytes: the log codes' planar-prediction residuals, byte planes, zstd at ``level``."""
     codes = log16_codes(depth)
     h, w = codes.shape
     if h > 65535 or w > 65535:
@@ -142,7 +147,7 @@ def encode_log16z(depth: np.ndarray) -> bytes:
     zz = ((r32 << 1) ^ (r32 >> 31)).astype(np.uint16)  # zig-zag: small magnitudes -> small numbers
     planes = np.concatenate([(zz >> 8).astype(np.uint8).ravel(), (zz & 0xFF).astype(np.uint8).ravel()])
     head = LOG16Z_MAGIC + np.array([w, h], "<u2").tobytes()
-    return head + _zstd_compressor().compress(planes.tobytes())
+    return head + _zstd_compressor(level).compress(planes.tobytes())
 
 
 def log16z_codes(data: bytes) -> np.ndarray:
@@ -168,11 +173,11 @@ def log16z_codes(data: bytes) -> np.ndarray:
     return np.cumsum(np.cumsum(r, axis=0, dtype=np.uint16), axis=1, dtype=np.uint16)
 
 
-@lru_cache(maxsize=1)
-def _zstd_compressor():
+@lru_cache(maxsize=4)
+def _zstd_compressor(level: int):
     import zstandard
 
-    return zstandard.ZstdCompressor(level=LOG16Z_ZSTD_LEVEL)
+    return zstandard.ZstdCompressor(level=level)
 
 
 def decode_log16(data: bytes, codec: dict | None = None) -> np.ndarray:
@@ -232,7 +237,9 @@ def encode_image(rgb: np.ndarray, encoding: str = "jpeg", quality: int = 90) -> 
 
     bgr = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR)
     if encoding == "jpeg":
-        ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+        # optimised Huffman tables: the same pixels in 2 % fewer bytes, for 0.8 ms more at 480x270 (progressive
+        # would save 7 % but doubles the decode time that replay and training pay on every frame)
+        ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, int(quality), cv2.IMWRITE_JPEG_OPTIMIZE, 1])
     elif encoding == "png":
         ok, buf = cv2.imencode(".png", bgr, [cv2.IMWRITE_PNG_COMPRESSION, 1])
     else:

@@ -28,6 +28,7 @@ from flights.record.channels import (
     LiveRated,
     TypedChannel,
     calibration_msg,
+    depth_msg,
     json_channel,
     live_image_msg,
     location_fix_msg,
@@ -128,6 +129,7 @@ class RecordWriter:
         # Foxglove's image panel cannot show log16z, and a grey PNG of a log code is no picture either.
         self.depth_preview_hz = float(depth_preview_hz)
         self._last_preview: dict[str, int] = {}
+        self._camera_size: tuple[int, int] | None = None  # the last calibration's (w, h): previews take its aspect
         self.depth_mantissa_bits = depth_mantissa_bits  # 32FC1 only
         self.flush_interval_s = flush_interval_s
         self._channels: dict[str, Any] = {}
@@ -333,7 +335,6 @@ class RecordWriter:
 
     def _write(self, item: tuple) -> None:
         import foxglove
-        from foxglove import channels as fc
         from foxglove import messages as fm
 
         kind = item[0]
@@ -351,6 +352,7 @@ class RecordWriter:
             )
         elif kind == "calib":
             _, t, intr = item
+            self._camera_size = (int(intr.width), int(intr.height))
             ch = self._channel(TOPIC_CALIBRATION, std[TOPIC_CALIBRATION])
             live_msg = None
             if live:  # the live view's images are resized: so is the calibration Foxglove projects them with
@@ -360,21 +362,8 @@ class RecordWriter:
             _, topic, t, depth = item
             # a topic carried over raw (a resumed replay) keeps the codec its messages already have
             codec = self._raw_codecs.get(topic, self.depth_codec)
-            if codec in ("log16", "log16z"):
-                data = codecs.encode_log16z(depth) if codec == "log16z" else codecs.encode_log16(depth)
-                meta = codecs.log16_metadata(name=codec)
-                fmt = codecs.LOG16Z_FORMAT if codec == "log16z" else "png"
-                ch = self._channel(topic, lambda c: fc.CompressedImageChannel(topic, context=c, metadata=meta))
-                msg = fm.CompressedImage(timestamp=stamp(t), frame_id=FRAME_CAMERA, data=data, format=fmt)
-            else:
-                d = codecs.round_mantissa(np.ascontiguousarray(depth, dtype=np.float32), self.depth_mantissa_bits)
-                h, w = d.shape
-                ch = self._channel(topic, lambda c: fc.RawImageChannel(topic, context=c))
-                msg = fm.RawImage(
-                    timestamp=stamp(t), frame_id=FRAME_CAMERA, width=w, height=h, encoding="32FC1", step=w * 4,
-                    data=d.tobytes(),
-                )  # fmt: skip
-            ch.log(msg, log_time=int(t))
+            msg, factory = depth_msg(topic, t, depth, codec, self.depth_mantissa_bits)
+            self._channel(topic, factory).log(msg, log_time=int(t))
             if (
                 self.depth_preview_hz > 0
                 and t - self._last_preview.get(topic, -(1 << 62)) >= 1e9 / self.depth_preview_hz
@@ -423,6 +412,9 @@ class RecordWriter:
         elif kind == "meta":
             _, name, values = item
             self._mcap.write_metadata(name, values)
+            if name == "camera" and "intrinsics" in values:  # a replay copies this before any depth map
+                i = json.loads(values["intrinsics"])
+                self._camera_size = (int(i["width"]), int(i["height"]))
         else:  # pragma: no cover - programming error
             raise ValueError(f"unknown record item {kind!r}")
 
@@ -432,7 +424,7 @@ class RecordWriter:
         name = preview_topic(topic)
         meta = {"preview_of": topic}  # says what it shows (and that it is no camera frame)
         ch = self._channel(name, lambda c: fc.CompressedImageChannel(name, context=c, metadata=meta))
-        ch.log(preview_msg(t, depth), log_time=t)
+        ch.log(preview_msg(t, depth, self._camera_size), log_time=t)
 
 
 def _io_reason(exc: BaseException | None) -> str:

@@ -43,7 +43,7 @@ camera:
   width: 480
   height: 270
   hfov_deg: 90
-  rate_hz: 5                 # frames per second of sim time (the paper saved every 100th frame; 5 Hz keeps the record ~0.11 GB)
+  rate_hz: 5                 # frames per second of sim time (the paper saved every 100th frame; 5 Hz keeps the record ~0.08 GB)
   mount: {x: 0.15, y: 0.0, z: 0.05, pitch_deg: -15}
 
 perception:

@@ -58,7 +58,8 @@ def test_replay_adds_depth_and_carries_everything_over(source, estimator, tmp_pa
     assert new.metadata[f"model/{MODEL}"]["input_size"] == "{}x{}".format(*card.input.size)  # none was asked for
     assert new.metadata["camera"] == src.metadata["camera"]
     frames = list(new.frames())
-    assert all(MODEL in f.depths and f.depths[MODEL].shape == (64, 96) for f in frames)
+    w, h = card.input.size  # a model's depth is stored at the size its network saw the camera at
+    assert all(MODEL in f.depths and f.depths[MODEL].shape == (h, w) for f in frames)
     assert all(np.isfinite(f.depths[MODEL]).all() for f in frames)
     res = compare(out, progress=False)  # metrics for each model against truth
     assert set(res.models) == {"old", MODEL}

@@ -103,10 +103,30 @@ def test_crop_policy_marks_outside_as_unknown(est):
     card = dataclasses.replace(est.card, input=dataclasses.replace(est.card.input, resize="crop"))
     crop = DepthEstimator(est.path, card, backend="onnxruntime", threads=1)
     img = camera_image(240, 180)  # 4:3 camera, 3:1 network: a centre band of 240x80 is used
-    depth = crop.infer(img).depth_m
+    res = crop.infer(img)
+    depth = res.depth_m
     assert depth.shape == (180, 240)
     rows = np.isfinite(depth).all(axis=1)
     assert rows.sum() == 80 and rows[50:130].all() and not rows[:50].any() and not rows[130:].any()
+    # at the network's scale: the whole 4:3 view, the network's own rows in its centre band and nan around them
+    w, h = SMALL
+    assert res.native_m.shape == (round(180 * w / 240), w)
+    rows = np.isfinite(res.native_m).all(axis=1)
+    assert rows.sum() == h and not np.isfinite(res.native_m[~rows]).any()
+    np.testing.assert_array_equal(res.native_m[rows], crop.post.to_depth(res.network_output.squeeze()))
+
+
+def test_native_depth_is_the_networks_own_and_resizes_to_the_camera_depth(est):
+    """What records store (``native_m``) is the network's output as depth; ``depth_m`` is it at camera size."""
+    import cv2
+
+    img = camera_image(seed=3)
+    res = est.infer(img)
+    assert res.native_m.shape == (SMALL[1], SMALL[0])
+    np.testing.assert_array_equal(res.native_m, est.post.to_depth(res.network_output.squeeze()))
+    want = cv2.resize(res.native_m, (240, 135), interpolation=cv2.INTER_LINEAR)
+    np.testing.assert_array_equal(res.depth_m, want)
+    assert res.depth_m is res.depth_m  # made once
 
 
 def test_bgr_input_is_swapped_to_the_cards_order(est):
