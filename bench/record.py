@@ -22,8 +22,9 @@
   and after it (target ≥ 0.9), when the perception package is importable.
 * ``flight_model_fps_vs_bench`` — the depth worker's model FPS in a one-minute
   ``fly --sim`` flight (640x192 camera at 10 Hz, RTS-Mono-XS) divided by the same
-  model's bench FPS measured right after it (target ≥ 0.8), with the flight's
-  drop fraction (:func:`bench_flight`).
+  model's bench FPS measured before and after it (target ≥ 0.8), and
+  ``flight_model_fps_vs_paced_bench`` against the bare model called at the
+  camera's rate, with the flight's drop fraction (:func:`bench_flight`).
 
 Run: ``.venv/bin/python bench/record.py [--only NAME,...]`` (codecs, write, loop, replay, flight); the last stdout
 line is one JSON object.
@@ -276,13 +277,28 @@ record: {out: OUT}
 """
 
 
-def bench_flight(tmp: Path, seconds: float = 60.0, model: str = "rtsmono-xs") -> dict:
-    """A `fly --sim` flight with the model on every frame it can take, then the bare backend's FPS in the same run.
+def _paced_ms(backend, x: np.ndarray, rate_hz: float, seconds: float = 5.0) -> float:
+    """Median latency of ``backend.run(x)`` called at ``rate_hz`` (idle between calls), as a camera paces the worker."""
+    period, times = 1.0 / rate_hz, []
+    start = time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        t0 = time.perf_counter()
+        backend.run(x)
+        t1 = time.perf_counter()
+        times.append((t1 - t0) * 1e3)
+        time.sleep(max(0.0, period - (t1 - t0)))
+    return float(np.median(times))
 
-    The depth worker takes the newest frame whenever it is free, so with frames dropped it is busy all the
-    time and its FPS is 1000 / its mean inference latency (the ``infer`` part of each frame's stats; ``total``
-    adds pre- and post-processing).  The bench FPS is :func:`perception.runtime_backends.time_backend` on the
-    same file, backend and threads, as ``uavdepth models bench`` times it, right after the flight.
+
+def bench_flight(tmp: Path, seconds: float = 60.0, model: str = "rtsmono-xs") -> dict:
+    """A `fly --sim` flight with the model on every frame it can take, against the bare backend timed beside it.
+
+    The depth worker's FPS is 1000 / its mean inference latency (the ``infer`` part of each frame's stats;
+    ``total`` adds pre- and post-processing).  The bench FPS is :func:`perception.runtime_backends.time_backend`
+    on the same file, backend and threads, as ``uavdepth models bench`` times it, before and after the flight
+    (the mean of the two medians: this machine's speed drifts).  ``paced_bench_model_fps`` times the same
+    backend called at the flight camera's 10 Hz with nothing else running: the latency a worker that idles
+    between frames gets (its threads sleep and wake each frame), which no thread budget removes.
     """
     import subprocess
 
@@ -291,6 +307,11 @@ def bench_flight(tmp: Path, seconds: float = 60.0, model: str = "rtsmono-xs") ->
         from perception.runtime_backends import time_backend
     except ImportError as exc:
         return {"flight_model_fps_vs_bench": None, "flight_note": f"perception not available: {exc}"}
+    est = load_estimator(model, backend="auto", threads=2)
+    w, h = est.card.input.size
+    x = np.random.default_rng(0).random((1, 3, h, w), dtype=np.float32)
+    before_ms = float(np.median(time_backend(est.backend, x, seconds=5.0)))
+    paced_ms = _paced_ms(est.backend, x, rate_hz=10.0)
     out = tmp / "flight"
     spec = tmp / "flight.yaml"
     spec.write_text(FLIGHT_SPEC.replace("OUT", str(out)))
@@ -298,20 +319,21 @@ def bench_flight(tmp: Path, seconds: float = 60.0, model: str = "rtsmono-xs") ->
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=seconds + 120)
     if proc.returncode != 0:
         return {"flight_model_fps_vs_bench": None, "flight_note": proc.stderr.strip().splitlines()[-1:]}
+    after_ms = float(np.median(time_backend(est.backend, x, seconds=5.0)))
     rec = RecordReader(out / "record.mcap")
     stats = [m.decoded for m in rec.messages([f"/depth/{model}/stats"])][3:]  # past the first, warming frames
     infer_ms = float(np.mean([s["latency_ms"]["infer"] for s in stats]))
     total_ms = float(np.mean([s["latency_ms"]["total"] for s in stats]))
     summary = rec.metadata["summary"]
-    est = load_estimator(model, backend="auto", threads=2)
-    w, h = est.card.input.size
-    x = np.random.default_rng(0).random((1, 3, h, w), dtype=np.float32)
-    bench_ms = float(np.median(time_backend(est.backend, x, seconds=5.0)))
+    bench_ms = (before_ms + after_ms) / 2
     return {
         "flight_model_fps_vs_bench": round(bench_ms / infer_ms, 3),
+        "flight_model_fps_vs_paced_bench": round(paced_ms / infer_ms, 3),
         "flight_model_fps": round(1000 / infer_ms, 2),
         "flight_model_fps_with_pre_post": round(1000 / total_ms, 2),
         "bench_model_fps": round(1000 / bench_ms, 2),
+        "bench_model_fps_before_after": [round(1000 / before_ms, 2), round(1000 / after_ms, 2)],
+        "paced_bench_model_fps": round(1000 / paced_ms, 2),
         "flight_frames": int(summary["frames"]),
         "flight_frames_dropped_fraction": round(int(summary["frames_dropped"]) / max(1, int(summary["frames"])), 3),
         "flight_backend": est.backend_label,
