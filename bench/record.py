@@ -16,10 +16,11 @@
 * ``loop_30hz_*`` — a 30 Hz loop on the main thread that logs one frame per
   tick while the writer is saturated: the slowest ``log_*`` call and the
   worst lateness of a tick (the writer must never stall the flight loop).
-* ``replay_vs_infer`` (also as ``replay_fps_vs_bench: {MODEL: ...}``) —
+* ``replay_fps_vs_bench: {MODEL: ...}`` (``replay_vs_infer``: the lowest) —
   ``uavdepth replay``'s frames/s, decode and write included, divided by the bare
-  ``infer_batch`` frames/s of the same model on the same frames, measured before
-  and after it (target ≥ 0.9), when the perception package is importable.
+  ``infer_batch`` frames/s of the same model on the same 640x192 frames, measured
+  before and after it (target ≥ 0.9), for RTS-Mono-XS and Lite-Mono at their
+  cards' size, when the perception package is importable.
 * ``flight_model_fps_vs_bench`` — the depth worker's model FPS in a one-minute
   ``fly --sim`` flight (640x192 camera at 10 Hz, RTS-Mono-XS) divided by the same
   model's bench FPS measured before and after it (target ≥ 0.8), and
@@ -221,7 +222,8 @@ def bench_loop(tmp: Path, seconds: float = 4.0) -> dict:
     }
 
 
-def bench_replay(tmp: Path, n: int = 96, model: str = "rtsmono-xs") -> dict:
+def bench_replay(tmp: Path, n: int = 240, models: tuple[str, ...] = ("rtsmono-xs", "litemono")) -> dict:
+    """``uavdepth replay`` of 640x192 frames against bare ``infer_batch``, each model at its card's size."""
     try:
         from perception import load_estimator
     except ImportError as exc:
@@ -233,28 +235,30 @@ def bench_replay(tmp: Path, n: int = 96, model: str = "rtsmono-xs") -> dict:
     with RecordWriter(src, block_when_full=True) as w:
         for i in range(n):
             w.log_image(i * 100_000_000, frames[i % len(frames)][0])
-    est = load_estimator(model, input_size=(W, H), backend="auto", threads=2)
     images = [frames[i % len(frames)][0] for i in range(n)]
-    est.infer_batch(images[:8])  # warm-up
+    ratio, fps = {}, {}
+    for model in models:
+        est = load_estimator(model, backend="auto", threads=2)
+        est.infer_batch(images[:8])  # warm-up
 
-    def bare() -> float:
+        def bare(est=est) -> float:
+            t0 = time.perf_counter()
+            for k in range(0, n, 8):
+                est.infer_batch(images[k : k + 8])
+            return n / (time.perf_counter() - t0)
+
+        # Bare inference before and after the replay: the machine is shared, so average the two.
+        infer_before = bare()
         t0 = time.perf_counter()
-        for k in range(0, n, 8):
-            est.infer_batch(images[k : k + 8])
-        return n / (time.perf_counter() - t0)
-
-    # Bare inference before and after the replay: the machine is shared, so average the two.
-    infer_before = bare()
-    t0 = time.perf_counter()
-    replay(src, [model], tmp / "replayed.mcap", batch=8, progress=False, estimators={model: est})
-    replay_fps = n / (time.perf_counter() - t0)
-    infer_fps = (infer_before + bare()) / 2
+        replay(src, [model], tmp / f"replayed-{model}.mcap", batch=8, progress=False, estimators={model: est})
+        replay_fps = n / (time.perf_counter() - t0)
+        infer_fps = (infer_before + bare()) / 2
+        ratio[model] = round(replay_fps / infer_fps, 3)
+        fps[model] = {"replay": round(replay_fps, 2), "infer_batch": round(infer_fps, 2)}
     return {
-        "replay_vs_infer": round(replay_fps / infer_fps, 3),
-        "replay_fps_vs_bench": {model: round(replay_fps / infer_fps, 3)},  # the issue's name for the same ratio
-        "replay_fps": round(replay_fps, 2),
-        "infer_fps": round(infer_fps, 2),
-        "replay_model": model,
+        "replay_vs_infer": min(ratio.values()),
+        "replay_fps_vs_bench": ratio,  # the issue's name: replay FPS over bare inference FPS, per model
+        "replay_fps": fps,
     }
 
 
