@@ -68,6 +68,24 @@ def test_replay_adds_depth_and_carries_everything_over(source, estimator, tmp_pa
     assert res.models[MODEL].untrained is (get_card(MODEL).weights.status == "untrained")
 
 
+def test_the_stored_network_size_map_scores_as_the_camera_size_depth_would(source, estimator, tmp_path):
+    """Storing a model's map at its network's size loses nothing: compare scores it as it scored camera-size depth."""
+    from perception.metrics import eigen_metrics
+
+    out = replay(source, [MODEL], tmp_path / "new.mcap", batch=4, progress=False, estimators={MODEL: estimator})
+    frames = list(RecordReader(out).frames())
+    for f in frames:  # the stored map is the runtime's native_m, within the codec's bound
+        want = estimator.infer(f.image).native_m
+        np.testing.assert_allclose(f.depths[MODEL], want, rtol=DEPTH_MAX_REL_ERROR * 1.01, atol=0)
+    by_frame = []
+    for f in frames:  # what the record held before: the runtime's depth at camera resolution
+        depth = estimator.infer(f.image).depth_m
+        assert depth.shape == f.truth_depth.shape != f.depths[MODEL].shape
+        by_frame.append(eigen_metrics(depth, f.truth_depth)["abs_rel"])  # median-scaled, 80 m cap, as compare
+    scored = compare(out, progress=False).models[MODEL].overall["abs_rel"]
+    assert scored == pytest.approx(float(np.mean(by_frame)), rel=0.01)
+
+
 def test_interrupted_replay_resumes_without_redoing_frames(source, estimator, tmp_path, capfd):
     out = tmp_path / "new.mcap"
     first = Counting(estimator)
