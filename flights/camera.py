@@ -229,12 +229,13 @@ def driver_timestamp_ns(pos_msec: float, now_ns: int) -> int:
 class SimStreamCamera:
     """The simulator's camera stream (frames with truth depth and pose, on the sim clock)."""
 
-    def __init__(self, url: str, timeout_s: float = 10.0):
+    def __init__(self, url: str, timeout_s: float = 10.0, lockstep: bool = False):
         from sim.camera_stream import CameraStreamClient
 
         self.source = url
-        # CameraStreamClient's own errors are UserErrors naming the URL and what to do.
-        self._client = CameraStreamClient(url, connect_timeout=timeout_s)
+        # CameraStreamClient's own errors are UserErrors naming the URL and what to do.  In lockstep it reads
+        # only as fast as it is read, which holds the sim back: no frame is lost on the way.
+        self._client = CameraStreamClient(url, connect_timeout=timeout_s, block_when_full=lockstep)
         self.intrinsics: Intrinsics | None = self._client.intrinsics
         self.mount = self._client.mount  # the sim's own mount: the truth of where its camera sits
 
@@ -262,13 +263,14 @@ def open_camera(
     size: tuple[int, int] | None = None,
     fps: float | None = None,
     fourcc: str | None = None,
+    lockstep: bool = False,
 ) -> Camera:
-    """The camera for a ``camera.source`` value (see the module docstring)."""
+    """The camera for a ``camera.source`` value (see the module docstring); ``lockstep`` is for the sim's stream."""
     s = str(source)
     if s == "sim":
         if sim_url is None:
             raise UserError("camera: source 'sim' needs the simulator (fly with --sim, or give tcp://HOST:PORT)")
-        return SimStreamCamera(sim_url)
+        return SimStreamCamera(sim_url, lockstep=lockstep)
     if s.startswith("tcp://"):
-        return SimStreamCamera(s)
+        return SimStreamCamera(s, lockstep=lockstep)
     return OpenCVCamera(source, intrinsics, realtime=realtime, size=size, fps=fps, fourcc=fourcc)

@@ -56,7 +56,7 @@ def register(subparsers) -> None:
     )
     p.add_argument("--speed", type=float, help="sim: times real time (overrides the spec)")
     p.add_argument("--seed", type=int, help="sim: random seed (overrides the spec)")
-    p.add_argument("--lockstep", action="store_true", help="sim: step only as fast as the flight loop keeps up")
+    p.add_argument("--lockstep", action="store_true", help="sim: sim time waits for the renderer and the depth worker")
     p.add_argument("--timeout", type=float, default=None, metavar="S", help="end the flight after S seconds wall time")
     p.add_argument(
         "--tag",

@@ -76,7 +76,7 @@ def route_drawing(route) -> tuple[np.ndarray, list[str]]:
 class Flight:
     """One flight's shared state: record, pose buffer, perception worker, counters."""
 
-    def __init__(self, opts: FlightOptions, estimators: dict, rec: RecordWriter, is_sim: bool):
+    def __init__(self, opts: FlightOptions, estimators: dict, rec: RecordWriter, is_sim: bool, lockstep: bool = False):
         from flights.perception_worker import PerceptionWorker
 
         self.opts, self.spec, self.rec, self.is_sim = opts, opts.spec, rec, is_sim
@@ -98,7 +98,7 @@ class Flight:
         self.state: dict = {}
         self.route_drawing: tuple[np.ndarray, list[str]] | None = None  # (path corners NED, labels) once uploaded
         self.mount = self.spec.camera.mount.mount()
-        self.worker = PerceptionWorker(estimators, self._on_result) if estimators else None
+        self.worker = PerceptionWorker(estimators, self._on_result, block=lockstep) if estimators else None
 
     def end(self, kind: FlightEnd, reason: str) -> None:
         """End the flight (the first call wins): ``kind`` for what follows, ``reason`` in words for the record."""

@@ -182,15 +182,17 @@ def fly(opts: FlightOptions) -> FlightSummary:
     rec = None
     summary = FlightSummary(path)
     try:
+        # lockstep: sim time waits for the renderer, the stream and the depth worker, so every frame gets depth
+        lockstep = is_sim and (opts.lockstep or bool(spec.vehicle.sim and spec.vehicle.sim.lockstep))
         if is_sim:
-            sim = SimProcess(spec, opts.speed, opts.seed, opts.lockstep)
+            sim = SimProcess(spec, opts.speed, opts.seed, lockstep)
             url = sim.mavlink_url
         else:
             url = opts.connect or spec.vehicle.connect
         source = opts.camera or spec.camera.source
         c = spec.camera
         cam = open_camera(source, c.camera_intrinsics(), sim_url=sim.camera_url if sim else None,
-                          size=(c.width, c.height), fps=c.rate_hz, fourcc=c.fourcc)  # fmt: skip
+                          size=(c.width, c.height), fps=c.rate_hz, fourcc=c.fourcc, lockstep=lockstep)  # fmt: skip
         if opts.force:
             path.unlink(missing_ok=True)  # --force: the old record goes only once a new one is about to be written
         rec = RecordWriter(path, live=opts.live, image_encoding=spec.record.image_encoding,
@@ -212,7 +214,7 @@ def fly(opts: FlightOptions) -> FlightSummary:
             rec.write_metadata("tags", opts.tags)
         for name, est in estimators.items():
             rec.write_metadata(f"model/{name}", estimator_metadata(name, est))
-        flight = Flight(opts, estimators, rec, is_sim)
+        flight = Flight(opts, estimators, rec, is_sim, lockstep)
         try:
             asyncio.run(_fly_async(flight, url, route, cam))
         finally:

@@ -8,6 +8,10 @@ submitted ends in exactly one of ``inferred`` or ``dropped`` once the worker
 is closed — the counters add up, and each result carries the running counts
 that go into ``/depth/<model>/stats``.
 
+With ``block=True`` (a lockstep sim flight) ``submit`` waits instead for the
+worker to take the frame still pending, so nothing is dropped and the caller —
+and, through the camera stream, sim time — goes at the worker's pace.
+
 All models run on the same frames, one after another, so they share drops;
 a per-model failure is recorded in ``errors`` and does not stop the others.
 """
@@ -45,8 +49,10 @@ class PerceptionWorker:
         estimators: dict,
         on_result: Callable[[Inference], None],
         on_dropped: Callable[[Frame, WorkerCounts], None] | None = None,
+        block: bool = False,
     ):
         self.estimators = estimators
+        self.block = block
         self._on_result, self._on_dropped = on_result, on_dropped
         self.counts = WorkerCounts()
         self.errors: dict[str, str] = {}
@@ -57,9 +63,11 @@ class PerceptionWorker:
         self._thread.start()
 
     def submit(self, frame: Frame) -> None:
-        """Offer a frame; never blocks. A frame still waiting is dropped in favour of this one."""
+        """Offer a frame; never blocks (but with ``block``). A frame still waiting is dropped in favour of this one."""
         dropped = None
         with self._cond:
+            while self.block and self._pending is not None and not self._closing:
+                self._cond.wait(0.5)
             self.counts.frames_in += 1
             if self._pending is not None:
                 dropped = self._pending[0]
@@ -77,6 +85,7 @@ class PerceptionWorker:
                 if self._pending is None:
                     return
                 (frame, t_submit), self._pending = self._pending, None
+                self._cond.notify_all()  # a blocked submit may go on
             results = {}
             for name, est in self.estimators.items():
                 try:

@@ -37,7 +37,7 @@ class SimOptions:
     """Options of the simulated vehicle, as for ``uavdepth sim``."""
 
     speed: float = field(default=1.0, metadata={"range": (0.1, 1000)})  # × real time
-    lockstep: bool = False
+    lockstep: bool = False  # sim time waits for the renderer, the camera stream and fly's depth worker
     wind: str | None = None  # "SPEED@DIR_DEG", e.g. "4@270" (from the west)
     gusts: bool = True
     seed: int = 0

@@ -32,8 +32,8 @@ vehicle:
   connect: udpin://0.0.0.0:14540   # a real autopilot's MAVLink URL (ignored with `sim:`)
   sim:
     speed: 2                 # x real time: on 2 cores RTS-Mono-XS keeps up with every frame at 2x (a third of
-                             # them were dropped at 4x); without lockstep: true the camera skips frames it
-                             # cannot render in time
+                             # them are dropped at 4x); lockstep: true makes the sim wait for the renderer and
+                             # the depth worker instead, so every frame gets depth at whatever pace they allow
     wind: "2@270"            # 2 m/s from the west, with gusts
     seed: 1
     world_seed: 7            # which procedural city

@@ -7,6 +7,7 @@ import queue
 import socket
 import struct
 import threading
+import time
 
 from flights.common.frames import CameraMount
 from flights.common.types import Frame, Intrinsics
@@ -29,12 +30,20 @@ class CameraStreamClient:
 
     A reader thread parses messages into a small buffer (``buffer`` frames,
     oldest dropped first, counted in ``dropped_local``) so a slow consumer
-    always gets recent frames.  When the server goes away ``read`` raises
+    always gets recent frames; with ``block_when_full`` it stops reading
+    instead, and the socket holds the server back (lockstep: every frame).  When the server goes away ``read`` raises
     :class:`CameraStreamError`; after the server's BYE it raises
     :class:`CameraStreamClosed` and iteration simply ends.
     """
 
-    def __init__(self, url: str = f"tcp://127.0.0.1:{DEFAULT_PORT}", *, connect_timeout: float = 5.0, buffer: int = 4):
+    def __init__(
+        self,
+        url: str = f"tcp://127.0.0.1:{DEFAULT_PORT}",
+        *,
+        connect_timeout: float = 5.0,
+        buffer: int = 4,
+        block_when_full: bool = False,
+    ):
         self.url = url
         host, port = parse_stream_url(url)
         try:
@@ -44,8 +53,9 @@ class CameraStreamClient:
                 f"camera stream {url}: cannot connect ({err.strerror or err}); is `uavdepth sim --camera` running on that port?"
             ) from None
         self._sock.settimeout(None)
-        self._frames: queue.Queue = queue.Queue()
         self._buffer = max(1, int(buffer))
+        self._block = block_when_full
+        self._frames: queue.Queue = queue.Queue()
         self._end: CameraStreamError | None = None
         self.dropped_local = 0
         self.hello: dict = {}
@@ -93,6 +103,8 @@ class CameraStreamClient:
                     self._hello_ready.set()
                 elif kind == FRAME:
                     frame = decode_frame(header, payload, self.url)
+                    while self._block and self._frames.qsize() >= self._buffer and not self._closed:
+                        time.sleep(0.005)  # lockstep: leave the rest in the socket until the consumer takes one
                     while self._frames.qsize() >= self._buffer:
                         try:
                             self._frames.get_nowait()

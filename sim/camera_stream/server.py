@@ -6,7 +6,10 @@ from the simulator's step listener, and publishes every frame to the server.
 
 Slow clients never stall the sim: each client has its own short queue and a
 sender thread; when the queue is full the oldest frame is dropped and counted
-(per client, and in the next frame's ``dropped``).  At most ``max_clients``
+(per client, and in the next frame's ``dropped``).  In lockstep they do: a
+full queue makes ``publish`` wait (``block_when_full``), so a client that
+reads only as fast as its depth network holds the render thread, and through
+it sim time (``uavdepth fly --lockstep``: every frame gets depth).  At most ``max_clients``
 (16) are served; one more is told "server full" in a BYE and hung up on.
 The server binds 127.0.0.1 unless told otherwise.
 """
@@ -33,10 +36,11 @@ log = logging.getLogger(__name__)
 class _ClientLink:
     """One connected client: a bounded queue drained by its own sender thread."""
 
-    def __init__(self, sock: socket.socket, addr, queue_frames: int, on_gone):
+    def __init__(self, sock: socket.socket, addr, queue_frames: int, on_gone, block_when_full: bool = False):
         self.sock, self.addr = sock, addr
         self.queue: collections.deque = collections.deque()
         self.queue_frames = queue_frames
+        self.block_when_full = block_when_full
         self.cond = threading.Condition()
         self.dropped = 0
         self.sent = 0
@@ -46,11 +50,13 @@ class _ClientLink:
 
     def offer(self, header: dict, payload: bytes, kind: int = FRAME) -> None:
         with self.cond:
+            while self.block_when_full and kind == FRAME and len(self.queue) >= self.queue_frames and self.alive:
+                self.cond.wait(0.5)  # lockstep: the client's pace is the sim's; a client that is gone is not waited on
             if kind == FRAME and len(self.queue) >= self.queue_frames:
                 self.queue.popleft()  # drop the oldest: the client gets the freshest frames
                 self.dropped += 1
             self.queue.append((kind, header, payload))
-            self.cond.notify()
+            self.cond.notify_all()  # the sender (and nobody else: at most one frame producer waits)
 
     def _run(self) -> None:
         try:
@@ -62,6 +68,7 @@ class _ClientLink:
                         break
                     kind, header, payload = self.queue.popleft()
                     dropped = self.dropped
+                    self.cond.notify_all()  # room in the queue: a waiting offer goes on
                 if kind == FRAME:
                     header = {**header, "dropped": dropped}
                 self.sock.sendall(encode_message(kind, header, payload))
@@ -82,11 +89,11 @@ class _ClientLink:
     def close(self) -> None:
         with self.cond:
             self.alive = False
-            self.cond.notify()
+            self.cond.notify_all()
 
 
 class CameraStreamServer:
-    """Serves frames to any number of loopback clients; ``publish(frame)`` never blocks on a client."""
+    """Serves frames to any number of loopback clients; ``publish(frame)`` blocks on one only with ``block_when_full``."""
 
     def __init__(
         self,
@@ -98,6 +105,7 @@ class CameraStreamServer:
         depth_codec: str = "raw",
         queue_frames: int = 2,
         max_clients: int = MAX_CLIENTS,
+        block_when_full: bool = False,
     ):
         if depth_codec not in ("raw", "zlib"):
             raise ValueError(f"depth codec {depth_codec!r}: use 'raw' or 'zlib'")
@@ -106,6 +114,7 @@ class CameraStreamServer:
         self.mount = mount
         self.depth_codec = depth_codec
         self.queue_frames = max(1, int(queue_frames))
+        self.block_when_full = block_when_full
         self.max_clients = max(1, int(max_clients))
         self.refused = 0  # connections turned away because max_clients were connected
         self._clients: list[_ClientLink] = []
@@ -153,7 +162,7 @@ class CameraStreamServer:
                 continue
             conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             conn.settimeout(None)
-            link = _ClientLink(conn, addr, self.queue_frames, self._forget)
+            link = _ClientLink(conn, addr, self.queue_frames, self._forget, self.block_when_full)
             link.offer({"version": VERSION, **self.hello}, b"", kind=HELLO)
             with self._lock:
                 self._clients.append(link)
@@ -343,8 +352,9 @@ def attach_camera(simulator, args, *, queue_frames: int = 2) -> CameraAttachment
     host = getattr(args, "bind", None) or "127.0.0.1"  # `uavdepth sim --bind`, loopback by default
     codec = getattr(args, "camera_depth_codec", "raw")
     server = CameraStreamServer(
-        host, args.camera_port, hello=hello, mount=camera.mount, depth_codec=codec, queue_frames=queue_frames
-    ).start()
+        host, args.camera_port, hello=hello, mount=camera.mount, depth_codec=codec, queue_frames=queue_frames,
+        block_when_full=lockstep,
+    ).start()  # fmt: skip
     handoff = _PoseHandoff(lockstep)
     att = CameraAttachment(camera, server, None, handoff, simulator)  # type: ignore[arg-type]
 

@@ -287,6 +287,23 @@ def _gone(pid):
         return f.read().split()[2] == "Z"
 
 
+def test_a_lockstep_flight_gives_every_frame_depth_however_fast_the_sim_is_asked_to_run(cli, tmp_path):
+    """At 16x a 10 Hz camera wants 160 depth maps a second; in lockstep the sim waits for the worker instead."""
+    spec = tmp_path / "s.yaml"
+    spec.write_text(SHORT_SPEC.format(connect="udpin://127.0.0.1:14540", timeout=30, sim="{speed: 16, seed: 3}",
+                                      camera="sim"))  # fmt: skip
+    out = tmp_path / "o"
+    r = cli("fly", str(spec), "--sim", "--lockstep", "--out", str(out), "--timeout", "90", timeout=150)
+    assert r.returncode == 0, r.stdout + r.stderr
+    rec = RecordReader(out / "record.mcap")
+    s = rec.metadata["summary"]
+    assert int(s["frames"]) > 100 and int(s["frames_dropped"]) == 0 and int(s["frames_inferred"]) == int(s["frames"])
+    assert rec.topics["/depth/rtsmono-xs"] == rec.frame_count == int(s["frames"])
+    # and the camera skipped none: one frame every 100 ms of sim time, from the first to the last
+    t = np.array([f.t_ns for f in rec.frames(truth=False)])
+    assert (np.diff(t) == 100_000_000).all(), np.unique(np.diff(t))
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
 def test_ctrl_c_or_sigterm_ends_the_flight_cleanly(tmp_path, sig):

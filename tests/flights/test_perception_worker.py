@@ -72,3 +72,33 @@ def test_close_without_drain_drops_the_pending_frame():
     w.submit(_frame(1))  # pending
     counts = w.close(drain=False)
     assert (counts.frames_in, counts.frames_inferred, counts.frames_dropped) == (2, 1, 1)
+
+
+def test_a_blocking_worker_holds_the_camera_back_instead_of_dropping():
+    """Lockstep: ``submit`` waits for the worker, so a camera four times faster than the model loses nothing."""
+    est = SlowEstimator(0.02)
+    results = []
+    w = PerceptionWorker({"slow": est}, results.append, block=True)
+    t0 = time.perf_counter()
+    for i in range(20):  # offered at 200 Hz: each submit returns once the worker has taken the frame before it
+        w.submit(_frame(i))
+        time.sleep(0.005)
+    counts = w.close(drain=True)
+    assert counts.frames_in == counts.frames_inferred == 20 and counts.frames_dropped == 0
+    assert est.seen == list(range(20)) and [r.frame.seq for r in results] == list(range(20))
+    assert time.perf_counter() - t0 >= 19 * 0.02  # the caller went at the worker's pace
+
+
+def test_a_blocking_worker_that_is_closed_lets_a_waiting_submit_go():
+    est = SlowEstimator(0.3)
+    w = PerceptionWorker({"slow": est}, lambda inf: None, block=True)
+    w.submit(_frame(0))
+    time.sleep(0.05)  # frame 0 is being inferred
+    w.submit(_frame(1))  # pending now
+    done = threading.Event()
+    threading.Thread(target=lambda: (w.submit(_frame(2)), done.set()), daemon=True).start()
+    time.sleep(0.05)
+    assert not done.is_set()  # waits for frame 1 to be taken
+    counts = w.close(drain=False)
+    assert done.wait(2.0)  # closing releases it: the flight is ending and nothing may hang on the worker
+    assert counts.frames_in == counts.frames_inferred + counts.frames_dropped

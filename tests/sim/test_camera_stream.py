@@ -89,6 +89,38 @@ def test_slow_client_is_dropped_not_waited_for(frames):
     assert stats["dropped"] >= 100  # the stalled client lost most frames, and they were counted
 
 
+def test_in_lockstep_a_slow_client_holds_the_server_back_and_loses_nothing(frames):
+    """block_when_full on both ends: the server's publish waits for a client that reads only when it is ready."""
+    n = 40
+    f0 = frames[0]  # 2.6 MB frames: a few fill the socket's buffers, which then hold the server back
+    big = [type(f0)(f0.t_capture_ns + i, np.full((540, 960, 3), i, np.uint8), f0.intrinsics, i,
+                    np.ones((540, 960), np.float32), f0.truth_pose) for i in range(n)]  # fmt: skip
+    with CameraStreamServer(port=0, queue_frames=1, block_when_full=True) as server:
+        with CameraStreamClient(server.url, buffer=1, block_when_full=True) as client:
+            wait_for(lambda: server.clients == 1, 5.0, "one client", poll_s=0.01)
+            published = []
+
+            def publish_all():
+                for f in big:
+                    server.publish(f)
+                    published.append(time.monotonic())
+
+            t = threading.Thread(target=publish_all, daemon=True)
+            t.start()
+            time.sleep(1.0)
+            ahead = len(published)  # what went out while nobody read: what the queues and socket buffers hold
+            got = []
+            for _ in range(n):
+                f = client.read(timeout=5.0)
+                assert f is not None
+                got.append(f.seq)
+            t.join(5.0)
+            stats = server.stats()
+    assert ahead < n // 2  # publish waited for the reader (without blocking all of them go in a blink)
+    assert got == list(range(n))  # every frame, in order
+    assert stats["dropped"] == 0 and client.dropped_local == 0
+
+
 def test_server_goodbye_ends_iteration(frames):
     server = CameraStreamServer(port=0, queue_frames=8).start()
     client = CameraStreamClient(server.url, buffer=16)
