@@ -86,6 +86,7 @@ class Flight:
         self.end_reason: str | None = None
         self.end_kind: FlightEnd | None = None
         self.frames = 0
+        self.frame_clock: list[tuple[int, float]] = []  # (capture ns, wall s) of the first and the latest frame
         self.pose_status: dict[str, int] = {}
         self.pose_errors: list[float] = []
         self.host_to_flight_ns = 0  # sim: t_sim - t_host, from odometry
@@ -99,6 +100,13 @@ class Flight:
         self.route_drawing: tuple[np.ndarray, list[str]] | None = None  # (path corners NED, labels) once uploaded
         self.mount = self.spec.camera.mount.mount()
         self.worker = PerceptionWorker(estimators, self._on_result, block=lockstep) if estimators else None
+
+    def clock_rate(self) -> float | None:
+        """Flight-clock seconds per wall second from the first frame to the latest: in sim, the speed it ran at."""
+        if len(self.frame_clock) < 2 or self.frame_clock[1][1] <= self.frame_clock[0][1]:
+            return None
+        (t0, w0), (t1, w1) = self.frame_clock
+        return (t1 - t0) / 1e9 / (w1 - w0)
 
     def end(self, kind: FlightEnd, reason: str) -> None:
         """End the flight (the first call wins): ``kind`` for what follows, ``reason`` in words for the record."""
@@ -180,6 +188,8 @@ class Flight:
                     if pose is not None:
                         self.pose_errors.append(float(np.linalg.norm(np.asarray(pose.position_ned) - p_true)))
                 self.frames += 1
+                now = (t, time.monotonic())
+                self.frame_clock = [self.frame_clock[0] if self.frame_clock else now, now]
                 if self.worker is not None:
                     self.worker.submit(frame)
         except Exception as exc:  # the flight goes on being recorded; say why frames stopped

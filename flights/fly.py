@@ -68,6 +68,7 @@ class FlightSummary:
     poses: dict = field(default_factory=dict)  # pose status -> count
     pose_error_p95_m: float | None = None  # sim: stored pose vs truth
     errors: dict = field(default_factory=dict)
+    sim_speed: float | None = None  # sim: × real time it ran at, first frame to last (lockstep: may be below --speed)
 
 
 async def _fly_async(flight: Flight, url: str, route, cam) -> None:
@@ -228,6 +229,7 @@ def fly(opts: FlightOptions) -> FlightSummary:
                 summary.frames_inferred, summary.frames_dropped = counts.frames_inferred, counts.frames_dropped
                 summary.errors = dict(flight.worker.errors)
             summary.poses = dict(flight.pose_status)
+            summary.sim_speed = flight.clock_rate() if is_sim else None
             if flight.pose_errors:
                 summary.pose_error_p95_m = float(np.percentile(flight.pose_errors, 95))
             rec.write_metadata("summary", {
@@ -235,6 +237,7 @@ def fly(opts: FlightOptions) -> FlightSummary:
                 "frames_inferred": summary.frames_inferred, "frames_dropped": summary.frames_dropped,
                 "record_queue_dropped": rec.dropped, "poses": summary.poses,
                 "pose_error_p95_m": summary.pose_error_p95_m, "model_errors": summary.errors,
+                "sim_speed": summary.sim_speed,
             })  # fmt: skip
     finally:
         try:
@@ -346,4 +349,7 @@ def fly_from_args(args) -> int:
     print(f"record: {s.record}  ({s.frames} frames, {s.frames_inferred} with depth, {s.frames_dropped} dropped)")
     if s.pose_error_p95_m is not None:
         print(f"pose vs truth: p95 {s.pose_error_p95_m:.3f} m")
+    if s.sim_speed is not None:
+        asked = args.speed if args.speed is not None else spec.vehicle.sim.speed if spec.vehicle.sim else 1.0
+        print(f"sim speed: {s.sim_speed:.2f}x real time (asked {asked:g}x)")
     return s.end.exit_code

@@ -302,6 +302,9 @@ def test_a_lockstep_flight_gives_every_frame_depth_however_fast_the_sim_is_asked
     # and the camera skipped none: one frame every 100 ms of sim time, from the first to the last
     t = np.array([f.t_ns for f in rec.frames(truth=False)])
     assert (np.diff(t) == 100_000_000).all(), np.unique(np.diff(t))
+    # the speed it ran at is said, as the sim's clock against the wall's: never more than was asked
+    speed = float(s["sim_speed"])
+    assert 0 < speed <= 16 * 1.05 and f"sim speed: {speed:.2f}x real time (asked 16x)" in r.stdout, r.stdout
 
 
 @pytest.mark.slow
