@@ -33,6 +33,7 @@ line is one JSON object.
 
 from __future__ import annotations
 
+import functools
 import json
 import shutil
 import sys
@@ -124,10 +125,7 @@ def bench_codecs(tmp: Path, n: int = 120, repeat: int = 3) -> dict:
     per_map, encode_ms = {}, {}
     for name, k, level in (("truth", 1, LOG16Z_TRUTH_ZSTD_LEVEL), ("model", 2, LOG16Z_ZSTD_LEVEL)):
         maps = [f[k] for f in frames]
-
-        def encode_log16z(d, level=level):
-            return codecs.encode_log16z(d, level)
-
+        encode_log16z = functools.partial(codecs.encode_log16z, level=level)  # at the level the writer uses
         for codec, fn in (("log16z", encode_log16z), ("log16", encode_log16)):
             t0 = time.perf_counter()
             for d in maps:

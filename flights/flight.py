@@ -86,7 +86,8 @@ class Flight:
         self.end_reason: str | None = None
         self.end_kind: FlightEnd | None = None
         self.frames = 0
-        self.frame_clock: list[tuple[int, float]] = []  # (capture ns, wall s) of the first and the latest frame
+        self.first_frame_clock: tuple[int, float] | None = None  # (capture ns, wall s)
+        self.last_frame_clock: tuple[int, float] | None = None
         self.pose_status: dict[str, int] = {}
         self.pose_errors: list[float] = []
         self.host_to_flight_ns = 0  # sim: t_sim - t_host, from odometry
@@ -103,9 +104,9 @@ class Flight:
 
     def clock_rate(self) -> float | None:
         """Flight-clock seconds per wall second from the first frame to the latest: in sim, the speed it ran at."""
-        if len(self.frame_clock) < 2 or self.frame_clock[1][1] <= self.frame_clock[0][1]:
+        if self.first_frame_clock is None or self.last_frame_clock[1] <= self.first_frame_clock[1]:
             return None
-        (t0, w0), (t1, w1) = self.frame_clock
+        (t0, w0), (t1, w1) = self.first_frame_clock, self.last_frame_clock
         return (t1 - t0) / 1e9 / (w1 - w0)
 
     def end(self, kind: FlightEnd, reason: str) -> None:
@@ -188,8 +189,8 @@ class Flight:
                     if pose is not None:
                         self.pose_errors.append(float(np.linalg.norm(np.asarray(pose.position_ned) - p_true)))
                 self.frames += 1
-                now = (t, time.monotonic())
-                self.frame_clock = [self.frame_clock[0] if self.frame_clock else now, now]
+                self.last_frame_clock = (t, time.monotonic())
+                self.first_frame_clock = self.first_frame_clock or self.last_frame_clock
                 if self.worker is not None:
                     self.worker.submit(frame)
         except Exception as exc:  # the flight goes on being recorded; say why frames stopped

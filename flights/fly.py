@@ -69,6 +69,7 @@ class FlightSummary:
     pose_error_p95_m: float | None = None  # sim: stored pose vs truth
     errors: dict = field(default_factory=dict)
     sim_speed: float | None = None  # sim: × real time it ran at, first frame to last (lockstep: may be below --speed)
+    sim_speed_asked: float | None = None  # sim: --speed, or the spec's
 
 
 async def _fly_async(flight: Flight, url: str, route, cam) -> None:
@@ -183,13 +184,13 @@ def fly(opts: FlightOptions) -> FlightSummary:
     rec = None
     summary = FlightSummary(path)
     try:
-        # lockstep: sim time waits for the renderer, the stream and the depth worker, so every frame gets depth
-        lockstep = is_sim and (opts.lockstep or bool(spec.vehicle.sim and spec.vehicle.sim.lockstep))
         if is_sim:
-            sim = SimProcess(spec, opts.speed, opts.seed, lockstep)
+            sim = SimProcess(spec, opts.speed, opts.seed, opts.lockstep)
             url = sim.mavlink_url
         else:
             url = opts.connect or spec.vehicle.connect
+        # lockstep: sim time waits for the renderer, the stream and the depth worker, so every frame gets depth
+        lockstep = sim is not None and sim.lockstep
         source = opts.camera or spec.camera.source
         c = spec.camera
         cam = open_camera(source, c.camera_intrinsics(), sim_url=sim.camera_url if sim else None,
@@ -229,7 +230,8 @@ def fly(opts: FlightOptions) -> FlightSummary:
                 summary.frames_inferred, summary.frames_dropped = counts.frames_inferred, counts.frames_dropped
                 summary.errors = dict(flight.worker.errors)
             summary.poses = dict(flight.pose_status)
-            summary.sim_speed = flight.clock_rate() if is_sim else None
+            if sim is not None:
+                summary.sim_speed, summary.sim_speed_asked = flight.clock_rate(), sim.speed
             if flight.pose_errors:
                 summary.pose_error_p95_m = float(np.percentile(flight.pose_errors, 95))
             rec.write_metadata("summary", {
@@ -350,6 +352,5 @@ def fly_from_args(args) -> int:
     if s.pose_error_p95_m is not None:
         print(f"pose vs truth: p95 {s.pose_error_p95_m:.3f} m")
     if s.sim_speed is not None:
-        asked = args.speed if args.speed is not None else spec.vehicle.sim.speed if spec.vehicle.sim else 1.0
-        print(f"sim speed: {s.sim_speed:.2f}x real time (asked {asked:g}x)")
+        print(f"sim speed: {s.sim_speed:.2f}x real time (asked {s.sim_speed_asked:g}x)")
     return s.end.exit_code

@@ -39,9 +39,12 @@ class SimProcess:
         self.camera_port = free_port(socket.SOCK_STREAM)
         sim = spec.vehicle.sim or SimOptions()  # --sim with a spec for a real vehicle: the sim's defaults
         cam = spec.camera
+        # what was asked, the arguments over the spec: fly's summary and its camera stream go by these
+        self.speed = speed if speed is not None else sim.speed
+        self.lockstep = bool(lockstep or sim.lockstep)
         args = [
             sys.executable, "-m", "flights", "sim",
-            "--speed", str(speed if speed is not None else sim.speed),
+            "--speed", str(self.speed),
             "--seed", str(seed if seed is not None else sim.seed),
             "--api-port", str(self.api_port), "--gcs-port", str(self.gcs_port),
             "--home", f"{spec.mission.home.lat},{spec.mission.home.lon},{spec.mission.home.alt}",
@@ -51,7 +54,7 @@ class SimProcess:
             "--camera-rate", str(cam.rate_hz), "--camera-pitch", str(cam.mount.pitch_deg),
             "--camera-mount", f"{cam.mount.x},{cam.mount.y},{cam.mount.z},{cam.mount.yaw_deg},{cam.mount.roll_deg}",
         ]  # fmt: skip
-        if lockstep or sim.lockstep:
+        if self.lockstep:
             args.append("--lockstep")
         if sim.wind:
             args += ["--wind", sim.wind]

@@ -56,7 +56,7 @@ class _ClientLink:
                 self.queue.popleft()  # drop the oldest: the client gets the freshest frames
                 self.dropped += 1
             self.queue.append((kind, header, payload))
-            self.cond.notify_all()  # the sender (and nobody else: at most one frame producer waits)
+            self.cond.notify_all()  # wakes the sender; a frame offer waiting for room rechecks and waits on
 
     def _run(self) -> None:
         try:
