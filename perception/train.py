@@ -441,7 +441,9 @@ def fit(
            "val_sources": val_cache.sources if val_cache else []}  # fmt: skip
     if dist is not None:
         run["distributed"] = dist.describe()
-    if resume and (out / "run.json").exists():  # keep the first session's record; add this one
+    # keep the first session's record and add this one; rank 0 alone, as it alone rewrites the file (another
+    # rank reading it meanwhile can find it empty: seen once in the DDP test)
+    if rank0 and resume and (out / "run.json").exists():
         first = json.loads((out / "run.json").read_text())
         first.setdefault("sessions", []).append({"resumed_at_step": trainer.step, "args": run_args or {},
                                                  "triplets": len(triplets)})  # fmt: skip
