@@ -361,3 +361,22 @@ def test_a_replay_writes_previews_of_its_models_and_replaces_the_sources(tmp_pat
     assert after.topics["/depth/other/preview"] == after.topics["/truth/depth/preview"] == 8  # carried over
     times = [m.log_time_ns for m in after.messages(["/depth/rtsmono-xs/preview"])]
     assert times == [m.log_time_ns for m in after.messages(["/depth/rtsmono-xs"])]
+
+
+def test_depth_colours_are_matplotlibs_magma_in_inverse_depth_with_sky_and_unknown_black():
+    from matplotlib import colormaps
+
+    from flights.common.depth_colours import colourize_depth
+
+    near, far = 2.0, 200.0
+    x = np.linspace(0.0, 1.0, 2001)  # evenly spaced in inverse depth, far (0) to near (1)
+    depth = (1.0 / (1.0 / far + x * (1.0 / near - 1.0 / far)))[None, :]
+    depth = np.concatenate([depth, [[np.inf, np.nan, -1.0] + [near] * 1998]], axis=0)
+    img, n, f = colourize_depth(depth, near, far)
+    assert (n, f) == (near, far) and img.shape == (2, 2001, 3) and img.dtype == np.uint8
+    reference = (colormaps["magma"](x)[:, :3] * 255).astype(int)
+    assert np.abs(img[0].astype(int) - reference).max() <= 1  # OpenCV's copy of the table, rounded not truncated
+    assert (img[1, :3] == 0).all()  # sky, unknown and impossible depth are black
+    assert img[0, -1].sum() > img[0, 0].sum() + 400  # near is bright, far dark
+    _, auto_near, auto_far = colourize_depth(depth[:1])  # no range given: the 2nd and 98th percentiles
+    assert near < auto_near < auto_far < far
