@@ -19,8 +19,9 @@
 * ``replay_fps_vs_bench: {MODEL: ...}`` (``replay_vs_infer``: the lowest) —
   ``uavdepth replay``'s frames/s, decode and write included, divided by the bare
   ``infer_batch`` frames/s of the same model on the same 640x192 frames, measured
-  before and after it (target ≥ 0.9), for RTS-Mono-XS and Lite-Mono at their
-  cards' size, when the perception package is importable.
+  on either side of it, the median of five such rounds (target ≥ 0.9), for
+  RTS-Mono-XS and Lite-Mono at their cards' size, when the perception package
+  is importable (:func:`bench_replay`).
 * ``flight_model_fps_vs_bench`` — the depth worker's model FPS in a one-minute
   ``fly --sim`` flight (640x192 camera at 10 Hz, RTS-Mono-XS) divided by the same
   model's bench FPS measured before and after it (target ≥ 0.8), and
@@ -220,8 +221,17 @@ def bench_loop(tmp: Path, seconds: float = 4.0) -> dict:
     }
 
 
-def bench_replay(tmp: Path, n: int = 240, models: tuple[str, ...] = ("rtsmono-xs", "litemono")) -> dict:
-    """``uavdepth replay`` of 640x192 frames against bare ``infer_batch``, each model at its card's size."""
+def bench_replay(
+    tmp: Path, n: int = 120, rounds: int = 5, models: tuple[str, ...] = ("rtsmono-xs", "litemono")
+) -> dict:
+    """``uavdepth replay`` of 640x192 frames against bare ``infer_batch``, each model at its card's size.
+
+    This machine's speed drifts by a third within a minute, so one replay against one bare run says more about
+    the drift than about replay.  Bare runs and replays alternate (bare, replay, bare, replay, ..., bare), each
+    replay is divided by the mean of the bare runs on either side of it, and the median of those ``rounds``
+    ratios is the figure; ``replay_best_vs_best`` (fastest replay over fastest bare run) is the same question
+    asked of the quietest moments, and the per-round spread is kept so the noise is visible.
+    """
     try:
         from perception import load_estimator
     except ImportError as exc:
@@ -234,7 +244,7 @@ def bench_replay(tmp: Path, n: int = 240, models: tuple[str, ...] = ("rtsmono-xs
         for i in range(n):
             w.log_image(i * 100_000_000, frames[i % len(frames)][0])
     images = [frames[i % len(frames)][0] for i in range(n)]
-    ratio, fps = {}, {}
+    ratio, best, spread, fps = {}, {}, {}, {}
     for model in models:
         est = load_estimator(model, backend="auto", threads=2)
         est.infer_batch(images[:8])  # warm-up
@@ -245,17 +255,22 @@ def bench_replay(tmp: Path, n: int = 240, models: tuple[str, ...] = ("rtsmono-xs
                 est.infer_batch(images[k : k + 8])
             return n / (time.perf_counter() - t0)
 
-        # Bare inference before and after the replay: the machine is shared, so average the two.
-        infer_before = bare()
-        t0 = time.perf_counter()
-        replay(src, [model], tmp / f"replayed-{model}.mcap", batch=8, progress=False, estimators={model: est})
-        replay_fps = n / (time.perf_counter() - t0)
-        infer_fps = (infer_before + bare()) / 2
-        ratio[model] = round(replay_fps / infer_fps, 3)
-        fps[model] = {"replay": round(replay_fps, 2), "infer_batch": round(infer_fps, 2)}
+        bares, replays = [bare()], []
+        for r in range(rounds):
+            t0 = time.perf_counter()
+            replay(src, [model], tmp / f"replayed-{model}-{r}.mcap", batch=8, progress=False, estimators={model: est})
+            replays.append(n / (time.perf_counter() - t0))
+            bares.append(bare())
+        per_round = [rep / ((bares[k] + bares[k + 1]) / 2) for k, rep in enumerate(replays)]
+        ratio[model] = round(float(np.median(per_round)), 3)
+        best[model] = round(max(replays) / max(bares), 3)
+        spread[model] = [round(min(per_round), 3), round(max(per_round), 3)]
+        fps[model] = {"replay": round(float(np.median(replays)), 2), "infer_batch": round(float(np.median(bares)), 2)}
     return {
         "replay_vs_infer": min(ratio.values()),
-        "replay_fps_vs_bench": ratio,  # the issue's name: replay FPS over bare inference FPS, per model
+        "replay_fps_vs_bench": ratio,  # the issue's name: replay FPS over bare inference FPS, per model (median)
+        "replay_best_vs_best": best,
+        "replay_ratio_range": spread,
         "replay_fps": fps,
     }
 
