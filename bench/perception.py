@@ -10,9 +10,11 @@ last line, one JSON object::
 
     {"models": {NAME: {"params_m", "gflops", "ort_fps", "ort_p95_ms", "torch_fps", "best_fps", "best_backend", ...}}, ...}
 
-Targets (2 cores, 640x192): RTS-Mono-XS best_fps >= 30 and our runtime >= 2x PyTorch eager;
-the summary lists both ratios for every model ("speedup_vs_torch" = best_fps / torch_fps).
-Untrained (seeded random) weights: speed is representative, accuracy changes are only indicative.
+Targets (2 cores, 640x192): RTS-Mono-XS best_fps >= 30 and our runtime >= 2x PyTorch eager
+(the first wave's), and best_fps >= 60 (the speed issue's: it needs a CPU with AMX or VNNI for
+int8); the summary lists both ratios for every model ("speedup_vs_torch" = best_fps / torch_fps).
+Each model runs with the weights its card names (the table's "weights" column: trained for the
+shipped defaults, untrained for the rest, whose accuracy changes are only indicative).
 """
 
 from __future__ import annotations
@@ -55,6 +57,7 @@ def main() -> int:
         result["targets"] = {
             "rtsmono-xs_best_fps>=30": xs["best_fps"] >= 30,
             "rtsmono-xs_runtime>=2x_torch": bool(xs["speedup_vs_torch"] and xs["speedup_vs_torch"] >= 2),
+            "rtsmono-xs_best_fps>=60": xs["best_fps"] >= 60,
         }
     print(json.dumps(result))
     return 0
