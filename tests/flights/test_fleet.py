@@ -60,7 +60,11 @@ def _tags(record) -> dict:
 
 @pytest.fixture
 def two_node_cluster(tmp_path):
-    """A Ray head and a second node on loopback (127.0.0.2, 127.0.0.3), one CPU each; yields the head's address."""
+    """A Ray head and a second node on loopback (127.0.0.2, 127.0.0.3), one CPU each; yields the head's address.
+
+    While it runs, this process's environment holds the cluster's token (see LocalCluster), and so does every
+    ``uavdepth`` the test starts.
+    """
     with LocalCluster(cpus_per_node=1, log_dir=tmp_path) as cluster:
         cluster.add_node()
         yield cluster.address
@@ -79,6 +83,13 @@ grid:
 """,
     )
     out = tmp_path / "flights"
+    import ray
+
+    if tuple(int(v) for v in ray.__version__.split(".")[:2]) >= (2, 52):  # Rays with token authentication
+        # a client without the cluster's token is refused, clearly, before it flies anything
+        r = cli("batch", str(sweep), "--out", str(out), "--address", two_node_cluster, env={"RAY_AUTH_TOKEN": "0" * 64})
+        assert r.returncode != 0 and "cannot join a Ray cluster there" in r.stderr and "token" in r.stderr, r.stderr
+        assert not list(out.glob("*/record.mcap"))
     r = cli("batch", str(sweep), "--out", str(out), "--address", two_node_cluster, timeout=600)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "4 flown, 0 complete before, 0 failed" in r.stdout
