@@ -8,8 +8,14 @@ Both take a float32 (N, C, H, W) array and return the first output as float32.
 * ``openvino`` — Intel CPUs (and GPUs/NPUs).  ``precision`` ``fp32`` pins f32;
   ``bf16`` runs matmuls/convs in bfloat16 on AMX / AVX512-BF16 units (about 2x
   faster here, small accuracy change — the benchmark records it); an int8 QDQ
-  file runs in int8 either way.  The model is reshaped to a static batch per
-  batch size seen (compiled once each), with one stream and the latency hint.
+  file runs in int8 either way.  One frame (``fly``, ``models bench``) runs on a
+  static batch-1 model with one stream and the latency hint.  A batch of frames
+  (``infer_batch``: replay, compare, eval) runs one frame per request on
+  ``threads`` streams of one thread each (the throughput hint, an
+  ``AsyncInferQueue``): on two cores that is ~1.1x the frames/s of one batch-8
+  call on two threads (12 alternating blocks: 44.4 against 38.0 FPS,
+  RTS-Mono-XS at 320x96), as no stream waits for the other's slowest thread.
+  With ``threads=1`` a batch runs as one static-batch call.
 
 * ``cuda`` — ONNX Runtime on CUDAExecutionProvider (CPU for what it lacks).
 * ``tensorrt`` — ONNX Runtime on TensorrtExecutionProvider, then CUDA, then
@@ -201,6 +207,7 @@ class OpenVinoBackend:
         self.input_name = self.model.inputs[0].get_any_name()
         self.device, self.precision, self.threads = device, precision, threads or default_threads()
         self._compiled: dict[int, object] = {}
+        self._queue = None  # the streams' AsyncInferQueue, made by the first batch
         self._shape = list(self.model.inputs[0].get_partial_shape())
         self._compile(1)
 
@@ -208,7 +215,7 @@ class OpenVinoBackend:
     def label(self) -> str:
         return f"openvino:{self.device}:{self.precision}"
 
-    def _compile(self, batch: int):
+    def _compiled_model(self, batch: int, streams: int):
         import openvino as ov
 
         model = self.model.clone()
@@ -219,18 +226,39 @@ class OpenVinoBackend:
         model.reshape({self.input_name: ov.PartialShape(dims)})
         config = {
             "INFERENCE_PRECISION_HINT": "bf16" if self.precision == "bf16" else "f32",
-            "PERFORMANCE_HINT": "LATENCY",
-            "NUM_STREAMS": "1",
+            "PERFORMANCE_HINT": "LATENCY" if streams == 1 else "THROUGHPUT",
+            "NUM_STREAMS": str(streams),
             "INFERENCE_NUM_THREADS": str(self.threads),
         }
-        compiled = self.core.compile_model(model, self.device, config)
-        self._compiled[batch] = compiled.create_infer_request()
+        return self.core.compile_model(model, self.device, config)
+
+    def _compile(self, batch: int):
+        self._compiled[batch] = self._compiled_model(batch, streams=1).create_infer_request()
         return self._compiled[batch]
 
     def run(self, x: np.ndarray) -> np.ndarray:
+        if x.shape[0] > 1 and self.threads > 1:
+            return self._run_streams(x)
         req = self._compiled.get(x.shape[0]) or self._compile(x.shape[0])
         req.infer({0: np.ascontiguousarray(x)})
         return np.array(req.get_output_tensor(0).data, dtype=np.float32)
+
+    def _run_streams(self, x: np.ndarray) -> np.ndarray:
+        """A batch as one frame per request on ``threads`` single-thread streams; outputs in the input's order."""
+        import openvino as ov
+
+        if self._queue is None:
+            self._queue = ov.AsyncInferQueue(self._compiled_model(1, streams=self.threads), self.threads)
+        out: list = [None] * x.shape[0]
+
+        def done(request, k):  # on OpenVINO's thread: the request is reused, so copy its output
+            out[k] = np.array(request.get_output_tensor(0).data, dtype=np.float32)
+
+        self._queue.set_callback(done)
+        for k in range(x.shape[0]):
+            self._queue.start_async({0: np.ascontiguousarray(x[k : k + 1])}, k)
+        self._queue.wait_all()
+        return np.concatenate(out)
 
 
 def _first_line(exc: Exception) -> str:

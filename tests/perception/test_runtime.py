@@ -87,8 +87,19 @@ def test_openvino_backend_agrees_with_onnxruntime(est):
     f32 = load_estimator(UNTRAINED, input_size=SMALL, backend="openvino", precision="fp32", threads=2)
     assert f32.backend_label == "openvino:CPU:fp32"
     np.testing.assert_allclose(f32.infer(img).depth_m, ref, rtol=1e-4)
-    batch = f32.infer_batch([img, camera_image(seed=4)])
-    np.testing.assert_allclose(batch[0].depth_m, ref, rtol=1e-4)
+    # a batch runs one frame per request on parallel streams (threads=2) or as one static batch (threads=1):
+    # either way each frame's depth is its own, in the input's order
+    frames = [img, *(camera_image(seed=s) for s in (4, 5, 6, 7))]
+    singles = [f32.infer(f).depth_m for f in frames]
+    one_thread = load_estimator(UNTRAINED, input_size=SMALL, backend="openvino", precision="fp32", threads=1)
+    for runner in (f32, one_thread):
+        batch = runner.infer_batch(frames, batch_size=4)  # a full batch of 4, then a batch of 1
+        assert len(batch) == len(frames)
+        for got, want in zip(batch, singles):
+            np.testing.assert_allclose(got.depth_m, want, rtol=1e-4)
+    assert f32.backend._queue is not None and one_thread.backend._queue is None
+    # distinct frames differ far beyond the tolerance (~3 % here), so a reordering would show
+    assert all(np.nanmax(np.abs(a - b) / b) > 100 * 1e-4 for a, b in zip(singles, singles[1:]))
     auto = load_estimator(UNTRAINED, input_size=SMALL, backend="auto", threads=2)
     assert auto.backend.name == "openvino"  # an x86 CPU with openvino installed and no GPU provider
     rel = np.nanmean(np.abs(auto.infer(img).depth_m - ref) / ref)
