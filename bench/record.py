@@ -244,7 +244,9 @@ def bench_replay(
         for i in range(n):
             w.log_image(i * 100_000_000, frames[i % len(frames)][0])
     images = [frames[i % len(frames)][0] for i in range(n)]
-    ratio, best, spread, fps = {}, {}, {}, {}
+    from perception.runtime_backends import time_backend
+
+    ratio, best, spread, vs_single, fps = {}, {}, {}, {}, {}
     for model in models:
         est = load_estimator(model, backend="auto", threads=2)
         est.infer_batch(images[:8])  # warm-up
@@ -255,22 +257,33 @@ def bench_replay(
                 est.infer_batch(images[k : k + 8])
             return n / (time.perf_counter() - t0)
 
+        w_in, h_in = est.card.input.size
+        x1 = np.random.default_rng(0).random((1, 3, h_in, w_in), dtype=np.float32)
+
+        def models_bench(est=est, x1=x1) -> float:  # as `uavdepth models bench` times it: one frame per call
+            return 1000.0 / float(np.median(time_backend(est.backend, x1, seconds=3.0)))
+
+        single = [models_bench()]
         bares, replays = [bare()], []
         for r in range(rounds):
             t0 = time.perf_counter()
             replay(src, [model], tmp / f"replayed-{model}-{r}.mcap", batch=8, progress=False, estimators={model: est})
             replays.append(n / (time.perf_counter() - t0))
             bares.append(bare())
+        single.append(models_bench())
         per_round = [rep / ((bares[k] + bares[k + 1]) / 2) for k, rep in enumerate(replays)]
         ratio[model] = round(float(np.median(per_round)), 3)
         best[model] = round(max(replays) / max(bares), 3)
         spread[model] = [round(min(per_round), 3), round(max(per_round), 3)]
-        fps[model] = {"replay": round(float(np.median(replays)), 2), "infer_batch": round(float(np.median(bares)), 2)}
+        vs_single[model] = round(float(np.median(replays)) / float(np.mean(single)), 3)
+        fps[model] = {"replay": round(float(np.median(replays)), 2), "infer_batch": round(float(np.median(bares)), 2),
+                      "models_bench": [round(v, 2) for v in single]}  # fmt: skip
     return {
         "replay_vs_infer": min(ratio.values()),
         "replay_fps_vs_bench": ratio,  # the name: replay FPS over bare inference FPS, per model (median)
         "replay_best_vs_best": best,
         "replay_ratio_range": spread,
+        "replay_fps_vs_models_bench": vs_single,
         "replay_fps": fps,
     }
 
