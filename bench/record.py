@@ -221,6 +221,19 @@ def bench_loop(tmp: Path, seconds: float = 4.0) -> dict:
     }
 
 
+def _one_frame(est) -> np.ndarray:
+    """A (1, 3, H, W) input at the estimator's network size: what ``uavdepth models bench`` times."""
+    w, h = est.card.input.size
+    return np.random.default_rng(0).random((1, 3, h, w), dtype=np.float32)
+
+
+def _models_bench_ms(est, x: np.ndarray, seconds: float) -> float:
+    """Median ms of the bare backend on ``x``, one frame per call back to back, as ``uavdepth models bench``."""
+    from perception.runtime_backends import time_backend
+
+    return float(np.median(time_backend(est.backend, x, seconds=seconds)))
+
+
 def bench_replay(
     tmp: Path, n: int = 120, rounds: int = 5, models: tuple[str, ...] = ("rtsmono-xs", "litemono")
 ) -> dict:
@@ -244,8 +257,6 @@ def bench_replay(
         for i in range(n):
             w.log_image(i * 100_000_000, frames[i % len(frames)][0])
     images = [frames[i % len(frames)][0] for i in range(n)]
-    from perception.runtime_backends import time_backend
-
     ratio, best, spread, vs_single, fps = {}, {}, {}, {}, {}
     for model in models:
         est = load_estimator(model, backend="auto", threads=2)
@@ -257,11 +268,10 @@ def bench_replay(
                 est.infer_batch(images[k : k + 8])
             return n / (time.perf_counter() - t0)
 
-        w_in, h_in = est.card.input.size
-        x1 = np.random.default_rng(0).random((1, 3, h_in, w_in), dtype=np.float32)
+        x1 = _one_frame(est)
 
-        def models_bench(est=est, x1=x1) -> float:  # as `uavdepth models bench` times it: one frame per call
-            return 1000.0 / float(np.median(time_backend(est.backend, x1, seconds=3.0)))
+        def models_bench(est=est, x1=x1) -> float:
+            return 1000.0 / _models_bench_ms(est, x1, seconds=3.0)
 
         single = [models_bench()]
         bares, replays = [bare()], []
@@ -334,13 +344,11 @@ def bench_flight(tmp: Path, seconds: float = 60.0, model: str = "rtsmono-xs") ->
 
     try:
         from perception import load_estimator
-        from perception.runtime_backends import time_backend
     except ImportError as exc:
         return {"flight_model_fps_vs_bench": None, "flight_note": f"perception not available: {exc}"}
     est = load_estimator(model, backend="auto", threads=2)
-    w, h = est.card.input.size
-    x = np.random.default_rng(0).random((1, 3, h, w), dtype=np.float32)
-    before_ms = float(np.median(time_backend(est.backend, x, seconds=5.0)))
+    x = _one_frame(est)
+    before_ms = _models_bench_ms(est, x, seconds=5.0)
     paced_ms = _paced_ms(est.backend, x, rate_hz=10.0)
     out = tmp / "flight"
     spec = tmp / "flight.yaml"
@@ -349,7 +357,7 @@ def bench_flight(tmp: Path, seconds: float = 60.0, model: str = "rtsmono-xs") ->
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=seconds + 120)
     if proc.returncode != 0:
         return {"flight_model_fps_vs_bench": None, "flight_note": proc.stderr.strip().splitlines()[-1:]}
-    after_ms = float(np.median(time_backend(est.backend, x, seconds=5.0)))
+    after_ms = _models_bench_ms(est, x, seconds=5.0)
     rec = RecordReader(out / "record.mcap")
     stats = [m.decoded for m in rec.messages([f"/depth/{model}/stats"])][3:]  # past the first, warming frames
     infer_ms = float(np.mean([s["latency_ms"]["infer"] for s in stats]))
