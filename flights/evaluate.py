@@ -8,7 +8,11 @@
 median ratio against truth (default) or used as they are (``metric=True``),
 then clipped to [1e-3, 80] m.  Beside them it scores the constant-depth
 baseline (one value everywhere, median-scaled) on the same pixels, so the table
-shows how far a model is above "no information".
+shows how far a model is above "no information".  With ``depth_bins`` (edges
+in metres between the two limits, e.g. 10, 20, 40) it also gives Abs Rel and
+δ<1.25 of both per range of truth depth, pooled over all frames' pixels
+(:func:`perception.metrics.pool_depth_bins`): where a model beats the constant
+and where it does not.
 
 Data:
 
@@ -140,18 +144,29 @@ def evaluate(
     precision: str = "fp32",
     progress: bool = True,
     min_height: float = 0.0,
+    depth_bins: tuple[float, ...] | None = None,
 ) -> dict:
     """The Eigen table of ``model`` on ``data`` (one path or a list); see the module docstring.
 
     Returns ``{"model", "backend", "data", "scaling", "every", "frames", "frames_without_truth",
     "metrics": {abs_rel, sq_rel, rmse, rmse_log, a1, a2, a3}, "constant_baseline": {...},
-    "scale_ratio": {"median", "std"}}`` (scale_ratio: the per-frame median scales; None with ``metric``).
+    "scale_ratio": {"median", "std"}}`` (scale_ratio: the per-frame median scales; None with ``metric``),
+    and with ``depth_bins`` ``"by_depth"``: one row per range, ``{range_m, pixels, share, abs_rel, a1,
+    constant_abs_rel, constant_a1}``.
     """
-    from perception.metrics import METRIC_NAMES, constant_baseline, eigen_metrics, mean_metrics, valid_mask
+    from perception.metrics import (
+        METRIC_NAMES,
+        constant_baseline,
+        eigen_metrics,
+        mean_metrics,
+        pool_depth_bins,
+        valid_mask,
+    )
     from perception.runtime import DepthEstimator, load_estimator
 
     if every < 1:
         raise UserError(f"--every {every}: must be at least 1")
+    edges = None if depth_bins is None else _depth_edges(depth_bins)
     sources = _sources(data, split, every, min_height)
     est = model if isinstance(model, DepthEstimator) else load_estimator(
         model, input_size=input_size, backend=backend, threads=threads, precision=precision
@@ -163,18 +178,23 @@ def evaluate(
             for rgb, gt, mask in source.samples():
                 pred = _resize_to(est.infer(rgb).depth_m, gt.shape)
                 use = valid_mask(gt, pred, CAP_M, MIN_DEPTH_M) & (True if mask is None else mask)
-                m = eigen_metrics(pred, gt, CAP_M, MIN_DEPTH_M, median_scaling=not metric, mask=use)
+                m = eigen_metrics(pred, gt, CAP_M, MIN_DEPTH_M, median_scaling=not metric, mask=use, depth_bins=edges)
                 bar.advance()
                 if m["n_valid"] == 0:
                     skipped += 1
                     continue
                 scored.append(m)
-                baseline.append(constant_baseline(gt, CAP_M, MIN_DEPTH_M, mask=use))
+                baseline.append(constant_baseline(gt, CAP_M, MIN_DEPTH_M, mask=use, depth_bins=edges))
     if not scored:
         where = ", ".join(s.label for s in sources)
         raise UserError(f"--data {where}: no frame has truth depth in [{MIN_DEPTH_M:g}, {CAP_M:g}] m to score against")
     scales = np.array([m["scale"] for m in scored])
     ratio = {"median": float(np.median(scales)), "std": float(np.std(scales / np.median(scales)))}
+    by_depth = {}
+    if edges is not None:
+        rows = pool_depth_bins([m["by_depth"] for m in scored], edges)
+        base = pool_depth_bins([m["by_depth"] for m in baseline], edges)
+        by_depth["by_depth"] = [{**r, "constant_abs_rel": b["abs_rel"], "constant_a1": b["a1"]} for r, b in zip(rows, base)]  # fmt: skip
     return {
         "model": est.card.name,
         "weights": est.card.weights.status,
@@ -191,7 +211,21 @@ def evaluate(
         "metrics": {k: v for k, v in mean_metrics(scored).items() if k in METRIC_NAMES},
         "constant_baseline": {k: v for k, v in mean_metrics(baseline).items() if k in METRIC_NAMES},
         "scale_ratio": None if metric else ratio,
+        **by_depth,
     }
+
+
+def _depth_edges(inner) -> tuple[float, ...]:
+    """``10,20,40`` -> (1e-3, 10, 20, 40, 80): the ranges that --by-depth scores, checked."""
+    try:
+        inner = [float(v) for v in (inner.split(",") if isinstance(inner, str) else inner)]
+    except ValueError:
+        raise UserError(f"--by-depth {inner!r}: expected depths in metres, comma-separated, e.g. 10,20,40") from None
+    edges = (MIN_DEPTH_M, *inner, CAP_M)
+    if not inner or any(b <= a for a, b in zip(edges, edges[1:])):
+        given = ",".join(f"{v:g}" for v in inner)
+        raise UserError(f"--by-depth {given}: edges must increase and lie between {MIN_DEPTH_M:g} and {CAP_M:g} m")
+    return edges
 
 
 HEADERS = ("Abs Rel", "Sq Rel", "RMSE", "RMSE log", "δ<1.25", "δ<1.25²", "δ<1.25³")
@@ -225,6 +259,21 @@ def print_table(result: dict) -> None:
         + (f", median scale {result['scale_ratio']['median']:.3g} (std {result['scale_ratio']['std']:.3f})" if result["scale_ratio"] else ""),
     ]  # fmt: skip
     console.print("\n".join(lines), highlight=False)
+    if result.get("by_depth"):
+        console.print(_depth_table(result), highlight=False)
+
+
+def _depth_table(result: dict):
+    from rich.table import Table
+
+    table = Table(title=f"by truth depth (pixels pooled over the {result['frames']} frames)")
+    for h in ("truth depth", "share of pixels", "Abs Rel", "Abs Rel, constant", "δ<1.25", "δ<1.25, constant"):
+        table.add_column(h, justify="right")
+    for r in result["by_depth"]:
+        lo, hi = r["range_m"]
+        table.add_row(f"{lo:g}-{hi:g} m", f"{r['share']:.1%}", *(f"{r[k]:.3f}" if r["pixels"] else "-"
+                      for k in ("abs_rel", "constant_abs_rel", "a1", "constant_a1")))  # fmt: skip
+    return table
 
 
 # ---------------------------------------------------------------------------
@@ -247,6 +296,8 @@ def register(subparsers) -> None:
     p.add_argument("--every", type=int, default=1, metavar="N", help="score every Nth frame (default 1)")
     p.add_argument("--min-height", type=float, default=0.0, metavar="M",
                    help="records: score only frames with the vehicle at least M above home (skips take-off and landing)")  # fmt: skip
+    p.add_argument("--by-depth", nargs="?", const="10,20,40", metavar="EDGES",
+                   help="also Abs Rel and δ<1.25 per range of truth depth, edges in metres (default 10,20,40)")  # fmt: skip
     p.add_argument("--json", action="store_true", help="also print the result as one JSON line, last")
     p.add_argument("--backend", default="auto", choices=("auto", "onnxruntime", "openvino"))
     p.add_argument("--precision", default="fp32", choices=("auto", "fp32", "bf16"), help="default fp32")
@@ -262,6 +313,7 @@ def _cmd_eval(args) -> int:
     result = evaluate(
         args.model, args.data, metric=args.metric, every=args.every, split=args.split, backend=args.backend,
         input_size=size, threads=args.threads, precision=args.precision, min_height=args.min_height,
+        depth_bins=args.by_depth,
     )  # fmt: skip
     print_table(result)
     if args.json:

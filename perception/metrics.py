@@ -14,6 +14,12 @@ clipped to ``[min_depth, cap]`` and these are reported:
 * ``rmse_log`` = sqrt(mean((log d - log d*)^2))
 * ``a1, a2, a3`` = fraction of pixels with max(d/d*, d*/d) < 1.25, 1.25^2, 1.25^3
 
+With ``depth_bins`` (edges in metres) :func:`eigen_metrics` also returns the
+sums that Abs Rel and δ<1.25 per truth-depth range are made of, so a caller can
+pool them over frames by pixel (:func:`pool_depth_bins`): a frame may hold only
+a few pixels of one range, and a mean of per-frame means would weigh those as
+much as a frame full of them.
+
 Scale policy for relative models (self-supervised monocular networks predict
 depth only up to an unknown scale):
 
@@ -78,13 +84,18 @@ def eigen_metrics(
     min_depth: float = 1e-3,
     median_scaling: bool = True,
     mask: np.ndarray | None = None,
+    depth_bins: tuple[float, ...] | None = None,
 ) -> dict[str, float]:
     """Eigen metrics of one depth map against truth (both metres, same shape; truth may hold nan/inf).
 
     Returns ``abs_rel, sq_rel, rmse, rmse_log, a1, a2, a3`` plus ``scale`` (the
     median scale applied, 1.0 without median scaling) and ``n_valid``.  With no
     valid pixel every metric is ``nan``.  ``mask`` (boolean, same shape)
-    narrows the valid pixels further, e.g. to :func:`kitti_mask`.
+    narrows the valid pixels further, e.g. to :func:`kitti_mask`.  With
+    ``depth_bins`` (increasing edges, metres) it also returns ``by_depth``: a
+    3 x bins array of, per truth range ``[edges[i], edges[i+1])`` (the last
+    one closed), the valid pixels, their sum of ``|d - d*| / d*`` and how many
+    have δ < 1.25; valid truth outside the edges is left out.
     """
     pred, gt = np.asarray(pred, dtype=np.float64), np.asarray(gt, dtype=np.float64)
     if pred.shape != gt.shape:
@@ -96,7 +107,8 @@ def eigen_metrics(
         use &= np.asarray(mask, dtype=bool)
     n = int(use.sum())
     if n == 0:
-        return {**{k: float("nan") for k in METRIC_NAMES}, "scale": float("nan"), "n_valid": 0}
+        empty = {} if depth_bins is None else {"by_depth": np.zeros((3, len(depth_bins) - 1))}
+        return {**{k: float("nan") for k in METRIC_NAMES}, "scale": float("nan"), "n_valid": 0, **empty}
     d_true = gt[use]
     d = pred[use]
     scale = float(np.median(d_true) / np.median(d)) if median_scaling else 1.0
@@ -114,7 +126,38 @@ def eigen_metrics(
         "scale": scale,
         "n_valid": n,
     }
+    if depth_bins is not None:
+        out["by_depth"] = _depth_bin_sums(d, d_true, ratio, np.asarray(depth_bins, dtype=np.float64))
     return out
+
+
+def _depth_bin_sums(d: np.ndarray, d_true: np.ndarray, ratio: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    bins = len(edges) - 1
+    idx = np.searchsorted(edges, d_true, side="right") - 1
+    idx[d_true == edges[-1]] = bins - 1  # the last range includes its upper edge (the cap)
+    keep = (idx >= 0) & (idx < bins)
+    idx = idx[keep]
+    return np.stack([
+        np.bincount(idx, minlength=bins),
+        np.bincount(idx, weights=(np.abs(d - d_true) / d_true)[keep], minlength=bins),
+        np.bincount(idx, weights=(ratio < 1.25)[keep], minlength=bins),
+    ]).astype(np.float64)  # fmt: skip
+
+
+def pool_depth_bins(per_frame: list[np.ndarray], edges) -> list[dict]:
+    """Sum ``by_depth`` arrays of many frames into one row per range: ``range_m, pixels, share, abs_rel, a1``.
+
+    Pooled by pixel; a range with no pixel has ``abs_rel`` and ``a1`` ``nan``.
+    """
+    total = np.sum(per_frame, axis=0) if per_frame else np.zeros((3, len(edges) - 1))
+    n, rel, good = total
+    with np.errstate(invalid="ignore", divide="ignore"):
+        share, abs_rel, a1 = n / max(n.sum(), 1), rel / n, good / n
+    return [
+        {"range_m": [float(edges[i]), float(edges[i + 1])], "pixels": int(n[i]), "share": float(share[i]),
+         "abs_rel": float(abs_rel[i]), "a1": float(a1[i])}
+        for i in range(len(n))
+    ]  # fmt: skip
 
 
 def garg_crop_mask(height: int, width: int) -> np.ndarray:
@@ -133,11 +176,15 @@ def kitti_mask(gt: np.ndarray, cap: float = 80.0, min_depth: float = 1e-3) -> np
 
 
 def constant_baseline(
-    gt: np.ndarray, cap: float = 80.0, min_depth: float = 1e-3, mask: np.ndarray | None = None
+    gt: np.ndarray,
+    cap: float = 80.0,
+    min_depth: float = 1e-3,
+    mask: np.ndarray | None = None,
+    depth_bins: tuple[float, ...] | None = None,
 ) -> dict[str, float]:
     """Eigen metrics of a constant prediction, median-scaled (so ``median(gt)`` everywhere): no information."""
     gt = np.asarray(gt, dtype=np.float64)
-    return eigen_metrics(np.ones_like(gt), gt, cap, min_depth, median_scaling=True, mask=mask)
+    return eigen_metrics(np.ones_like(gt), gt, cap, min_depth, median_scaling=True, mask=mask, depth_bins=depth_bins)
 
 
 def mean_metrics(per_frame: list[dict[str, float]]) -> dict[str, float]:
@@ -264,5 +311,6 @@ __all__ = [
     "kitti_mask",
     "mean_metrics",
     "median_scale",
+    "pool_depth_bins",
     "valid_mask",
 ]

@@ -258,6 +258,37 @@ def test_records_with_truth_pool_all_frames(tmp_path):
     assert nested["frames"] == 5 and nested["metrics"] == pytest.approx(res["metrics"])
 
 
+def test_by_depth_scores_each_truth_range_pooled_over_pixels(tmp_path, capsys):
+    model = probe_model(tmp_path, size=(RW, RH))
+    a, fa = write_record(tmp_path / "a.mcap", seed=1)
+    b, fb = write_record(tmp_path / "b.mcap", seed=2, n=2)
+    res = evaluate(model, [a, b], backend="onnxruntime", progress=False, depth_bins=(10, 30))
+    edges = [(1e-3, 10.0), (10.0, 30.0), (30.0, 80.0)]
+    want = {e: [[], []] for e in edges}  # per range: |d - d*| / d* and δ<1.25 of every pixel in it, all frames
+    for g, gt in fa + fb:
+        gt = gt.astype(float)
+        with np.errstate(invalid="ignore"):
+            ok = np.isfinite(gt) & (gt >= 1e-3) & (gt <= 80.0)
+        pred = pred_of(g[ok])
+        d = np.clip(pred * np.median(gt[ok]) / np.median(pred), 1e-3, 80.0)
+        for lo, hi in edges:
+            sel = (gt[ok] >= lo) & ((gt[ok] < hi) | (hi == 80.0))
+            want[lo, hi][0] += (np.abs(d - gt[ok]) / gt[ok])[sel].tolist()
+            want[lo, hi][1] += (np.maximum(d / gt[ok], gt[ok] / d) < 1.25)[sel].tolist()
+    assert [tuple(r["range_m"]) for r in res["by_depth"]] == edges
+    for row, (rel, good) in zip(res["by_depth"], want.values()):
+        assert row["pixels"] == len(rel) > 0
+        assert row["abs_rel"] == pytest.approx(np.mean(rel), rel=1e-4)
+        assert row["a1"] == pytest.approx(np.mean(good))
+        assert 0 < row["constant_abs_rel"] and 0 <= row["constant_a1"] <= 1
+    assert sum(r["share"] for r in res["by_depth"]) == pytest.approx(1.0)
+    assert res["metrics"] == pytest.approx(evaluate(model, [a, b], backend="onnxruntime", progress=False)["metrics"])
+    rc = main(["eval", "--model", model, "--data", str(a), "--by-depth", "--json", "--backend", "onnxruntime"])
+    out = capsys.readouterr().out
+    assert rc == 0 and "by truth depth" in out and "10-20 m" in out and "40-80 m" in out
+    assert [r["range_m"] for r in json.loads(out.strip().splitlines()[-1])["by_depth"]][1] == [10.0, 20.0]
+
+
 # ---------------------------------------------------------------------------
 # Unhappy paths: one line, exit 2
 # ---------------------------------------------------------------------------
@@ -290,6 +321,10 @@ def test_missing_folder_record_without_truth_and_bad_split(tmp_path, kitti, caps
     assert "split.txt:1: no image" in _fails(capsys, "--model", model, "--data", str(kitti), "--split", str(split))
     with pytest.raises(UserError, match="--every 0"):
         evaluate(model, kitti, every=0, progress=False)
+    for bad in ("20,10", "10,80", "0"):
+        err = _fails(capsys, "--model", model, "--data", str(kitti), "--by-depth", bad)
+        assert f"--by-depth {bad}: edges must increase and lie between 0.001 and 80 m" in err
+    assert "expected depths in metres" in _fails(capsys, "--model", model, "--data", str(kitti), "--by-depth", "ten")
 
 
 def test_min_height_scores_only_frames_in_flight(tmp_path):

@@ -13,6 +13,7 @@ from perception.metrics import (
     kitti_mask,
     mean_metrics,
     median_scale,
+    pool_depth_bins,
 )
 
 
@@ -36,6 +37,28 @@ def test_known_values_without_median_scaling():
     assert m["rmse"] == pytest.approx(np.sqrt((1 + 4 + 0) / 3))
     assert m["rmse_log"] == pytest.approx(np.sqrt((np.log(1.1) ** 2 + np.log(0.9) ** 2) / 3))
     assert m["a1"] == 1.0 and m["scale"] == 1.0
+
+
+def test_depth_bins_split_abs_rel_and_a1_by_truth_range_and_pool_by_pixel():
+    gt = np.array([[5.0, 15.0, 30.0, 80.0], [9.0, 12.0, np.nan, 1e-4]])
+    pred = np.array([[5.5, 15.0, 45.0, 60.0], [9.0, 6.0, 3.0, 2.0]])
+    edges = (1e-3, 10.0, 20.0, 80.0)
+    m = eigen_metrics(pred, gt, median_scaling=False, depth_bins=edges)
+    n, rel, good = m["by_depth"]
+    # valid: 5, 9 | 15, 12 | 30, 80 (the cap falls in the last range); nan and 1e-4 m are not valid
+    assert n.tolist() == [2, 2, 2]
+    assert rel == pytest.approx([0.1 + 0.0, 0.0 + 0.5, 0.5 + 0.25])
+    assert good.tolist() == [2, 1, 0]  # 60 / 80 = 0.75: 80 / 60 > 1.25
+    assert rel.sum() / n.sum() == pytest.approx(m["abs_rel"])  # the ranges add up to the whole
+    empty = eigen_metrics(pred, np.full_like(gt, np.nan), depth_bins=edges)
+    assert empty["n_valid"] == 0 and not empty["by_depth"].any()
+    rows = pool_depth_bins([m["by_depth"], empty["by_depth"], m["by_depth"]], edges)
+    assert [r["range_m"] for r in rows] == [[1e-3, 10.0], [10.0, 20.0], [20.0, 80.0]]
+    assert [r["pixels"] for r in rows] == [4, 4, 4] and sum(r["share"] for r in rows) == pytest.approx(1.0)
+    assert [r["abs_rel"] for r in rows] == pytest.approx([0.05, 0.25, 0.375])
+    assert [r["a1"] for r in rows] == pytest.approx([1.0, 0.5, 0.0])
+    none = pool_depth_bins([empty["by_depth"]], edges)
+    assert none[0]["pixels"] == 0 and np.isnan(none[0]["abs_rel"]) and none[0]["share"] == 0.0
 
 
 def test_cap_and_inf_truth_are_ignored():
