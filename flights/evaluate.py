@@ -190,12 +190,7 @@ def evaluate(
         raise UserError(f"--data {where}: no frame has truth depth in [{MIN_DEPTH_M:g}, {CAP_M:g}] m to score against")
     scales = np.array([m["scale"] for m in scored])
     ratio = {"median": float(np.median(scales)), "std": float(np.std(scales / np.median(scales)))}
-    by_depth = {}
-    if edges is not None:
-        rows = pool_depth_bins([m["by_depth"] for m in scored], edges)
-        base = pool_depth_bins([m["by_depth"] for m in baseline], edges)
-        by_depth["by_depth"] = [{**r, "constant_abs_rel": b["abs_rel"], "constant_a1": b["a1"]} for r, b in zip(rows, base)]  # fmt: skip
-    return {
+    result = {
         "model": est.card.name,
         "weights": est.card.weights.status,
         "backend": est.backend_label,
@@ -211,8 +206,12 @@ def evaluate(
         "metrics": {k: v for k, v in mean_metrics(scored).items() if k in METRIC_NAMES},
         "constant_baseline": {k: v for k, v in mean_metrics(baseline).items() if k in METRIC_NAMES},
         "scale_ratio": None if metric else ratio,
-        **by_depth,
     }
+    if edges is not None:
+        rows = pool_depth_bins([m["by_depth"] for m in scored], edges)
+        base = pool_depth_bins([m["by_depth"] for m in baseline], edges)
+        result["by_depth"] = [{**r, "constant_abs_rel": b["abs_rel"], "constant_a1": b["a1"]} for r, b in zip(rows, base)]  # fmt: skip
+    return result
 
 
 def _depth_edges(inner) -> tuple[float, ...]:

@@ -115,8 +115,9 @@ def eigen_metrics(
     d = np.clip(d * scale, min_depth, cap)
     ratio = np.maximum(d / d_true, d_true / d)
     diff = d - d_true
+    rel = np.abs(diff) / d_true
     out = {
-        "abs_rel": float(np.mean(np.abs(diff) / d_true)),
+        "abs_rel": float(np.mean(rel)),
         "sq_rel": float(np.mean(diff**2 / d_true)),
         "rmse": float(np.sqrt(np.mean(diff**2))),
         "rmse_log": float(np.sqrt(np.mean((np.log(d) - np.log(d_true)) ** 2))),
@@ -127,11 +128,12 @@ def eigen_metrics(
         "n_valid": n,
     }
     if depth_bins is not None:
-        out["by_depth"] = _depth_bin_sums(d, d_true, ratio, np.asarray(depth_bins, dtype=np.float64))
+        out["by_depth"] = _depth_bin_sums(d_true, rel, ratio < 1.25, np.asarray(depth_bins, dtype=np.float64))
     return out
 
 
-def _depth_bin_sums(d: np.ndarray, d_true: np.ndarray, ratio: np.ndarray, edges: np.ndarray) -> np.ndarray:
+def _depth_bin_sums(d_true: np.ndarray, rel: np.ndarray, good: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Per truth range: pixels, sum of ``rel`` (|d - d*| / d*) and count of ``good`` (δ < 1.25)."""
     bins = len(edges) - 1
     idx = np.searchsorted(edges, d_true, side="right") - 1
     idx[d_true == edges[-1]] = bins - 1  # the last range includes its upper edge (the cap)
@@ -139,8 +141,8 @@ def _depth_bin_sums(d: np.ndarray, d_true: np.ndarray, ratio: np.ndarray, edges:
     idx = idx[keep]
     return np.stack([
         np.bincount(idx, minlength=bins),
-        np.bincount(idx, weights=(np.abs(d - d_true) / d_true)[keep], minlength=bins),
-        np.bincount(idx, weights=(ratio < 1.25)[keep], minlength=bins),
+        np.bincount(idx, weights=rel[keep], minlength=bins),
+        np.bincount(idx, weights=good[keep], minlength=bins),
     ]).astype(np.float64)  # fmt: skip
 
 
