@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -10,6 +11,12 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+
+# A shell without job control starts its background commands (`make test &`, nohup in a CI script) with SIGINT
+# ignored, children inherit that, and Python then never raises KeyboardInterrupt: the tests that Ctrl-C a replay or
+# a batch would see it run to the end. Give this process a handler, so the commands it starts get SIGINT's default.
+if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def run_cli(
