@@ -116,19 +116,20 @@ def eigen_metrics(
     ratio = np.maximum(d / d_true, d_true / d)
     diff = d - d_true
     rel = np.abs(diff) / d_true
+    good = ratio < 1.25  # δ1's pixels, also counted per depth range
     out = {
         "abs_rel": float(np.mean(rel)),
         "sq_rel": float(np.mean(diff**2 / d_true)),
         "rmse": float(np.sqrt(np.mean(diff**2))),
         "rmse_log": float(np.sqrt(np.mean((np.log(d) - np.log(d_true)) ** 2))),
-        "a1": float(np.mean(ratio < 1.25)),
+        "a1": float(np.mean(good)),
         "a2": float(np.mean(ratio < 1.25**2)),
         "a3": float(np.mean(ratio < 1.25**3)),
         "scale": scale,
         "n_valid": n,
     }
     if depth_bins is not None:
-        out["by_depth"] = _depth_bin_sums(d_true, rel, ratio < 1.25, np.asarray(depth_bins, dtype=np.float64))
+        out["by_depth"] = _depth_bin_sums(d_true, rel, good, np.asarray(depth_bins, dtype=np.float64))
     return out
 
 
