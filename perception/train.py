@@ -359,15 +359,35 @@ def _atomic_save(obj, path: Path) -> None:
 class _Logs:
     """train.csv, val.csv and (when tensorboard is installed) TensorBoard scalars under ``out/tb``."""
 
-    def __init__(self, out: Path, enabled: bool = True):
+    def __init__(self, out: Path, enabled: bool = True, resume_step: int | None = None):
         self.out, self.enabled = out, enabled  # disabled: a DDP rank other than 0 writes nothing
         self.tb = None
+        if enabled and resume_step is not None:
+            self._rewind(resume_step)
         try:
             from torch.utils.tensorboard import SummaryWriter
 
-            self.tb = SummaryWriter(str(out / "tb")) if enabled else None
+            purge = None if resume_step is None else resume_step + 1
+            self.tb = SummaryWriter(str(out / "tb"), purge_step=purge) if enabled else None
         except ImportError:  # tensorboard is optional: the CSV files hold the same numbers
             pass
+
+    def _rewind(self, step: int) -> None:
+        """Drop the rows logged after ``step``: a run killed between checkpoints logged steps it resumes from
+        the checkpoint and logs again, and two rows for one step would make the curves zigzag."""
+        for name in ("train.csv", "val.csv"):
+            path = self.out / name
+            if not path.exists():
+                continue
+            with open(path, newline="") as fh:
+                reader = csv.DictReader(fh)
+                fields, rows = reader.fieldnames, [r for r in reader if int(r["step"]) <= step]
+            tmp = path.with_suffix(".csv.tmp")
+            with open(tmp, "w", newline="") as fh:
+                w = csv.DictWriter(fh, fieldnames=fields)
+                w.writeheader()
+                w.writerows(rows)
+            os.replace(tmp, path)
 
     def write(self, name: str, row: dict) -> None:
         if not self.enabled:
@@ -458,7 +478,7 @@ def fit(
         pick = np.linspace(0, len(flying) - 1, min(config.val_frames, len(flying))).round().astype(int)
         val_frames = flying[pick]
     dataset = TripletDataset(cache, triplets, augment=True, seed=config.seed)
-    logs = _Logs(out, enabled=rank0)
+    logs = _Logs(out, enabled=rank0, resume_step=trainer.step if resume else None)
     stop = {"signal": None}
 
     def on_signal(signum, _frame):

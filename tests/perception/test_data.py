@@ -122,6 +122,25 @@ def test_a_stopped_run_resumes_where_it_stopped_and_matches_an_unbroken_run(tmp_
     assert [int(r["step"]) for r in rows] == [1, 2, 3, 4]
 
 
+def test_a_run_killed_between_checkpoints_resumes_without_duplicate_log_rows(tmp_path):
+    import shutil
+
+    cache = _cache(tmp_path, [0.0, 1.2, 2.4, 3.6, 4.8, 6.0], size=(64, 32))
+    run = tmp_path / "killed"
+    with pytest.raises(KeyboardInterrupt):
+        _fit(tmp_path, cache, 4, out="killed", log=_interrupt_after(2))
+    shutil.copy(run / "checkpoint.pt", tmp_path / "at-step-2.pt")
+    _fit(tmp_path, cache, 4, resume=True, out="killed")
+    # what a SIGKILL after step 4 leaves when the last checkpoint was at step 2: log rows past the checkpoint
+    shutil.copy(tmp_path / "at-step-2.pt", run / "checkpoint.pt")
+    stale = {int(r["step"]): r["loss"] for r in csv.DictReader(open(run / "train.csv"))}
+    resumed = _fit(tmp_path, cache, 4, resume=True, out="killed")
+    rows = list(csv.DictReader(open(run / "train.csv")))
+    assert [int(r["step"]) for r in rows] == [1, 2, 3, 4]
+    assert float(rows[-1]["loss"]) == pytest.approx(resumed["loss"])
+    assert float(rows[-1]["loss"]) == pytest.approx(float(stale[4]), rel=1e-4)  # the same steps, run again
+
+
 def test_resume_without_a_checkpoint_is_a_clear_error(tmp_path):
     from flights.common.errors import UserError
 
