@@ -361,6 +361,7 @@ def bench_flight(tmp: Path, seconds: float = 60.0, model: str = "rtsmono-xs") ->
     rec = RecordReader(out / "record.mcap")
     stats = [m.decoded for m in rec.messages([f"/depth/{model}/stats"])][3:]  # past the first, warming frames
     infer_ms = float(np.mean([s["latency_ms"]["infer"] for s in stats]))
+    infer_p50_ms = float(np.median([s["latency_ms"]["infer"] for s in stats]))  # robust to a noisy neighbour's burst
     total_ms = float(np.mean([s["latency_ms"]["total"] for s in stats]))
     summary = rec.metadata["summary"]
     bench_ms = (before_ms + after_ms) / 2
@@ -368,6 +369,7 @@ def bench_flight(tmp: Path, seconds: float = 60.0, model: str = "rtsmono-xs") ->
         "flight_model_fps_vs_bench": round(bench_ms / infer_ms, 3),
         "flight_model_fps_vs_paced_bench": round(paced_ms / infer_ms, 3),
         "flight_model_fps": round(1000 / infer_ms, 2),
+        "flight_model_fps_p50": round(1000 / infer_p50_ms, 2),
         "flight_model_fps_with_pre_post": round(1000 / total_ms, 2),
         "bench_model_fps": round(1000 / bench_ms, 2),
         "bench_model_fps_before_after": [round(1000 / before_ms, 2), round(1000 / after_ms, 2)],

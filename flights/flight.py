@@ -169,7 +169,11 @@ class Flight:
                     pose = self.poses.wait_at(t, timeout_s=0.5)  # telemetry flows: the bracketing sample is ms away
                 else:  # no telemetry (yet, or the link is gone): never hold frames up waiting for it
                     pose = self.poses.at(t, max_extrapolate_ns=0)
-                self.rec.log_image(t, frame.image)
+                # With a depth worker, the frame's image and truth are encoded here, before it gets the frame,
+                # not on the writer's thread beside its inference: on two cores the encode (~1 ms JPEG, ~3.5 ms
+                # truth at 640x192) slowed the inference it overlapped by a third (bench/record.py's flight).
+                encode_here = self.worker is not None
+                self.rec.log_image(t, frame.image, encode_here)
                 self.rec.log_calibration(t, frame.intrinsics)
                 if pose is not None:
                     self.rec.log_pose(t, pose.position_ned, pose.q_ned_body)
@@ -182,7 +186,7 @@ class Flight:
                     self.rec.log_tf(t, FRAME_MAP, FRAME_WORLD, (0.0, 0.0, 0.0), Q_ENU_NED)
                     last_static_tf = t
                 if frame.truth_depth is not None:
-                    self.rec.log_truth_depth(t, frame.truth_depth)
+                    self.rec.log_truth_depth(t, frame.truth_depth, encode_here)
                 if frame.truth_pose is not None:
                     p_true, q_true = frame.truth_pose
                     self.rec.log_pose(t, p_true, q_true, topic=TOPIC_TRUTH_POSE)

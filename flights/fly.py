@@ -36,6 +36,10 @@ from flights.record import RecordWriter
 from flights.sim_process import SimProcess
 
 CLEANUP_TIMEOUT_S = 10.0  # most the flight waits for MAVSDK to wind down at the end
+# While a flight runs, the interpreter hands the GIL between threads at least this often (Python's default:
+# 5 ms).  The depth worker's thread needs it back the moment an inference ends, while the MAVSDK loop, the
+# camera and the recorder run Python; at 5 ms that wait added up to half an 8 ms inference.
+GIL_SWITCH_INTERVAL_S = 0.0005
 
 
 @dataclass
@@ -217,9 +221,12 @@ def fly(opts: FlightOptions) -> FlightSummary:
         for name, est in estimators.items():
             rec.write_metadata(f"model/{name}", estimator_metadata(name, est))
         flight = Flight(opts, estimators, rec, is_sim, lockstep)
+        switch_interval = sys.getswitchinterval()
+        sys.setswitchinterval(min(switch_interval, GIL_SWITCH_INTERVAL_S))
         try:
             asyncio.run(_fly_async(flight, url, route, cam))
         finally:
+            sys.setswitchinterval(switch_interval)
             if not flight.clock_known:  # no odometry ever came: keep the events, on the host clock
                 flight._clock_now_known()
             counts = flight.worker.close(drain=True) if flight.worker else None

@@ -163,17 +163,21 @@ class RecordWriter:
         plain = {str(k): v if isinstance(v, str) else json.dumps(v) for k, v in values.items()}
         self._put(("meta", name, plain))
 
-    def log_image(self, t_ns: int, rgb: np.ndarray) -> None:
-        self._put(("image", t_ns + self.time_offset_ns, rgb))
+    def log_image(self, t_ns: int, rgb: np.ndarray, encode_here: bool = False) -> None:
+        """``encode_here``: encode on the calling thread, so the writer's thread only writes the bytes (see Flight)."""
+        data = codecs.encode_image(rgb, self.image_encoding, self.jpeg_quality) if encode_here else None
+        self._put(("image", t_ns + self.time_offset_ns, rgb, data))
 
     def log_calibration(self, t_ns: int, intr: Intrinsics) -> None:
         self._put(("calib", t_ns + self.time_offset_ns, intr))
 
     def log_depth(self, model: str, t_ns: int, depth_m: np.ndarray) -> None:
-        self._put(("depth", depth_topic(model), t_ns + self.time_offset_ns, depth_m))
+        self._put(("depth", depth_topic(model), t_ns + self.time_offset_ns, depth_m, None))
 
-    def log_truth_depth(self, t_ns: int, depth_m: np.ndarray) -> None:
-        self._put(("depth", TOPIC_TRUTH_DEPTH, t_ns + self.time_offset_ns, depth_m))
+    def log_truth_depth(self, t_ns: int, depth_m: np.ndarray, encode_here: bool = False) -> None:
+        t, codec = t_ns + self.time_offset_ns, self._raw_codecs.get(TOPIC_TRUTH_DEPTH, self.depth_codec)
+        made = depth_msg(TOPIC_TRUTH_DEPTH, t, depth_m, codec, self.depth_mantissa_bits) if encode_here else None
+        self._put(("depth", TOPIC_TRUTH_DEPTH, t, depth_m, made))
 
     def log_depth_stats(self, model: str, t_ns: int, stats: dict) -> None:
         self._put(("json", stats_topic(model), "stats", t_ns + self.time_offset_ns, stats))
@@ -341,8 +345,8 @@ class RecordWriter:
         std = standard_channels()
         live = self._server.options if self._server is not None and self._server.options.reencodes_images else None
         if kind == "image":
-            _, t, rgb = item
-            data = codecs.encode_image(rgb, self.image_encoding, self.jpeg_quality)
+            _, t, rgb, data = item
+            data = data or codecs.encode_image(rgb, self.image_encoding, self.jpeg_quality)
             ch = self._channel(TOPIC_IMAGE, std[TOPIC_IMAGE])
             msg = fm.CompressedImage(timestamp=stamp(t), frame_id=FRAME_CAMERA, data=data, format=self.image_encoding)
             ch.log(
@@ -359,10 +363,10 @@ class RecordWriter:
                 live_msg = lambda: calibration_msg(t, intr.scaled(*live.live_image_size(intr.width, intr.height)))  # noqa: E731
             ch.log(calibration_msg(t, intr), log_time=int(t), live_msg=live_msg)
         elif kind == "depth":
-            _, topic, t, depth = item
+            _, topic, t, depth, made = item
             # a topic carried over raw (a resumed replay) keeps the codec its messages already have
             codec = self._raw_codecs.get(topic, self.depth_codec)
-            msg, factory = depth_msg(topic, t, depth, codec, self.depth_mantissa_bits)
+            msg, factory = made or depth_msg(topic, t, depth, codec, self.depth_mantissa_bits)
             self._channel(topic, factory).log(msg, log_time=int(t))
             if (
                 self.depth_preview_hz > 0

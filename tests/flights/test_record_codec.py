@@ -131,6 +131,28 @@ def test_a_log16_record_decodes_within_the_bound_and_names_its_codec(tmp_path, c
             assert _rel_err(got[fin], want[fin]).max() <= DEPTH_MAX_REL_ERROR
 
 
+@pytest.mark.parametrize("codec", ["log16z", "32FC1"])
+def test_image_and_truth_encoded_on_the_callers_thread_are_stored_byte_for_byte_as_the_writers(tmp_path, codec):
+    # A flight encodes its frames on the camera thread (encode_here), out of its depth worker's way; the record
+    # must not tell: same bytes, same timestamps (time_offset_ns applied once), same codec metadata.
+    rng = np.random.default_rng(7)
+    frames = [(rng.integers(0, 255, (48, 64, 3), np.uint8), rng.uniform(0.3, 300.0, (48, 64)).astype(np.float32))
+              for _ in range(4)]  # fmt: skip
+    stored = {}
+    for encode_here in (False, True):
+        path = tmp_path / f"here-{encode_here}.mcap"
+        with RecordWriter(path, block_when_full=True, depth_codec=codec) as w:
+            w.time_offset_ns = 1_700_000_000_000_000_000
+            for i, (img, d) in enumerate(frames):
+                w.log_image(i * 100_000_000, img, encode_here=encode_here)
+                w.log_truth_depth(i * 100_000_000, d, encode_here=encode_here)
+        r = RecordReader(path)
+        stored[encode_here] = [(m.topic, m.log_time_ns, m.data, m.channel_metadata) for m in r.raw_messages()]
+        assert [f.truth_depth.shape for f in r.frames()] == [(48, 64)] * 4
+    assert len(stored[True]) == 8
+    assert stored[True] == stored[False]
+
+
 def test_log16_is_several_times_smaller_than_32fc1_and_log16z_smaller_still(tmp_path):
     import cv2
 
