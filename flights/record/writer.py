@@ -9,6 +9,7 @@ records (or only build the CLI) do not load it.
 
 from __future__ import annotations
 
+import fnmatch
 import json
 import queue
 import shutil
@@ -105,13 +106,10 @@ class RecordWriter:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         comp = {"lz4": MCAPCompression.Lz4, "zstd": MCAPCompression.Zstd, "none": None}[compression]
         self._ctx = foxglove.Context()
-        # chunk_size=None: chunks close only on our timed flush (or close), so
-        # crash loss is bounded by time, not by how many bytes a chunk holds.
+        # chunk_size=None: chunks close only on our timed flush (or close): crash loss is bounded by time, not size
         opts = MCAPWriteOptions(compression=comp, chunk_size=None, compression_threads=0)
         keep = None
         if "all" not in channels:  # record.channels: topic patterns (fnmatch), e.g. ["/camera/*", "/pose"]
-            import fnmatch
-
             patterns = tuple(channels)
 
             def keep(ch) -> bool:
@@ -165,7 +163,7 @@ class RecordWriter:
 
     def log_image(self, t_ns: int, rgb: np.ndarray, encode_here: bool = False) -> None:
         """``encode_here``: encode on the calling thread, so the writer's thread only writes the bytes (see Flight)."""
-        data = codecs.encode_image(rgb, self.image_encoding, self.jpeg_quality) if encode_here else None
+        data = _try(codecs.encode_image, rgb, self.image_encoding, self.jpeg_quality) if encode_here else None
         self._put(("image", t_ns + self.time_offset_ns, rgb, data))
 
     def log_calibration(self, t_ns: int, intr: Intrinsics) -> None:
@@ -176,7 +174,7 @@ class RecordWriter:
 
     def log_truth_depth(self, t_ns: int, depth_m: np.ndarray, encode_here: bool = False) -> None:
         t, codec = t_ns + self.time_offset_ns, self._raw_codecs.get(TOPIC_TRUTH_DEPTH, self.depth_codec)
-        made = depth_msg(TOPIC_TRUTH_DEPTH, t, depth_m, codec, self.depth_mantissa_bits) if encode_here else None
+        made = _try(depth_msg, TOPIC_TRUTH_DEPTH, t, depth_m, codec, self.depth_mantissa_bits) if encode_here else None
         self._put(("depth", TOPIC_TRUTH_DEPTH, t, depth_m, made))
 
     def log_depth_stats(self, model: str, t_ns: int, stats: dict) -> None:
@@ -429,6 +427,14 @@ class RecordWriter:
         meta = {"preview_of": topic}  # says what it shows (and that it is no camera frame)
         ch = self._channel(name, lambda c: fc.CompressedImageChannel(name, context=c, metadata=meta))
         ch.log(preview_msg(t, depth, self._camera_size), log_time=t)
+
+
+def _try(encode, *args):
+    """``encode(*args)``, or None where it fails: the writer's thread then meets the error and reports it as always."""
+    try:
+        return encode(*args)
+    except Exception:
+        return None
 
 
 def _io_reason(exc: BaseException | None) -> str:

@@ -153,6 +153,17 @@ def test_image_and_truth_encoded_on_the_callers_thread_are_stored_byte_for_byte_
     assert stored[True] == stored[False]
 
 
+@pytest.mark.parametrize("encode_here", [False, True])
+def test_a_frame_that_cannot_be_encoded_is_reported_at_close_and_the_next_kept_either_way(tmp_path, encode_here):
+    path = tmp_path / "bad.mcap"
+    w = RecordWriter(path, block_when_full=True)
+    w.log_image(1, np.zeros((4, 4, 7), np.uint8), encode_here=encode_here)  # 7 channels: no JPEG of it
+    w.log_image(2, np.zeros((8, 8, 3), np.uint8), encode_here=encode_here)
+    with pytest.raises(UserError, match="writing the record failed"):
+        w.close()
+    assert [m.log_time_ns for m in RecordReader(path).raw_messages(["/camera/image"])] == [2]
+
+
 def test_log16_is_several_times_smaller_than_32fc1_and_log16z_smaller_still(tmp_path):
     import cv2
 
