@@ -79,6 +79,7 @@ The package, one job a module:
 :mod:`.codecs`      camera images (JPEG/PNG) and depth maps (log16z, log16, 32FC1) to bytes and back
 :mod:`.channels`    the Foxglove channels and messages written (record and live view alike)
 :mod:`.writer`      :class:`RecordWriter`: the background writer thread and its failure report
+:mod:`.failures`    a failed write's reason in words, said once (foxglove's per-message warnings kept quiet)
 :mod:`.reader`      :class:`RecordReader`: frames and messages of a finished or unfinished file
 :mod:`.recovery`    :func:`recover`: a cut file copied into a finalized one (``uavdepth repair``)
 ==================  ===========================================================================

@@ -2,7 +2,7 @@
 
 How the thread, its queue and the timed chunk flushes bound what a crash can
 lose is told in :mod:`flights.record`; its channels and messages are made in
-:mod:`flights.record.channels`.  foxglove-sdk is imported where the
+:mod:`flights.record.channels`, a failure's words in :mod:`flights.record.failures`.  foxglove-sdk is imported where the
 writer opens its file, not at module level, so commands that only read
 records (or only build the CLI) do not load it.
 """
@@ -38,6 +38,7 @@ from flights.record.channels import (
     route_msg,
     standard_channels,
 )
+from flights.record.failures import io_reason, quiet_mcap_sink_warnings
 from flights.record.schema import (
     FRAME_CAMERA,
     FRAME_WORLD,
@@ -106,6 +107,7 @@ class RecordWriter:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         comp = {"lz4": MCAPCompression.Lz4, "zstd": MCAPCompression.Zstd, "none": None}[compression]
         self._ctx = foxglove.Context()
+        quiet_mcap_sink_warnings()  # a full disk is reported once, by this writer (flights.record.failures)
         # chunk_size=None: chunks close only on our timed flush (or close): crash loss is bounded by time, not size
         opts = MCAPWriteOptions(compression=comp, chunk_size=None, compression_threads=0)
         keep = None
@@ -293,7 +295,7 @@ class RecordWriter:
 
     def failure_reason(self) -> str:
         """Why writing failed, in words: the OS error, and the disk's free space when it is (nearly) full."""
-        reason = _io_reason(self.error)
+        reason = io_reason(self.error)
         try:  # foxglove's flush error says only "I/O error from writing"; the disk says why
             free = shutil.disk_usage(self.path.parent).free
         except OSError:
@@ -435,15 +437,6 @@ def _try(encode, *args):
         return encode(*args)
     except Exception:
         return None
-
-
-def _io_reason(exc: BaseException | None) -> str:
-    """The reason worth showing: foxglove's MCAP errors name the OS error deep inside their text."""
-    text = str(exc)
-    for reason in ("No space left on device", "Read-only file system", "Input/output error", "Disk quota exceeded"):
-        if reason in text:
-            return reason
-    return text or type(exc).__name__
 
 
 __all__ = ["RecordWriter"]

@@ -80,3 +80,20 @@ def test_a_disk_that_fills_mid_replay_ends_it_within_seconds(cli, small_disk, tm
     assert "Traceback" not in r.stderr
     assert took < 60, f"took {took:.0f} s"
     assert src.exists() and RecordReader(src).frame_count == 60  # the source is untouched
+
+
+def test_the_mcap_sinks_per_message_failure_warnings_stay_quiet_and_others_show(tmp_path, caplog):
+    # On a full disk foxglove warns once per message it could not write, before the writer's own flush reports the
+    # failure; whether any such message falls before that flush is a race, so the filter is tested directly here.
+    import logging
+
+    from flights.record import RecordWriter
+    from flights.record.failures import FOXGLOVE_SINK_LOGGER
+
+    with RecordWriter(tmp_path / "r.mcap"):
+        pass
+    sink = logging.getLogger(FOXGLOVE_SINK_LOGGER)
+    with caplog.at_level(logging.WARNING):
+        sink.warning('error logging message: McapError(Io(Os { code: 28, message: "No space left on device" }))')
+        sink.warning("error logging message: a live-view client went away")
+    assert [r.getMessage() for r in caplog.records] == ["error logging message: a live-view client went away"]
