@@ -175,8 +175,8 @@ class RecordWriter:
         self._put(("depth", depth_topic(model), t_ns + self.time_offset_ns, depth_m, None))
 
     def log_truth_depth(self, t_ns: int, depth_m: np.ndarray, encode_here: bool = False) -> None:
-        t, codec = t_ns + self.time_offset_ns, self._raw_codecs.get(TOPIC_TRUTH_DEPTH, self.depth_codec)
-        made = _try(depth_msg, TOPIC_TRUTH_DEPTH, t, depth_m, codec, self.depth_mantissa_bits) if encode_here else None
+        t = t_ns + self.time_offset_ns
+        made = _try(self._depth_msg, TOPIC_TRUTH_DEPTH, t, depth_m) if encode_here else None
         self._put(("depth", TOPIC_TRUTH_DEPTH, t, depth_m, made))
 
     def log_depth_stats(self, model: str, t_ns: int, stats: dict) -> None:
@@ -364,9 +364,7 @@ class RecordWriter:
             ch.log(calibration_msg(t, intr), log_time=int(t), live_msg=live_msg)
         elif kind == "depth":
             _, topic, t, depth, made = item
-            # a topic carried over raw (a resumed replay) keeps the codec its messages already have
-            codec = self._raw_codecs.get(topic, self.depth_codec)
-            msg, factory = made or depth_msg(topic, t, depth, codec, self.depth_mantissa_bits)
+            msg, factory = made or self._depth_msg(topic, t, depth)
             self._channel(topic, factory).log(msg, log_time=int(t))
             if (
                 self.depth_preview_hz > 0
@@ -421,6 +419,12 @@ class RecordWriter:
                 self._camera_size = (int(i["width"]), int(i["height"]))
         else:  # pragma: no cover - programming error
             raise ValueError(f"unknown record item {kind!r}")
+
+    def _depth_msg(self, topic: str, t: int, depth: np.ndarray):
+        """The depth map's message and channel factory, in the topic's codec."""
+        # a topic carried over raw (a resumed replay) keeps the codec its messages already have
+        codec = self._raw_codecs.get(topic, self.depth_codec)
+        return depth_msg(topic, t, depth, codec, self.depth_mantissa_bits)
 
     def _write_preview(self, topic: str, t: int, depth: np.ndarray) -> None:
         from foxglove import channels as fc
