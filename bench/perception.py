@@ -5,7 +5,14 @@
 For each model: params, GFLOPs, FPS and latency p50/p95 on ONNX Runtime CPU
 fp32, OpenVINO f32 / bf16 / int8, ONNX Runtime int8 and PyTorch eager, all in
 this one run, with each backend's accuracy change against ONNX Runtime fp32
-(see perception/bench.py).  Prints a table on stderr-free stdout, then, as the
+(see perception/bench.py).  The frames are the sim's (``--scenes sim``, the
+default): the int8 files are calibrated on 32 views of training world 1 and
+every backend is scored on 16 views of the held-out world 7 against the
+renderer's truth depth (Abs Rel, median-scaled: ``abs_rel_vs_truth``, and its
+change from fp32, ``int8_abs_rel_change_vs_truth``; the speed issue's bound is
+0.005), all rendered as the training data's camera sees them (480x270, 90°
+hfov).  ``--scenes synthetic`` uses ``uavdepth models bench``'s synthetic
+scenes, which have no truth.  Prints a table on stderr-free stdout, then, as the
 last line, one JSON object::
 
     {"models": {NAME: {"params_m", "gflops", "ort_fps", "ort_p95_ms", "torch_fps", "best_fps", "best_backend", ...}}, ...}
@@ -29,6 +36,37 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from perception import bench  # noqa: E402
 from perception.registry import BUILTIN_NAMES, parse_size  # noqa: E402
 
+CAMERA = (480, 270)  # the training data's camera (flights/training_data.py), 90° hfov
+CALIBRATION_WORLD, HELDOUT_WORLD = 1, 7
+
+
+def sim_scenes(n: int = 16, n_calibration: int = 32) -> bench.Scenes:
+    """Views rendered by the sim: calibration on a training world, accuracy on the held-out one, with truth."""
+    import numpy as np
+
+    from bench.render import flight_poses
+    from flights.common.types import Intrinsics
+    from sim.city import build_city
+    from sim.render import Renderer
+
+    K = Intrinsics.from_hfov(*CAMERA, np.deg2rad(90)).K
+    with Renderer(build_city(HELDOUT_WORLD), *CAMERA) as r:
+        views = [r.render(K, p) for p in flight_poses(n)]
+    with Renderer(build_city(CALIBRATION_WORLD), *CAMERA) as r:
+        # 30 m higher than the held-out loop: world 1's towers reach above it
+        calibration = [r.render(K, p)[0] for p in flight_poses(n_calibration, up=30.0)]
+    return bench.Scenes(
+        images=[rgb for rgb, _ in views],
+        truth=[depth for _, depth in views],
+        calibration=calibration,
+        source="sim",
+        extra={
+            "camera": "{}x{}".format(*CAMERA),
+            "heldout_world": HELDOUT_WORLD,
+            "calibration_world": CALIBRATION_WORLD,
+        },  # fmt: skip
+    )
+
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -37,7 +75,10 @@ def main() -> int:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--seconds", type=float, default=2.0, help="timing per backend and model")
     ap.add_argument("--no-int8", action="store_true", help="skip the int8 exports (they need a calibration pass)")
+    ap.add_argument("--scenes", choices=("sim", "synthetic"), default="sim",
+                    help="rendered sim views with truth (default), or synthetic scenes without")  # fmt: skip
     args = ap.parse_args()
+    scenes = sim_scenes() if args.scenes == "sim" else bench.synthetic_scenes()
     result = bench.run(
         args.models,
         parse_size(args.size),
@@ -45,6 +86,7 @@ def main() -> int:
         args.seconds,
         int8=not args.no_int8,
         log=lambda msg: print(f"  {msg}", file=sys.stderr, flush=True),
+        scenes=scenes,
     )
     from rich.console import Console
 
@@ -59,6 +101,10 @@ def main() -> int:
             "rtsmono-xs_runtime>=2x_torch": bool(xs["speedup_vs_torch"] and xs["speedup_vs_torch"] >= 2),
             "rtsmono-xs_best_fps>=60": xs["best_fps"] >= 60,
         }
+        if xs.get("int8_abs_rel_change_vs_truth") is not None:
+            result["targets"]["rtsmono-xs_int8_abs_rel_within_0.005_of_fp32"] = (
+                abs(xs["int8_abs_rel_change_vs_truth"]) <= 0.005
+            )
     print(json.dumps(result))
     return 0
 

@@ -30,11 +30,12 @@ from sim.city import build_city
 from sim.render import Renderer
 
 
-def flight_poses(n: int):
-    """A loop like the demo spec's: out north 250 m, east 200 m, back, at 30-40 m, yaw along the track."""
+def flight_poses(n: int, up: float = 0.0):
+    """A loop like the demo spec's: out north 250 m, east 200 m, back, at 30-40 m (+ ``up``), yaw along the track."""
     corners = np.array(
         [[0, 0, -30], [250, 0, -30], [250, 200, -35], [-50, 200, -40], [-50, 0, -35], [0, 0, -30]], float
     )
+    corners[:, 2] -= up
     seg = np.linalg.norm(np.diff(corners, axis=0), axis=1)
     s = np.linspace(0, seg.sum(), n, endpoint=False)
     mount = CameraMount(position=(0.15, 0.0, 0.05), pitch=np.deg2rad(-15))

@@ -4,9 +4,9 @@ For each model, in one process and one after the other on the same input:
 
 * ONNX Runtime CPU fp32 (the reference and ``ort_fps``);
 * OpenVINO f32 and bf16 (bf16 only where the CPU has bf16 units), and int8
-  (a static QDQ file calibrated on synthetic scenes, by NNCF where the ``int8``
-  extra installed it, else ONNX Runtime's quantiser) on ONNX Runtime and
-  OpenVINO when ``int8=True``; ``int8_fps`` / ``int8_abs_rel_vs_fp32`` are the
+  (a static QDQ file calibrated on the scenes' calibration frames, by NNCF where
+  the ``int8`` extra installed it, else ONNX Runtime's quantiser) on ONNX Runtime
+  and OpenVINO when ``int8=True``; ``int8_fps`` / ``int8_abs_rel_vs_fp32`` are the
   fastest int8 backend's, whether or not its accuracy made it ``best``;
 * PyTorch eager (``torch.inference_mode``, same thread count) when torch is
   installed.
@@ -15,15 +15,23 @@ All of them are opened first and then timed in alternating bursts
 (:func:`time_round_robin`), so load from other processes on a shared machine
 falls on every backend alike and the ratios stay comparable within a run.
 
-Each backend's accuracy change is recorded next to its speed: the mean
+Each backend's accuracy change is recorded next to its speed, on the
+:class:`Scenes` given (default: a few synthetic ones, no truth): the mean
 relative depth difference from ONNX Runtime fp32 (``abs_rel_vs_fp32``, the
-Eigen abs-rel with fp32 as truth, no median scaling) over a few synthetic
-scenes, for pose networks the relative difference of the pose vector; and
-``err_over_spread``, the RMS output difference over the fp32 output's spread
-across the image (untrained networks vary little, so abs-rel alone flatters).
-``best`` is the fastest backend whose accuracy change was measured and is
-below ``max_abs_rel`` (default 0.02).  Latencies are of the inference call
-alone (what the backends differ in); FPS = 1000 / median latency.
+Eigen abs-rel with fp32 as truth, no median scaling), for pose networks the
+relative difference of the pose vector; and ``err_over_spread``, the RMS output
+difference over the fp32 output's spread across the image (untrained networks
+vary little, so abs-rel alone flatters).  With truth depth (``bench/perception.py``
+renders sim frames: int8 calibrated on a training world, scored on the held-out
+one) each backend also gets ``abs_rel_vs_truth`` (median-scaled, 80 m cap) and
+``abs_rel_change_vs_truth``, its difference from ONNX Runtime fp32's: the
+issue's measure, as a trained network's output differences on scenes unlike its
+training data say little (RTS-Mono-XS int8 at 640x192: 0.097 off fp32 on the
+synthetic scenes, 0.002 worse Abs Rel on rendered ones).  ``best`` is the fastest
+backend whose accuracy holds: ``abs_rel_change_vs_truth`` ≤ ``max_change_vs_truth``
+(0.005) with truth, else ``abs_rel_vs_fp32`` ≤ ``max_abs_rel`` (0.02).  Latencies
+are of the inference call alone (what the backends differ in); FPS = 1000 /
+median latency.
 
 Only this module's torch part imports torch, lazily.
 """
@@ -33,11 +41,13 @@ from __future__ import annotations
 import os
 import tempfile
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from perception.card import ModelCard
+from perception.metrics import eigen_metrics
 from perception.registry import get_card, resolve_onnx, torch_available
 from perception.runtime import Postprocessor, Preprocessor
 from perception.runtime_backends import (
@@ -69,12 +79,44 @@ def synthetic_scene(w: int = 480, h: int = 270, seed: int = 0) -> np.ndarray:
     return np.clip(img, 0, 255).astype(np.uint8)
 
 
-def _inputs(card: ModelCard, n: int = 3) -> list[np.ndarray]:
+@dataclass
+class Scenes:
+    """What the benchmark runs on: RGB frames for the accuracy check (with truth depth in metres, same size, if
+    known) and RGB frames to calibrate the int8 files on."""
+
+    images: list[np.ndarray]
+    calibration: list[np.ndarray]
+    truth: list[np.ndarray] | None = None
+    source: str = "synthetic scenes"
+    extra: dict = field(default_factory=dict)  # where they came from, for the JSON
+
+
+def synthetic_scenes(n: int = 3, n_calibration: int = 16) -> Scenes:
+    """The default: deterministic synthetic scenes, no truth (what ``uavdepth models bench`` uses)."""
+    return Scenes(
+        images=[synthetic_scene(seed=i) for i in range(n)],
+        calibration=[synthetic_scene(seed=100 + i) for i in range(n_calibration)],
+    )
+
+
+def _inputs(card: ModelCard, images: list[np.ndarray]) -> tuple[list[np.ndarray], list]:
+    """The network inputs (N=1) of ``images`` and their geometries."""
     pre = Preprocessor(card)
-    xs = [pre(synthetic_scene(seed=i))[0][None] for i in range(n)]
+    xs, geos = [], []
+    for img in images:
+        x, geo = pre(img)
+        xs.append(x[None])
+        geos.append(geo)
     if card.task == "pose":  # a frame pair: the scene and the next one
         xs = [np.concatenate([x, np.roll(x, 4, axis=3)], axis=1) for x in xs]
-    return xs
+    return xs, geos
+
+
+def _abs_rel_vs_truth(card: ModelCard, outs: list[np.ndarray], geos: list, truth: list[np.ndarray]) -> float:
+    """Mean per-frame Abs Rel (median-scaled, 80 m cap) of the outputs' depth, at camera size, against ``truth``."""
+    post = Postprocessor(card)
+    vals = [eigen_metrics(post(o.reshape(o.shape[-2:]), g), t)["abs_rel"] for o, g, t in zip(outs, geos, truth)]
+    return float(np.nanmean(vals))
 
 
 def _accuracy(card: ModelCard, outs: list[np.ndarray], refs: list[np.ndarray]) -> float:
@@ -150,16 +192,16 @@ def time_round_robin(runners: dict, x: np.ndarray, seconds: float, rounds: int =
     return times
 
 
-def _int8_file(card: ModelCard, workdir: Path) -> tuple[Path, str]:
-    """A QDQ int8 export calibrated on synthetic scenes (needs torch), and the tool that quantised it."""
+def _int8_file(card: ModelCard, workdir: Path, calibration: list[np.ndarray]) -> tuple[Path, str]:
+    """A QDQ int8 export calibrated on ``calibration`` (RGB; needs torch), and the tool that quantised it."""
     from perception.export import export_model
 
     calib = workdir / "calib"
     calib.mkdir(exist_ok=True)
     import cv2
 
-    for i in range(16):
-        cv2.imwrite(str(calib / f"{i:02d}.png"), synthetic_scene(seed=100 + i)[:, :, ::-1])
+    for i, img in enumerate(calibration):
+        cv2.imwrite(str(calib / f"{i:03d}.png"), np.ascontiguousarray(img[:, :, ::-1]))
     out = workdir / f"{card.name}-int8.onnx"
     report = export_model(card, out, int8=True, calibrate=calib, verify=False)
     return out, report["quantizer"]
@@ -176,12 +218,16 @@ def bench_model(
     int8: bool = False,
     max_abs_rel: float = 0.02,
     log=None,
+    scenes: Scenes | None = None,
+    max_change_vs_truth: float = 0.005,
 ) -> dict:
     """Benchmark one model; returns the JSON row (see the module docstring)."""
     say = log or (lambda msg: None)
+    scenes = scenes or synthetic_scenes()
     card = get_card(name).at_size(*size)
     path = resolve_onnx(card)
-    xs = _inputs(card)
+    xs, geos = _inputs(card, scenes.images)
+    truth = scenes.truth if card.task != "pose" else None
     x = xs[0]
     errors: dict[str, str] = {}
     runners: dict[str, object] = {}
@@ -211,7 +257,7 @@ def bench_model(
         tmp = tempfile.TemporaryDirectory()
         say(f"{name}: int8 export")
         try:
-            q, int8_quantizer_used = _int8_file(card, Path(tmp.name))
+            q, int8_quantizer_used = _int8_file(card, Path(tmp.name), scenes.calibration)
         except Exception as exc:  # record it and go on with the other backends
             errors["int8-export"] = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:200]
             q = None
@@ -233,13 +279,20 @@ def bench_model(
             "abs_rel_vs_fp32": _accuracy(card, outs, refs),
             "err_over_spread": round(_spread_error(outs, refs), 6),
         }
+        if truth is not None:
+            row["abs_rel_vs_truth"] = round(_abs_rel_vs_truth(card, outs, geos, truth), 5)
         if label == "pytorch-eager":
             torch_row = {**row, "max_abs_diff_vs_onnx": float(max(np.max(np.abs(o - r)) for o, r in zip(outs, refs)))}
         else:
             rows[label] = row
     if tmp is not None:
         tmp.cleanup()
-    ok = {k: r for k, r in rows.items() if r["abs_rel_vs_fp32"] <= max_abs_rel}
+    if truth is not None:
+        for r in rows.values():
+            r["abs_rel_change_vs_truth"] = round(r["abs_rel_vs_truth"] - rows[ref_label]["abs_rel_vs_truth"], 5)
+        ok = {k: r for k, r in rows.items() if r["abs_rel_change_vs_truth"] <= max_change_vs_truth}
+    else:
+        ok = {k: r for k, r in rows.items() if r["abs_rel_vs_fp32"] <= max_abs_rel}
     best = max(ok, key=lambda k: ok[k]["fps"])
     ort = rows[ref_label]
     int8_rows = {k: r for k, r in rows.items() if k.endswith("-int8")}
@@ -261,6 +314,16 @@ def bench_model(
         "int8_backend": int8_best,
         "int8_abs_rel_vs_fp32": int8_rows[int8_best]["abs_rel_vs_fp32"] if int8_best else None,
         "int8_quantizer": int8_quantizer_used if int8_best else None,
+        **(
+            {
+                "fp32_abs_rel_vs_truth": ort["abs_rel_vs_truth"],
+                "best_abs_rel_change_vs_truth": rows[best]["abs_rel_change_vs_truth"],
+                "int8_abs_rel_vs_truth": int8_rows[int8_best]["abs_rel_vs_truth"] if int8_best else None,
+                "int8_abs_rel_change_vs_truth": int8_rows[int8_best]["abs_rel_change_vs_truth"] if int8_best else None,
+            }
+            if truth is not None
+            else {}
+        ),
         "backends": rows,
         "errors": errors,
     }
@@ -304,14 +367,25 @@ def run(
     with_torch=True,
     int8=False,
     log=None,
+    scenes: Scenes | None = None,
 ) -> dict:
     t0 = time.perf_counter()
+    scenes = scenes or synthetic_scenes()
     out = {
-        name: bench_model(name, size, threads, seconds, tuple(backends), providers, with_torch, int8, log=log)
+        name: bench_model(
+            name, size, threads, seconds, tuple(backends), providers, with_torch, int8, log=log, scenes=scenes
+        )  # fmt: skip
         for name in models
     }
     return {
         "models": out,
+        "scenes": {
+            "source": scenes.source,
+            "images": len(scenes.images),
+            "calibration": len(scenes.calibration),
+            "truth": scenes.truth is not None,
+            **scenes.extra,
+        },  # fmt: skip
         "size": "{}x{}".format(*size),
         "threads": threads,
         "env": environment(),
@@ -324,7 +398,10 @@ def table(result: dict):
     from rich.table import Table
 
     t = Table(title=f"Depth networks at {result['size']}, {result['threads']} threads ({result['env']['cpu']})")
-    for col in ("model", "weights", "params M", "GFLOPs", "backend", "FPS", "p50 ms", "p95 ms", "Δ abs-rel vs fp32"):
+    with_truth = bool(result.get("scenes", {}).get("truth"))
+    cols = ["model", "weights", "params M", "GFLOPs", "backend", "FPS", "p50 ms", "p95 ms", "Δ abs-rel vs fp32"]
+    cols += ["Abs Rel vs truth", "Δ Abs Rel"] if with_truth else []
+    for col in cols:
         t.add_column(col, justify="left" if col in ("model", "weights", "backend") else "right")
     for name, m in result["models"].items():
         first = True
@@ -346,6 +423,14 @@ def table(result: dict):
                 f"{r['p50_ms']:.1f}",
                 f"{r['p95_ms']:.1f}",
                 "" if dr is None else f"{dr:.2e}",
+                *(
+                    [
+                        "" if r.get(k) is None else f"{r[k]:+.4f}" if k.endswith("change_vs_truth") else f"{r[k]:.4f}"
+                        for k in ("abs_rel_vs_truth", "abs_rel_change_vs_truth")
+                    ]  # fmt: skip
+                    if with_truth
+                    else []
+                ),
             )
             first = False
         t.add_section()
