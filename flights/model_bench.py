@@ -15,12 +15,12 @@ the reason.
 from __future__ import annotations
 
 import os
-import platform
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from flights.common.errors import UserError
+from flights.common.machine import cpu_model
 
 
 @dataclass
@@ -33,18 +33,6 @@ class ModelBench:
     input_size: tuple[int, int] | None = None
     runs: int = 0
     skipped: str | None = None
-
-
-def cpu_model() -> str:
-    """This machine's CPU model name (/proc/cpuinfo's, else what ``platform`` knows)."""
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def machine() -> str:

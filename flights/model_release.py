@@ -34,23 +34,51 @@ HELDOUT_EVERY = 5  # every 5th held-out frame: ~950 frames, enough for numbers s
 HELDOUT_MIN_HEIGHT_M = 10.0  # frames in flight only (take-off and landing frames see the grass at 0.7 m)
 
 
-def _hardware() -> str:
-    import os
-
-    from flights.model_bench import cpu_model
-
-    return f"{os.cpu_count()} cores of {cpu_model()}, no GPU"
+PRECISION_WORDS = {"fp32": "fp32", "bf16": "bf16 autocast", "fp16": "fp16 AMP"}
 
 
-def _precision(cfg: dict) -> str:
-    """What ``precision: auto`` ran as (perception.train._autocast's choice; like ``_hardware``, this machine's)."""
-    from perception.train import cpu_has_bf16
+def sessions_hardware(info: dict, steps: int) -> list[tuple[int, int, dict | None]]:
+    """(first step, last step, hardware) of each training session in ``info`` (run.json), adjacent equal ones merged.
 
-    if cfg["precision"] != "auto":
-        return cfg["precision"]
-    if str(cfg.get("device", "cpu")).startswith("cuda"):
-        return "fp16 AMP"
-    return "bf16 autocast (CPU)" if cpu_has_bf16() else "fp32 (this CPU has no native bf16)"
+    ``hardware`` is what :func:`perception.train.hardware_used` recorded at the session's start, or None for a
+    session run before run.json kept it.
+    """
+    starts = [(0, info.get("hardware"))]
+    starts += [(int(s["resumed_at_step"]), s.get("hardware")) for s in info.get("sessions", [])]
+    out: list[tuple[int, int, dict | None]] = []
+    for k, (start, hw) in enumerate(starts):
+        end = starts[k + 1][0] if k + 1 < len(starts) else steps
+        if end <= start:
+            continue  # a session stopped before its first step
+        if out and out[-1][2] == hw:
+            out[-1] = (out[-1][0], end, hw)
+        else:
+            out.append((start, end, hw))
+    return out
+
+
+def _hardware_words(hw: dict | None) -> str:
+    if hw is None:
+        return "not recorded"
+    where = f"{hw['cores']} cores of {hw['cpu']}, " + (f"GPU {hw['gpu']}" if hw.get("gpu") else "no GPU")
+    return f"{where}, {PRECISION_WORDS.get(hw['precision'], hw['precision'])}"
+
+
+def hardware_text(info: dict, steps: int) -> str:
+    """The card's ``training.hardware``: where each range of steps ran, and in which precision."""
+    parts = sessions_hardware(info, steps)
+    if len(parts) == 1:
+        return _hardware_words(parts[0][2])
+    return "; ".join(f"steps {a + 1}-{b}: {_hardware_words(hw)}" for a, b, hw in parts)
+
+
+def precision_text(info: dict, steps: int) -> str:
+    """The recipe's precision: the one every session used, or what each range of steps used."""
+    kinds = [(a, b, PRECISION_WORDS.get(hw["precision"], hw["precision"]) if hw else "not recorded")
+             for a, b, hw in sessions_hardware(info, steps)]  # fmt: skip
+    if len({k for _, _, k in kinds}) == 1:
+        return kinds[0][2]
+    return ", ".join(f"{k} (steps {a + 1}-{b})" for a, b, k in kinds)
 
 
 def _wall_time(run: Path) -> float:
@@ -82,6 +110,7 @@ def release(name: str, run: Path, heldout: list[Path], every: int = HELDOUT_EVER
         raise UserError(f"{run}: is a run of {info['model']}, not {name}")
     w, h = info["size"]
     cfg = state["config"]
+    steps = int(state["step"])
     weights_dir = PERCEPTION / "weights"
     weights_dir.mkdir(exist_ok=True)
     pt = weights_dir / f"{name}.pt"
@@ -121,7 +150,7 @@ def release(name: str, run: Path, heldout: list[Path], every: int = HELDOUT_EVER
     recipe = (
         f"self-supervised (RTS-Mono's loss: photometric min-reprojection with auto-masking, edge-aware smoothness, "
         f"cross-scale consistency on {cfg.get('consistency_batch') or cfg['batch']} of each batch), poses "
-        f"{cfg['poses']}, Adam lr {cfg['lr']} cosine, batch {cfg['batch']}, {_precision(cfg)} precision, "
+        f"{cfg['poses']}, Adam lr {cfg['lr']} cosine, batch {cfg['batch']}, {precision_text(info, steps)} precision, "
         f"depth range {cfg['min_depth']:g}-{cfg['max_depth']:g} m, seed {cfg['seed']}"
     )
     sources = sorted({Path(s).parent.name for s in info["train_sources"]})
@@ -131,9 +160,9 @@ def release(name: str, run: Path, heldout: list[Path], every: int = HELDOUT_EVER
         f"at least {HELDOUT_MIN_HEIGHT_M:g} m above home)",
         "recipe": recipe,
         "resolution": [w, h],
-        "steps": int(state["step"]),
+        "steps": steps,
         "wall_time_s": _wall_time(run),
-        "hardware": _hardware(),
+        "hardware": hardware_text(info, steps),
     }
     doc["licence"] = "MIT (this implementation and these weights, trained by the uavdepth authors)"
     doc["training_data"] = "simulated city flights of uavdepth's own sim; see training.data"

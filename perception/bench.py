@@ -46,6 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
+from flights.common.machine import cpu_model
 from perception.card import ModelCard
 from perception.metrics import eigen_metrics
 from perception.registry import get_card, resolve_onnx, torch_available
@@ -330,26 +331,16 @@ def bench_model(
 
 
 def environment() -> dict:
-    import platform
-
     import onnxruntime
 
     info = {
-        "cpu": platform.processor() or platform.machine(),
+        "cpu": cpu_model(),
         "cores": os.cpu_count(),
         "onnxruntime": onnxruntime.__version__,
         "bf16_units": cpu_has_bf16(),
         # other processes' load while we ran: on a shared machine read the FPS with it
         "loadavg_1m": round(os.getloadavg()[0], 2),
     }
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    info["cpu"] = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
     if openvino_installed():
         import openvino
 

@@ -102,16 +102,34 @@ def cpu_has_bf16() -> bool:
     return torch.cpu._is_amx_tile_supported() or torch.cpu._is_avx512_bf16_supported()
 
 
+def precision_used(cfg: TrainConfig) -> str:
+    """What the networks compute in: ``fp32``, ``bf16`` (CPU autocast) or ``fp16`` (CUDA AMP); ``auto`` resolved."""
+    if cfg.precision == "fp32":
+        return "fp32"
+    if cfg.device.startswith("cuda"):
+        return "fp16"
+    return "bf16" if cfg.precision == "bf16" or cpu_has_bf16() else "fp32"
+
+
+def hardware_used(cfg: TrainConfig) -> dict:
+    """Where a session trains, for run.json (and, from it, the model card): CPU, cores, GPU, precision."""
+    import torch
+
+    from flights.common.machine import cpu_model
+
+    gpu = torch.cuda.get_device_name(torch.device(cfg.device)) if cfg.device.startswith("cuda") else None
+    return {"cpu": cpu_model(), "cores": os.cpu_count(), "gpu": gpu, "precision": precision_used(cfg)}
+
+
 def _autocast(cfg: TrainConfig):
     import contextlib
 
     import torch
 
-    if cfg.precision == "fp32":
-        return contextlib.nullcontext()
-    if cfg.device.startswith("cuda"):
+    kind = precision_used(cfg)
+    if kind == "fp16":
         return torch.autocast("cuda", dtype=torch.float16)
-    if cfg.precision == "bf16" or cpu_has_bf16():
+    if kind == "bf16":
         return torch.autocast("cpu", dtype=torch.bfloat16)
     return contextlib.nullcontext()
 
@@ -458,7 +476,7 @@ def fit(
         dist.wrap(trainer, len(triplets))
     run = {"model": name, "size": list(cache.size), "config": asdict(config), "args": run_args or {},
            "train_sources": cache.sources, "triplets": len(triplets),
-           "val_sources": val_cache.sources if val_cache else []}  # fmt: skip
+           "val_sources": val_cache.sources if val_cache else [], "hardware": hardware_used(config)}  # fmt: skip
     if dist is not None:
         run["distributed"] = dist.describe()
     # keep the first session's record and add this one; rank 0 alone, as it alone rewrites the file (another
@@ -466,7 +484,7 @@ def fit(
     if rank0 and resume and (out / "run.json").exists():
         first = json.loads((out / "run.json").read_text())
         first.setdefault("sessions", []).append({"resumed_at_step": trainer.step, "args": run_args or {},
-                                                 "triplets": len(triplets)})  # fmt: skip
+                                                 "triplets": len(triplets), "hardware": run["hardware"]})  # fmt: skip
         if dist is not None:
             first["sessions"][-1]["distributed"] = run["distributed"]
         run = first

@@ -1,4 +1,4 @@
-"""What every uavdepth package shares: frames and geodesy, the flight clock, config loading, errors, JSON values, WxH sizes, depth colours, lazy APIs.
+"""What every uavdepth package shares: frames and geodesy, the flight clock, config loading, errors, JSON values, WxH sizes, depth colours, lazy APIs, the CPU's name.
 
 This sub-package is the one place ``mission``, ``perception`` and ``sim`` may
 import from ``flights``; it imports nothing else of uavdepth.
@@ -10,6 +10,7 @@ from flights.common.config import ConfigError, build, load_yaml, parse_yaml, to_
 from flights.common.errors import UserError
 from flights.common.frames import CameraMount, GeoPoint
 from flights.common.jsonable import jsonable
+from flights.common.machine import cpu_model
 from flights.common.sizes import parse_wxh
 from flights.common.types import Frame, Intrinsics
 
@@ -21,6 +22,7 @@ __all__ = [
     "Intrinsics",
     "UserError",
     "build",
+    "cpu_model",
     "frames",
     "jsonable",
     "load_yaml",

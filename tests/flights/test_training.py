@@ -66,7 +66,38 @@ def test_train_from_a_record_writes_logs_and_resumes(cli, sim_record, tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     steps = [int(row["step"]) for row in csv.DictReader(open(run / "train.csv"))]
     assert steps == [3, 5]  # each session logs its last step; the resumed one carries on from 3
-    assert json.loads((run / "run.json").read_text())["args"]["size"] == [96, 32]
+    info = json.loads((run / "run.json").read_text())
+    assert info["args"]["size"] == [96, 32]
+    # each session records where it ran and in which precision, for the model card (flights.model_release)
+    from flights.common.machine import cpu_model
+    from perception.train import cpu_has_bf16
+
+    expect = {"cpu": cpu_model(), "gpu": None, "precision": "bf16" if cpu_has_bf16() else "fp32"}
+    for hw in (info["hardware"], info["sessions"][-1]["hardware"]):
+        assert {k: hw[k] for k in expect} == expect and hw["cores"] >= 1
+    assert info["sessions"][-1]["resumed_at_step"] == 3
+
+
+def test_the_card_says_where_each_range_of_steps_trained():
+    from flights.model_release import hardware_text, precision_text
+
+    xeon = {"cpu": "Intel(R) Xeon(R) Processor", "cores": 2, "gpu": None, "precision": "bf16"}
+    epyc = {"cpu": "AMD EPYC", "cores": 2, "gpu": None, "precision": "fp32"}
+    one = {"hardware": epyc, "sessions": [{"resumed_at_step": 500, "hardware": epyc}]}
+    assert hardware_text(one, 1000) == "2 cores of AMD EPYC, no GPU, fp32" and precision_text(one, 1000) == "fp32"
+    # sessions on the same machine merge; a session killed before its first step (two starts at 1,500) is left out
+    info = {"hardware": xeon, "sessions": [{"resumed_at_step": 700, "hardware": xeon},
+                                           {"resumed_at_step": 1500, "hardware": epyc},
+                                           {"resumed_at_step": 1500, "hardware": {**epyc, "precision": "bf16"}}]}  # fmt: skip
+    assert hardware_text(info, 3000) == (
+        "steps 1-1500: 2 cores of Intel(R) Xeon(R) Processor, no GPU, bf16 autocast; "
+        "steps 1501-3000: 2 cores of AMD EPYC, no GPU, bf16 autocast"
+    )
+    assert precision_text(info, 3000) == "bf16 autocast"
+    # a run from before run.json kept the hardware says so instead of naming the machine that released it
+    old = {"sessions": [{"resumed_at_step": 100}, {"resumed_at_step": 200, "hardware": epyc}]}
+    assert hardware_text(old, 300) == "steps 1-200: not recorded; steps 201-300: 2 cores of AMD EPYC, no GPU, fp32"
+    assert precision_text(old, 300) == "not recorded (steps 1-200), fp32 (steps 201-300)"
 
 
 @pytest.mark.slow
