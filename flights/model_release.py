@@ -37,24 +37,35 @@ HELDOUT_MIN_HEIGHT_M = 10.0  # frames in flight only (take-off and landing frame
 PRECISION_WORDS = {"fp32": "fp32", "bf16": "bf16 autocast", "fp16": "fp16 AMP"}
 
 
-def sessions_hardware(info: dict, steps: int) -> list[tuple[int, int, dict | None]]:
-    """(first step, last step, hardware) of each training session in ``info`` (run.json), adjacent equal ones merged.
-
-    ``hardware`` is what :func:`perception.train.hardware_used` recorded at the session's start, or None for a
-    session run before run.json kept it.
-    """
-    starts = [(0, info.get("hardware"))]
-    starts += [(int(s["resumed_at_step"]), s.get("hardware")) for s in info.get("sessions", [])]
-    out: list[tuple[int, int, dict | None]] = []
-    for k, (start, hw) in enumerate(starts):
+def by_session(info: dict, steps: int, value) -> list[tuple[int, int, object]]:
+    """(first step, last step, ``value(session)``) of each training session in ``info`` (run.json), adjacent equal
+    values merged; the first session is ``info`` itself, the resumed ones ``info["sessions"]``."""
+    starts = [(0, value(info))] + [(int(s["resumed_at_step"]), value(s)) for s in info.get("sessions", [])]
+    out: list[tuple[int, int, object]] = []
+    for k, (start, v) in enumerate(starts):
         end = starts[k + 1][0] if k + 1 < len(starts) else steps
         if end <= start:
             continue  # a session stopped before its first step
-        if out and out[-1][2] == hw:
-            out[-1] = (out[-1][0], end, hw)
+        if out and out[-1][2] == v:
+            out[-1] = (out[-1][0], end, v)
         else:
-            out.append((start, end, hw))
+            out.append((start, end, v))
     return out
+
+
+def sessions_hardware(info: dict, steps: int) -> list[tuple[int, int, dict | None]]:
+    """:func:`by_session` of what :func:`perception.train.hardware_used` recorded at each session's start (None
+    for a session run before run.json kept it)."""
+    return by_session(info, steps, lambda s: s.get("hardware"))
+
+
+def baseline_text(info: dict, steps: int) -> str:
+    """The recipe's triplet spacing (``--min-baseline``), per range of steps where a resumed session changed it."""
+    parts = by_session(info, steps, lambda s: s.get("args", {}).get("min_baseline"))
+    words = [(a, b, "?" if v is None else f"{v:g}") for a, b, v in parts]
+    if len(words) == 1:
+        return f"triplets at least {words[0][2]} m apart"
+    return "triplets at least " + ", ".join(f"{v} m apart (steps {a + 1}-{b})" for a, b, v in words)
 
 
 def _hardware_words(hw: dict | None) -> str:
@@ -150,7 +161,8 @@ def release(name: str, run: Path, heldout: list[Path], every: int = HELDOUT_EVER
     recipe = (
         f"self-supervised (RTS-Mono's loss: photometric min-reprojection with auto-masking, edge-aware smoothness, "
         f"cross-scale consistency on {cfg.get('consistency_batch') or cfg['batch']} of each batch), poses "
-        f"{cfg['poses']}, Adam lr {cfg['lr']} cosine, batch {cfg['batch']}, {precision_text(info, steps)} precision, "
+        f"{cfg['poses']}, {baseline_text(info, steps)}, Adam lr {cfg['lr']} cosine, batch {cfg['batch']}, "
+        f"precision {precision_text(info, steps)}, "
         f"depth range {cfg['min_depth']:g}-{cfg['max_depth']:g} m, seed {cfg['seed']}"
     )
     sources = sorted({Path(s).parent.name for s in info["train_sources"]})

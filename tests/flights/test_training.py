@@ -98,6 +98,16 @@ def test_the_card_says_where_each_range_of_steps_trained():
     old = {"sessions": [{"resumed_at_step": 100}, {"resumed_at_step": 200, "hardware": epyc}]}
     assert hardware_text(old, 300) == "steps 1-200: not recorded; steps 201-300: 2 cores of AMD EPYC, no GPU, fp32"
     assert precision_text(old, 300) == "not recorded (steps 1-200), fp32 (steps 201-300)"
+    # the recipe's triplet spacing, where a resumed session changed --min-baseline
+    from flights.model_release import baseline_text
+
+    spaced = {"args": {"min_baseline": 1.0}, "sessions": [{"resumed_at_step": 600, "args": {"min_baseline": 4.0}},
+                                                          {"resumed_at_step": 900, "args": {"min_baseline": 4.0}},
+                                                          {"resumed_at_step": 1200, "args": {"min_baseline": 2.5}}]}  # fmt: skip
+    assert baseline_text(spaced, 2000) == (
+        "triplets at least 1 m apart (steps 1-600), 4 m apart (steps 601-1200), 2.5 m apart (steps 1201-2000)"
+    )
+    assert baseline_text({"args": {"min_baseline": 4.0}}, 10) == "triplets at least 4 m apart"
 
 
 @pytest.mark.slow
