@@ -27,7 +27,7 @@ one) each backend also gets ``abs_rel_vs_truth`` (median-scaled, 80 m cap) and
 ``abs_rel_change_vs_truth``, its difference from ONNX Runtime fp32's: the
 issue's measure, as a trained network's output differences on scenes unlike its
 training data say little (RTS-Mono-XS int8 at 640x192: 0.097 off fp32 on the
-synthetic scenes, 0.002 worse Abs Rel on rendered ones).  ``best`` is the fastest
+synthetic scenes, within 0.003 of fp32's Abs Rel on rendered ones).  ``best`` is the fastest
 backend whose accuracy holds: ``abs_rel_change_vs_truth`` ≤ ``max_change_vs_truth``
 (0.005) with truth, else ``abs_rel_vs_fp32`` ≤ ``max_abs_rel`` (0.02).  Latencies
 are of the inference call alone (what the backends differ in); FPS = 1000 /
