@@ -53,12 +53,6 @@ def by_session(info: dict, steps: int, value) -> list[tuple[int, int, object]]:
     return out
 
 
-def sessions_hardware(info: dict, steps: int) -> list[tuple[int, int, dict | None]]:
-    """:func:`by_session` of what :func:`perception.train.hardware_used` recorded at each session's start (None
-    for a session run before run.json kept it)."""
-    return by_session(info, steps, lambda s: s.get("hardware"))
-
-
 def baseline_text(info: dict, steps: int) -> str:
     """The recipe's triplet spacing (``--min-baseline``), per range of steps where a resumed session changed it."""
     parts = by_session(info, steps, lambda s: s.get("args", {}).get("min_baseline"))
@@ -77,17 +71,20 @@ def _hardware_words(hw: dict | None) -> str:
 
 def hardware_text(info: dict, steps: int) -> str:
     """The card's ``training.hardware``: where each range of steps ran, and in which precision."""
-    parts = sessions_hardware(info, steps)
+    parts = by_session(info, steps, lambda s: _hardware_words(s.get("hardware")))
     if len(parts) == 1:
-        return _hardware_words(parts[0][2])
-    return "; ".join(f"steps {a + 1}-{b}: {_hardware_words(hw)}" for a, b, hw in parts)
+        return parts[0][2]
+    return "; ".join(f"steps {a + 1}-{b}: {words}" for a, b, words in parts)
+
+
+def _precision_words(hw: dict | None) -> str:
+    return PRECISION_WORDS.get(hw["precision"], hw["precision"]) if hw else "not recorded"
 
 
 def precision_text(info: dict, steps: int) -> str:
     """The recipe's precision: the one every session used, or what each range of steps used."""
-    kinds = [(a, b, PRECISION_WORDS.get(hw["precision"], hw["precision"]) if hw else "not recorded")
-             for a, b, hw in sessions_hardware(info, steps)]  # fmt: skip
-    if len({k for _, _, k in kinds}) == 1:
+    kinds = by_session(info, steps, lambda s: _precision_words(s.get("hardware")))
+    if len(kinds) == 1:
         return kinds[0][2]
     return ", ".join(f"{k} (steps {a + 1}-{b})" for a, b, k in kinds)
 

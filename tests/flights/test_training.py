@@ -94,6 +94,10 @@ def test_the_card_says_where_each_range_of_steps_trained():
         "steps 1501-3000: 2 cores of AMD EPYC, no GPU, bf16 autocast"
     )
     assert precision_text(info, 3000) == "bf16 autocast"
+    # records that differ only in how they were made (one backfilled by hand) read, and merge, as the same machine
+    backfilled = {**epyc, "source": "backfilled from docs/training.md"}
+    mixed = {"hardware": backfilled, "sessions": [{"resumed_at_step": 400, "hardware": epyc}]}
+    assert hardware_text(mixed, 800) == "2 cores of AMD EPYC, no GPU, fp32" and precision_text(mixed, 800) == "fp32"
     # a run from before run.json kept the hardware says so instead of naming the machine that released it
     old = {"sessions": [{"resumed_at_step": 100}, {"resumed_at_step": 200, "hardware": epyc}]}
     assert hardware_text(old, 300) == "steps 1-200: not recorded; steps 201-300: 2 cores of AMD EPYC, no GPU, fp32"
