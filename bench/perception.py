@@ -64,7 +64,7 @@ def sim_scenes(n: int = 16, n_calibration: int = 32) -> bench.Scenes:
             "camera": "{}x{}".format(*CAMERA),
             "heldout_world": HELDOUT_WORLD,
             "calibration_world": CALIBRATION_WORLD,
-        },  # fmt: skip
+        },
     )
 
 

@@ -53,20 +53,32 @@ def by_session(info: dict, steps: int, value) -> list[tuple[int, int, object]]:
     return out
 
 
+def _per_range(parts: list[tuple[int, int, str]]) -> str:
+    """``by_session`` parts in words: the one value, or each value with the steps it held for."""
+    if len(parts) == 1:
+        return parts[0][2]
+    return ", ".join(f"{v} (steps {a + 1}-{b})" for a, b, v in parts)
+
+
 def baseline_text(info: dict, steps: int) -> str:
     """The recipe's triplet spacing (``--min-baseline``), per range of steps where a resumed session changed it."""
-    parts = by_session(info, steps, lambda s: s.get("args", {}).get("min_baseline"))
-    words = [(a, b, "?" if v is None else f"{v:g}") for a, b, v in parts]
-    if len(words) == 1:
-        return f"triplets at least {words[0][2]} m apart"
-    return "triplets at least " + ", ".join(f"{v} m apart (steps {a + 1}-{b})" for a, b, v in words)
+
+    def spacing(session: dict) -> str:
+        v = session.get("args", {}).get("min_baseline")
+        return "?" if v is None else f"{v:g} m apart"
+
+    return "triplets at least " + _per_range(by_session(info, steps, spacing))
+
+
+def _precision_words(hw: dict | None) -> str:
+    return PRECISION_WORDS.get(hw["precision"], hw["precision"]) if hw else "not recorded"
 
 
 def _hardware_words(hw: dict | None) -> str:
     if hw is None:
         return "not recorded"
     where = f"{hw['cores']} cores of {hw['cpu']}, " + (f"GPU {hw['gpu']}" if hw.get("gpu") else "no GPU")
-    return f"{where}, {PRECISION_WORDS.get(hw['precision'], hw['precision'])}"
+    return f"{where}, {_precision_words(hw)}"
 
 
 def hardware_text(info: dict, steps: int) -> str:
@@ -77,16 +89,9 @@ def hardware_text(info: dict, steps: int) -> str:
     return "; ".join(f"steps {a + 1}-{b}: {words}" for a, b, words in parts)
 
 
-def _precision_words(hw: dict | None) -> str:
-    return PRECISION_WORDS.get(hw["precision"], hw["precision"]) if hw else "not recorded"
-
-
 def precision_text(info: dict, steps: int) -> str:
     """The recipe's precision: the one every session used, or what each range of steps used."""
-    kinds = by_session(info, steps, lambda s: _precision_words(s.get("hardware")))
-    if len(kinds) == 1:
-        return kinds[0][2]
-    return ", ".join(f"{k} (steps {a + 1}-{b})" for a, b, k in kinds)
+    return _per_range(by_session(info, steps, lambda s: _precision_words(s.get("hardware"))))
 
 
 def _wall_time(run: Path) -> float:

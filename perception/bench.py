@@ -365,7 +365,7 @@ def run(
     out = {
         name: bench_model(
             name, size, threads, seconds, tuple(backends), providers, with_torch, int8, log=log, scenes=scenes
-        )  # fmt: skip
+        )
         for name in models
     }
     return {
@@ -376,7 +376,7 @@ def run(
             "calibration": len(scenes.calibration),
             "truth": scenes.truth is not None,
             **scenes.extra,
-        },  # fmt: skip
+        },
         "size": "{}x{}".format(*size),
         "threads": threads,
         "env": environment(),
@@ -418,7 +418,7 @@ def table(result: dict):
                     [
                         "" if r.get(k) is None else f"{r[k]:+.4f}" if k.endswith("change_vs_truth") else f"{r[k]:.4f}"
                         for k in ("abs_rel_vs_truth", "abs_rel_change_vs_truth")
-                    ]  # fmt: skip
+                    ]
                     if with_truth
                     else []
                 ),
